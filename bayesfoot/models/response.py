@@ -14,6 +14,7 @@ from collections.abc import Callable
 import jax.numpy as jnp
 import numpy as np
 
+from bayesfoot.errors import BayesfootError
 from bayesfoot.models.insole import Insole, series
 from bayesfoot.models.linear import LinearModel
 from bayesfoot.models.solve import make_symmetric_solver
@@ -58,6 +59,10 @@ def make_response_function(spec: ModelSpec, lin: LinearModel, am_method: str = "
 
     def fn(log_params, body_mass, freqs, insole: Insole | None = None):
         log_params = jnp.asarray(log_params)
+        if log_params.shape != (2 * n_el,):  # shapes are static, so this holds under jit/vmap too
+            raise BayesfootError(
+                f"model {spec.name!r} takes {2 * n_el} log-parameters per subject, got shape {log_params.shape}"
+            )
         omega = 2 * jnp.pi * jnp.asarray(freqs)
         w2 = omega**2
         k = jnp.exp(log_params[:n_el])

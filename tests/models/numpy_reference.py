@@ -219,9 +219,7 @@ def _check_freqs(freqs):
 def insole_impedance(omega, k, c, eta):
     """z_insole = k(1 + i eta) + i omega c, shape (n_freq, 3)."""
     omega = np.asarray(omega)[:, None]
-    return np.asarray(k)[None, :] * (1 + 1j * np.asarray(eta)[None, :]) + 1j * omega * np.asarray(
-        c
-    )[None, :]
+    return np.asarray(k)[None, :] * (1 + 1j * np.asarray(eta)[None, :]) + 1j * omega * np.asarray(c)[None, :]
 
 
 def reference_response(

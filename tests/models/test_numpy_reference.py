@@ -98,9 +98,7 @@ def test_mg2a_reference_matches_thesis_closed_form():
     z1 = 1j * p["c1"] * w + p["k1"]
     z2 = 1j * p["c2"] * w + p["k2"]
     num = z1 * (p["m1"] * (-p["m2"] * w**2 + z2) + p["m2"] * z2)
-    den = (-p["m1"] * w**2 + 1j * (p["c1"] + p["c2"]) * w + p["k1"] + p["k2"]) * (
-        -p["m2"] * w**2 + z2
-    ) - z2**2
+    den = (-p["m1"] * w**2 + 1j * (p["c1"] + p["c2"]) * w + p["k1"] + p["k2"]) * (-p["m2"] * w**2 + z2) - z2**2
     np.testing.assert_allclose(R.mg2a_reference(f), num / den, rtol=1e-12)
 
 
