@@ -13,7 +13,12 @@ import sys
 from bayesfoot import __version__
 from bayesfoot.errors import BayesfootError
 
-COMMAND_MODULES = ("bayesfoot.cli.model_cmd",)
+COMMAND_MODULES = (
+    "bayesfoot.cli.model_cmd",
+    "bayesfoot.cli.sample_cmd",
+    "bayesfoot.cli.data_cmd",
+    "bayesfoot.cli.frf_cmd",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,127 @@
+"""``bayesfoot sample``: hierarchical Bayesian calibration with NUTS; ``bayesfoot fit``: the LSQ baseline."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from bayesfoot.models import POSTURES
+
+
+def _add_data_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--data", metavar="FILE", help="measurement NetCDF (default: the bundled SYNTHETIC cohort)")
+    p.add_argument("--model", default="fas8", help="registered model (default: fas8)")
+    p.add_argument("--posture", default="backward", choices=POSTURES, help="posture to fit (default: backward)")
+    p.add_argument("--band", nargs=2, type=float, default=(10.0, 100.0), metavar=("LOW", "HIGH"),
+                   help="transmissibility band [Hz] (default: 10 100, as in the thesis)")
+    p.add_argument("--prior-n", type=float, default=3.0,
+                   help="bound factor n: the prior's central 95%% interval is [V0/n, n*V0] (default: 3)")
+    p.add_argument("--no-apparent-mass", action="store_true", help="fit the transmissibility only")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("sample", help="hierarchical Bayesian calibration (NUTS)")
+    _add_data_args(p)
+    p.add_argument("--out", metavar="FILE", help="run file to write (default: run_<posture>.nc)")
+    p.add_argument("--chains", type=int, default=4)
+    p.add_argument("--warmup", type=int, default=500)
+    p.add_argument("--draws", type=int, default=500)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--likelihood", choices=("normal", "student"), default="normal",
+                   help="residual distribution (student: Student-t with 4 d.o.f., robust to outliers)")
+    p.add_argument("--coherence-weighting", action="store_true", help="weight residuals by gamma^2/(1-gamma^2)")
+    p.add_argument("--mass-covariate", action="store_true", help="add a body-mass effect on every log-parameter")
+    p.add_argument("--target-accept", type=float, default=0.85)
+    p.add_argument("--max-tree-depth", type=int, default=8)
+    p.add_argument("--init", choices=("lsq", "prior"), default="lsq",
+                   help="start chains from per-subject least squares (default) or the prior centre")
+    p.add_argument("--predictive-draws", type=int, default=200, help="thinned draws kept for predictions")
+    p.add_argument("--strict", action="store_true", help="exit 3 when convergence checks fail")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run_sample)
+
+    f = subparsers.add_parser("fit", help="the thesis's bounded least-squares fit (baseline)")
+    _add_data_args(f)
+    f.set_defaults(func=run_fit)
+
+
+def _load(args):
+    from bayesfoot.data import default_cohort_path, load_measurements
+    from bayesfoot.inference.run import file_sha256
+
+    path = args.data or default_cohort_path()
+    ds = load_measurements(path)
+    return ds, str(path), file_sha256(path)
+
+
+def run_sample(args: argparse.Namespace) -> int:
+    from bayesfoot.inference.sampling import configure_host_devices
+
+    configure_host_devices(args.chains)  # must precede any JAX computation
+    from pathlib import Path
+
+    from bayesfoot.inference import RunConfig, calibrate, diagnose, write_run
+    from bayesfoot.inference.summary import format_summary
+
+    cfg = RunConfig(
+        model=args.model, posture=args.posture, band_hz=tuple(args.band), prior_n=args.prior_n,
+        likelihood=args.likelihood, coherence_weighting=args.coherence_weighting,
+        mass_covariate=args.mass_covariate, use_apparent_mass=not args.no_apparent_mass,
+        chains=args.chains, warmup=args.warmup, draws=args.draws, seed=args.seed,
+        target_accept=args.target_accept, max_tree_depth=args.max_tree_depth,
+        predictive_draws=args.predictive_draws, init=args.init,
+    )
+    out = Path(args.out or f"run_{args.posture}.nc")
+    if not out.resolve().parent.is_dir():
+        from bayesfoot.errors import BayesfootError
+
+        raise BayesfootError(f"--out {out}: directory {out.resolve().parent} does not exist")
+    ds, source, sha = _load(args)
+    idata = calibrate(ds, cfg, source=source, data_sha256=sha, progress=not args.no_progress)
+    diag = diagnose(idata, cfg)
+    for group in idata.groups():
+        idata[group].attrs["diagnostics"] = str(diag._asdict())
+    write_run(idata, out)
+    print(format_summary(idata, diag))
+    print(f"wrote {out}")
+    if args.strict and not diag.ok:
+        print("bayesfoot: convergence checks failed (--strict)", file=sys.stderr)
+        return 3
+    return 0
+
+
+def run_fit(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from bayesfoot.data.schema import is_synthetic
+    from bayesfoot.inference.lsq import fit_lsq
+    from bayesfoot.inference.observations import observations_from_dataset
+    from bayesfoot.models import get_model
+
+    ds, source, _ = _load(args)
+    m = get_model(args.model)
+    obs = observations_from_dataset(ds, args.posture, tuple(args.band), m.outputs, source=source)
+    if is_synthetic(ds):
+        print("*** SYNTHETIC DATA ***")
+    res = fit_lsq(obs, args.model, args.posture, bound_factor=args.prior_n,
+                  use_apparent_mass=not args.no_apparent_mass,
+                  progress=lambda i, n, s: print(f"\rsubject {i}/{n} ({s})", end="", file=sys.stderr))
+    print(file=sys.stderr)
+    subj = np.array([f.theta for f in res.subjects])
+    print(f"bounded least squares, bounds [V0/{args.prior_n:g}, {args.prior_n:g}*V0], model {m.name}, "
+          f"posture {args.posture}, band {args.band[0]:g}-{args.band[1]:g} Hz")
+    print(f"{'param':6s} {'V0':>11s} {'average fit':>12s} {'subj. mean':>12s} {'subj. SD':>11s}")
+    v0 = np.exp(m.default_log_params(args.posture))
+    for j, name in enumerate(m.param_names):
+        vals = np.exp(subj[:, j])
+        avg = np.exp(res.average.theta[j])
+        print(f"{name:6s} {v0[j]:11.4g} {avg:12.4g} {vals.mean():12.4g} {vals.std(ddof=1):11.4g}")
+    eps_sub = np.array([f.epsilon for f in res.subjects]).mean(axis=0)
+    print("thesis error epsilon per area (average fit | mean of subject fits):")
+    for a, e1, e2 in zip(m.outputs, res.average.epsilon, eps_sub):
+        print(f"  {a:9s} {e1:.4f} | {e2:.4f}")
+    if np.isfinite(res.average.epsilon_am):
+        am_sub = np.mean([f.epsilon_am for f in res.subjects])
+        print(f"  {'app.mass':9s} {res.average.epsilon_am:.4f} | {am_sub:.4f}")
+    print(f"parameters on a bound in the average fit: {', '.join(res.average.at_bound) or 'none'}")
+    return 0

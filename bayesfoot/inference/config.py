@@ -1,0 +1,65 @@
+"""Run configuration of a calibration: model, data selection, priors, likelihood, sampler."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+
+from bayesfoot.errors import BayesfootError
+
+LIKELIHOODS = ("normal", "student")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything that defines one posterior run; stored in the run file's attributes.
+
+    Priors (MODEL.md §7): μ_j ~ Normal(log V0_j, log(n)/1.96), so the thesis's
+    hard bounds [V0/n, n·V0] are the central 95 % prior interval. Default
+    n = 3: the thesis found its fits stable once the bound factor exceeded 2
+    (thesis §2.4.6, Figure 20), so n = 3 spans the values it reached, with margin.
+    τ_j ~ HalfNormal(tau_scale) on the log scale: 0.5 allows subject-to-subject
+    variation up to ~±100 % (thesis Table 13 single-subject SDs are 2–70 %).
+    Noise: one scale per area on real and imaginary parts, HalfNormal(sigma_scale),
+    and one for the apparent mass.
+    """
+
+    model: str = "fas8"
+    posture: str = "backward"
+    band_hz: tuple[float, float] = (10.0, 100.0)
+    prior_n: float = 3.0
+    tau_scale: float = 0.5
+    sigma_scale: float = 0.2
+    likelihood: str = "normal"
+    student_df: float = 4.0
+    coherence_weighting: bool = False
+    mass_covariate: bool = False
+    use_apparent_mass: bool = True
+    chains: int = 4
+    warmup: int = 500
+    draws: int = 500
+    seed: int = 0
+    target_accept: float = 0.85
+    max_tree_depth: int = 8
+    dense_mass: bool = True
+    predictive_draws: int = 200
+    init: str = "lsq"
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        lo, hi = self.band_hz
+        if not (0 < lo < hi):
+            raise BayesfootError(f"band must satisfy 0 < low < high Hz, got {self.band_hz}")
+        if self.prior_n <= 1:
+            raise BayesfootError(f"prior bound factor n must be > 1, got {self.prior_n}")
+        if self.likelihood not in LIKELIHOODS:
+            raise BayesfootError(f"likelihood must be one of {', '.join(LIKELIHOODS)}, got {self.likelihood!r}")
+        for name in ("chains", "warmup", "draws"):
+            if getattr(self, name) < 1:
+                raise BayesfootError(f"--{name} must be at least 1, got {getattr(self, name)}")
+        if self.init not in ("lsq", "prior"):
+            raise BayesfootError(f"init must be 'lsq' or 'prior', got {self.init!r}")
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), sort_keys=True)

@@ -1,0 +1,121 @@
+"""The hierarchical NumPyro model: population μ, τ; partially centred subject effects; likelihood.
+
+θ_s = μ + τ ⊙ z_s (+ β·log(M_s / M̄) with the mass covariate), z_s ~ N(0, I).
+Each parameter is sampled either non-centred (z_s) or centred (θ_s ~ N(μ, τ)),
+chosen per parameter: centred where the data pin a subject's value down much
+more tightly than the population spread (from the least-squares Laplace
+approximation), non-centred where they do not. For centring c ∈ {0, 1}:
+θ̃ ~ N(c·μ, τ^c), θ = μ + τ^(1−c)·(θ̃ − c·μ), which gives θ ~ N(μ, τ) exactly.
+Each subject's θ̃ is its own sample site, so NUTS adapts a dense 16×16 mass
+block per subject (plus one for the population-level sites).
+
+Transmissibility residuals (real and imaginary parts) have one noise scale per
+area; the apparent mass is compared per subject when measured per subject,
+otherwise the cohort-mean curve is compared with the mean of the subjects'
+predicted curves. The per-subject log-likelihood is recorded for PSIS-LOO.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import numpyro
+import numpyro.distributions as dist
+
+from bayesfoot.inference.config import RunConfig
+from bayesfoot.inference.observations import Observations
+from bayesfoot.inference.priors import PopulationPrior
+
+
+class ModelInputs(NamedTuple):
+    """Arrays the model closes over (built once per run)."""
+
+    freqs_all: jnp.ndarray  # band frequencies then apparent-mass frequencies [Hz]
+    n_t: int
+    t_obs: jnp.ndarray  # (S, F, A) complex
+    t_weight: jnp.ndarray  # (S, F, A) precision weights (1 without coherence weighting)
+    am_obs: jnp.ndarray | None
+    body_mass: jnp.ndarray  # (S,)
+    log_mass_ratio: jnp.ndarray  # (S,)
+    centred: jnp.ndarray  # (P,) 1.0 centred, 0.0 non-centred
+
+
+def subject_site(s: int) -> str:
+    return f"theta_tilde_{s}"
+
+
+def model_inputs(obs: Observations, cfg: RunConfig, centred: np.ndarray) -> ModelInputs:
+    if cfg.coherence_weighting:
+        # the H1 estimate's variance grows like (1 − γ²)/γ²; weights normalised to mean 1 per area
+        g2 = np.clip(obs.coherence, 0.05, 0.999)
+        w = g2 / (1 - g2)
+        w = w / w.mean(axis=(0, 1), keepdims=True)
+    else:
+        w = np.ones_like(obs.coherence)
+    use_am = cfg.use_apparent_mass and obs.am is not None
+    freqs_all = np.concatenate([obs.freqs, obs.freqs_am if use_am else np.zeros(0)])
+    return ModelInputs(
+        freqs_all=jnp.asarray(freqs_all),
+        n_t=len(obs.freqs),
+        t_obs=jnp.asarray(obs.t),
+        t_weight=jnp.asarray(w),
+        am_obs=jnp.asarray(obs.am) if use_am else None,
+        body_mass=jnp.asarray(obs.body_mass),
+        log_mass_ratio=jnp.asarray(np.log(obs.body_mass / obs.body_mass.mean())),
+        centred=jnp.asarray(centred, dtype=float),
+    )
+
+
+def residual_loglik(resid, scale, cfg: RunConfig):
+    """Log density of complex residuals (real and imaginary parts independent)."""
+    parts = jnp.stack([resid.real, resid.imag])
+    if cfg.likelihood == "student":
+        return dist.StudentT(cfg.student_df, 0.0, scale).log_prob(parts).sum(0)
+    return dist.Normal(0.0, scale).log_prob(parts).sum(0)
+
+
+def tilde_from_theta(theta, mu, tau, centred):
+    """Inverse of the partial centring: θ̃ = c·μ + (θ − μ)/τ^(1−c)."""
+    return centred * mu + (theta - mu) / tau ** (1 - centred)
+
+
+def make_numpyro_model(response_fn, prior: PopulationPrior, inputs: ModelInputs, cfg: RunConfig):
+    """Return a NumPyro model function of no arguments (data are closed over)."""
+    n_sub = inputs.body_mass.shape[0]
+    n_par = prior.loc.shape[0]
+    n_area = inputs.t_obs.shape[-1]
+    c = inputs.centred
+    batched = jax.vmap(response_fn, in_axes=(0, 0, None))
+
+    def model():
+        mu = numpyro.sample("mu", dist.Normal(jnp.asarray(prior.loc), jnp.asarray(prior.scale)))
+        tau = numpyro.sample("tau", dist.HalfNormal(jnp.asarray(prior.tau_scale)))
+        tilde = [numpyro.sample(subject_site(s), dist.Normal(c * mu, tau**c)) for s in range(n_sub)]
+        theta = mu + tau ** (1 - c) * (jnp.stack(tilde) - c * mu)
+        if cfg.mass_covariate:
+            beta = numpyro.sample("beta_mass", dist.Normal(jnp.zeros(n_par), 0.5))
+            theta = theta + beta * inputs.log_mass_ratio[:, None]
+        numpyro.deterministic("theta", theta)
+        sigma_t = numpyro.sample("sigma_t", dist.HalfNormal(cfg.sigma_scale * jnp.ones(n_area)))
+
+        t_pred, am_pred = batched(theta, inputs.body_mass, inputs.freqs_all)
+        resid_t = inputs.t_obs - t_pred[:, : inputs.n_t, :]
+        ll_t = residual_loglik(resid_t, sigma_t / jnp.sqrt(inputs.t_weight), cfg)  # (S, F, A)
+        ll_subject = ll_t.sum(axis=(1, 2))
+        total = ll_subject.sum()
+        if inputs.am_obs is not None:
+            sigma_am = numpyro.sample("sigma_am", dist.HalfNormal(cfg.sigma_scale))
+            am_sub = am_pred[:, inputs.n_t :]
+            if inputs.am_obs.ndim == 2:
+                ll_am = residual_loglik(inputs.am_obs - am_sub, sigma_am, cfg).sum(-1)
+                ll_subject = ll_subject + ll_am
+                total = total + ll_am.sum()
+            else:
+                total = total + residual_loglik(inputs.am_obs - am_sub.mean(0), sigma_am, cfg).sum()
+        numpyro.deterministic("log_lik_subject", ll_subject)
+        numpyro.factor("likelihood", total)
+
+    return model

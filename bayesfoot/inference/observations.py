@@ -1,0 +1,75 @@
+"""Turn a validated measurement dataset into the arrays the likelihood needs."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import xarray as xr
+
+from bayesfoot.data.areas import area_average, select_band
+from bayesfoot.data.schema import apparent_mass, transmissibility
+from bayesfoot.errors import BayesfootError
+
+
+class Observations(NamedTuple):
+    """Area-averaged observations of one posture.
+
+    freqs: (F,) [Hz] transmissibility band; t: complex (S, F, A) area transmissibility;
+    coherence: (S, F, A); body_mass: (S,) [kg]; freqs_am: (F_am,) [Hz] or empty;
+    am: complex (S, F_am) per subject, or (F_am,) cohort mean, or None;
+    subjects: subject labels; areas: area names (model output order).
+    """
+
+    freqs: np.ndarray
+    t: np.ndarray
+    coherence: np.ndarray
+    body_mass: np.ndarray
+    freqs_am: np.ndarray
+    am: np.ndarray | None
+    subjects: tuple[str, ...]
+    areas: tuple[str, ...]
+
+    @property
+    def am_per_subject(self) -> bool:
+        return self.am is not None and self.am.ndim == 2
+
+
+def observations_from_dataset(
+    ds: xr.Dataset, posture: str, band_hz: tuple[float, float], outputs: tuple[str, ...], source: str = "data"
+) -> Observations:
+    """Area-average, cut to the band and select one posture; areas in ``outputs`` order."""
+    postures = [str(p) for p in ds["posture"].values]
+    if posture not in postures:
+        raise BayesfootError(f"{source}: no data for posture {posture!r}; the file has {', '.join(postures)}")
+    f = ds["frequency"].values
+    lo, hi = band_hz
+    if lo < f[0] - 1e-9 or hi > f[-1] + 1e-9:
+        raise BayesfootError(
+            f"{source}: band {lo:g}-{hi:g} Hz lies outside the data's frequencies {f[0]:g}-{f[-1]:g} Hz"
+        )
+    areas_ds = area_average(ds) if not set(map(str, ds["location"].values)) <= set(outputs) else ds
+    areas_ds = select_band(areas_ds, lo, hi).sel(posture=posture)
+    present = [str(a) for a in areas_ds["location"].values]
+    missing = [a for a in outputs if a not in present]
+    if missing:
+        raise BayesfootError(f"{source}: no markers for area(s) {', '.join(missing)}")
+    areas_ds = areas_ds.sel(location=list(outputs))
+    t = transmissibility(areas_ds).transpose("subject", "frequency", "location").values
+    coh = areas_ds["coherence"].transpose("subject", "frequency", "location").values
+    am_da = apparent_mass(areas_ds)
+    if am_da is not None:
+        am = am_da.transpose(*[d for d in ("subject", "frequency_am") if d in am_da.dims]).values
+        freqs_am = areas_ds["frequency_am"].values
+    else:
+        am, freqs_am = None, np.zeros(0)
+    return Observations(
+        freqs=areas_ds["frequency"].values.astype(float),
+        t=np.asarray(t, dtype=complex),
+        coherence=np.asarray(coh, dtype=float),
+        body_mass=areas_ds["body_mass_kg"].values.astype(float),
+        freqs_am=np.asarray(freqs_am, dtype=float),
+        am=None if am is None else np.asarray(am, dtype=complex),
+        subjects=tuple(str(s) for s in areas_ds["subject"].values),
+        areas=tuple(outputs),
+    )

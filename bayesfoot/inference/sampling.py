@@ -1,0 +1,99 @@
+"""Run NUTS (NumPyro) and check its diagnostics."""
+
+from __future__ import annotations
+
+import os
+from typing import NamedTuple
+
+import arviz as az
+import jax
+import numpy as np
+from numpyro.infer import MCMC, NUTS, init_to_median, init_to_value
+
+from bayesfoot.inference.config import RunConfig
+
+POPULATION_SITES = ("mu", "tau", "sigma_t", "sigma_am", "beta_mass")
+
+
+def configure_host_devices(chains: int) -> None:
+    """Expose one XLA CPU device per chain so chains run in parallel (before JAX starts)."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={max(chains, 1)}".strip()
+
+
+def run_nuts(model_fn, cfg: RunConfig, init_values: dict | None = None, progress: bool = True) -> MCMC:
+    """Sample the posterior; block-dense mass matrix over population-level sites."""
+    sites = [s for s in POPULATION_SITES if s != "beta_mass" or cfg.mass_covariate]
+    dense = [tuple(sites)] if cfg.dense_mass else False
+    init = init_to_value(values=init_values) if init_values else init_to_median(num_samples=15)
+    kernel = NUTS(
+        model_fn,
+        target_accept_prob=cfg.target_accept,
+        max_tree_depth=cfg.max_tree_depth,
+        dense_mass=dense,
+        init_strategy=init,
+    )
+    parallel = jax.local_device_count() >= cfg.chains
+    mcmc = MCMC(
+        kernel,
+        num_warmup=cfg.warmup,
+        num_samples=cfg.draws,
+        num_chains=cfg.chains,
+        chain_method="parallel" if parallel else "sequential",
+        progress_bar=progress,
+    )
+    mcmc.run(jax.random.PRNGKey(cfg.seed), extra_fields=("diverging", "num_steps", "energy", "accept_prob"))
+    return mcmc
+
+
+class Diagnostics(NamedTuple):
+    """Convergence summary over population-level parameters."""
+
+    max_rhat: float
+    min_ess_bulk: float
+    min_ess_tail: float
+    divergences: int
+    tree_depth_saturation: float  # share of draws that hit max tree depth
+    min_ebfmi: float
+    worst: str  # the population parameter with the lowest bulk ESS
+    failures: tuple[str, ...]
+
+    @property
+    def ok(self) -> bool:
+        return not self.failures
+
+
+def diagnose(idata: az.InferenceData, cfg: RunConfig, rhat_max: float = 1.01, ess_min: float = 400.0) -> Diagnostics:
+    post = idata.posterior
+    names = [v for v in POPULATION_SITES if v in post]
+    summ = az.summary(idata, var_names=names, kind="diagnostics")
+    stats = idata.sample_stats
+    div = int(stats["diverging"].sum())
+    depth = np.log2(stats["n_steps"].values + 1)
+    sat = float(np.mean(depth >= cfg.max_tree_depth - 1e-9))
+    bfmi = np.atleast_1d(az.bfmi(idata))
+    fails = []
+    max_rhat = float(summ["r_hat"].max())
+    min_bulk = float(summ["ess_bulk"].min())
+    min_tail = float(summ["ess_tail"].min())
+    if max_rhat > rhat_max:
+        fails.append(f"R-hat {max_rhat:.3f} > {rhat_max} ({summ['r_hat'].idxmax()})")
+    if min_bulk < ess_min:
+        fails.append(f"bulk ESS {min_bulk:.0f} < {ess_min:.0f} ({summ['ess_bulk'].idxmin()})")
+    if div:
+        fails.append(f"{div} divergent transitions")
+    if sat > 0.05:
+        fails.append(f"{100 * sat:.0f}% of draws hit the maximum tree depth {cfg.max_tree_depth}")
+    if np.min(bfmi) < 0.3:
+        fails.append(f"E-BFMI {np.min(bfmi):.2f} < 0.3")
+    return Diagnostics(
+        max_rhat=max_rhat,
+        min_ess_bulk=min_bulk,
+        min_ess_tail=min_tail,
+        divergences=div,
+        tree_depth_saturation=sat,
+        min_ebfmi=float(np.min(bfmi)),
+        worst=str(summ["ess_bulk"].idxmin()),
+        failures=tuple(fails),
+    )
