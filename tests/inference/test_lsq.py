@@ -1,0 +1,35 @@
+import numpy as np
+import pytest
+
+from bayesfoot.inference.lsq import fit_lsq, thesis_epsilon
+from bayesfoot.inference.observations import observations_from_dataset
+from bayesfoot.models import get_model
+
+
+def test_thesis_epsilon_definition():
+    a = np.array([1.0 + 0j, 2.0, 3.0])
+    b = np.array([1.0 + 1j, 2.0, 3.0 - 1j])
+    assert thesis_epsilon(a, b) == pytest.approx(np.sqrt(2 / 3))
+
+
+def test_lsq_recovers_identified_parameters_on_noise_free_data(dataset_factory):
+    ds, truth = dataset_factory(n_subjects=2, noise=0.0)
+    m = get_model("fas8")
+    obs = observations_from_dataset(ds, "backward", (10.0, 100.0), m.outputs)
+    res = fit_lsq(obs, "fas8", "backward", bound_factor=3.0)
+    for s, fit in enumerate(res.subjects):
+        assert fit.success
+        assert np.all(fit.epsilon < 1e-4)
+        well = fit.laplace_sd < 0.05  # parameters the data pin down (noise-free: relative sd scale)
+        assert well.sum() >= 8
+        np.testing.assert_allclose(fit.theta[well], truth[s][well], atol=1e-3)
+
+
+def test_lsq_respects_bounds(dataset_factory):
+    ds, _ = dataset_factory(n_subjects=1, noise=0.05)
+    m = get_model("fas8")
+    obs = observations_from_dataset(ds, "backward", (10.0, 100.0), m.outputs)
+    res = fit_lsq(obs, "fas8", "backward", bound_factor=1.2)
+    v0 = m.default_log_params("backward")
+    for fit in (res.average, *res.subjects):
+        assert np.all(np.abs(fit.theta - v0) <= np.log(1.2) + 1e-9)

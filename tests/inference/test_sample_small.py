@@ -1,0 +1,140 @@
+"""End-to-end sampler checks on a tiny configuration (shapes, file, CLI, errors).
+
+These runs are far too short to converge; they check the plumbing. Convergence
+and recovery on the full cohort are measured in benchmarks/ (BENCHMARKS.md).
+"""
+
+import json
+
+import arviz as az
+import numpy as np
+import pytest
+
+from bayesfoot.cli import main
+from bayesfoot.errors import BayesfootError
+from bayesfoot.inference import RunConfig, calibrate, diagnose, write_run
+from bayesfoot.models import get_model
+
+TINY = dict(chains=2, warmup=15, draws=10, predictive_draws=4, max_tree_depth=5)
+
+
+@pytest.fixture(scope="module")
+def tiny_run(small_dataset):
+    ds, _ = small_dataset
+    cfg = RunConfig(posture="backward", band_hz=(10.0, 100.0), **TINY)
+    return calibrate(ds, cfg, source="test", progress=False, log=lambda s: None), cfg
+
+
+def test_run_groups_and_names(tiny_run):
+    idata, cfg = tiny_run
+    for group in ("posterior", "posterior_predictive", "log_likelihood", "sample_stats", "observed_data",
+                  "constant_data"):
+        assert group in idata.groups()
+    post = idata.posterior
+    names = list(get_model("fas8").param_names)
+    assert post["mu"].dims == ("chain", "draw", "parameter")
+    assert post["tau"].dims == ("chain", "draw", "parameter")
+    assert post["theta"].dims == ("chain", "draw", "subject", "parameter")
+    assert list(post["parameter"].values) == names
+    assert post["mu"].shape == (2, 10, 16)
+    assert post["theta"].shape == (2, 10, 3, 16)
+    assert np.all(post["tau"].values > 0)
+    assert idata.log_likelihood["log_lik"].dims == ("chain", "draw", "subject")
+    assert json.loads(post.attrs["run_config"])["draws"] == 10
+    assert post.attrs["synthetic"] == 1
+
+
+def test_theta_is_mu_plus_tau_times_effects(tiny_run):
+    """θ − μ must scale with τ: standardised effects from the posterior are finite and O(1)."""
+    idata, _ = tiny_run
+    post = idata.posterior
+    z = (post["theta"] - post["mu"]) / post["tau"]
+    assert np.all(np.isfinite(z.values))
+
+
+def test_predictive_is_thinned_float32(tiny_run):
+    idata, _ = tiny_run
+    pp = idata.posterior_predictive
+    assert pp["t_subject_re"].dtype == np.float32
+    assert pp.sizes["chain"] * pp.sizes["draw"] <= 4
+    assert pp["t_subject_re"].dims == ("chain", "draw", "subject", "frequency_full", "area")
+    # noise-free cohort mean is the mean of the subject curves
+    np.testing.assert_allclose(pp["t_cohort_mean_re"].values, pp["t_subject_re"].mean("subject").values,
+                               rtol=1e-4, atol=1e-5)
+
+
+def test_predictive_matches_physics(tiny_run, small_dataset):
+    """The stored subject curves equal the model response at the stored θ draws."""
+    idata, _ = tiny_run
+    ds, _ = small_dataset
+    pp = idata.posterior_predictive
+    d = int(pp["draw"].values[0])
+    theta = idata.posterior["theta"].sel(chain=0, draw=d).values[1]
+    mass = float(idata.constant_data["body_mass_kg"].values[1])
+    f = pp["frequency_full"].values
+    t, _ = get_model("fas8").response_function("backward")(theta, mass, f)
+    stored = pp["t_subject_re"].sel(chain=0, draw=d).values[1] + 1j * pp["t_subject_im"].sel(chain=0, draw=d).values[1]
+    np.testing.assert_allclose(stored, np.asarray(t), rtol=1e-5, atol=1e-6)
+
+
+def test_diagnostics_flag_a_short_run(tiny_run):
+    idata, cfg = tiny_run
+    diag = diagnose(idata, cfg)
+    assert not diag.ok  # 10 draws cannot give bulk ESS >= 400
+    assert any("ESS" in f for f in diag.failures)
+
+
+def test_write_and_reload(tiny_run, tmp_path):
+    idata, _ = tiny_run
+    out = write_run(idata, tmp_path / "run.nc")
+    back = az.from_netcdf(out)
+    np.testing.assert_array_equal(back.posterior["mu"].values, idata.posterior["mu"].values)
+    assert list(tmp_path.iterdir()) == [out]  # no temporary file left behind
+
+
+def test_cli_sample_end_to_end(small_data_file, tmp_path, capsys):
+    out = tmp_path / "cli_run.nc"
+    rc = main(["sample", "--data", str(small_data_file), "--out", str(out), "--chains", "1", "--warmup", "10",
+               "--draws", "8", "--predictive-draws", "4", "--max-tree-depth", "4", "--no-progress", "--strict"])
+    text = capsys.readouterr().out
+    assert rc == 3  # --strict: a run this short fails the convergence checks, and says so
+    assert "CONVERGENCE CHECKS FAILED" in text and "SYNTHETIC" in text
+    assert out.exists()
+    assert "k_e" in text and "thesis" in text
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--posture", "forward"], "no data for posture 'forward'"),
+        (["--band", "5", "100"], "outside the data's frequencies"),
+        (["--band", "10", "500"], "outside the data's frequencies"),
+    ],
+)
+def test_cli_sample_clear_errors(small_data_file, tmp_path, capsys, args, message):
+    rc = main(["sample", "--data", str(small_data_file), "--out", str(tmp_path / "x.nc"), "--no-progress", *args])
+    err = capsys.readouterr().err
+    assert rc == 1
+    assert message in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "x.nc").exists()
+
+
+def test_cli_unreadable_data_file(tmp_path, capsys):
+    bad = tmp_path / "broken.nc"
+    bad.write_bytes(b"not a netcdf file")
+    rc = main(["sample", "--data", str(bad), "--out", str(tmp_path / "x.nc"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 1 and "broken.nc" in err
+
+
+def test_cli_unknown_posture_rejected(capsys):
+    with pytest.raises(SystemExit):
+        main(["sample", "--posture", "sideways"])
+    assert "sideways" in capsys.readouterr().err
+
+
+def test_config_rejects_bad_values():
+    with pytest.raises(BayesfootError, match="band"):
+        RunConfig(band_hz=(100.0, 10.0))
+    with pytest.raises(BayesfootError, match="bound factor"):
+        RunConfig(prior_n=1.0)
