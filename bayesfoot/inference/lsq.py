@@ -28,6 +28,7 @@ class LsqFit(NamedTuple):
     epsilon_am: float  # thesis error of the apparent mass (nan without one)
     cost: float
     laplace_sd: np.ndarray  # (P,) sd of log-parameters from the Gauss–Newton Hessian (nan if singular)
+    fisher: np.ndarray  # (P, P) Gauss–Newton information JᵀJ/s² of the log-parameters
     at_bound: tuple[str, ...]  # parameters that ended on a bound
     success: bool
 
@@ -75,15 +76,15 @@ def _one_fit(resid, jac, fn, theta0, lo, hi, names, mass, t_obs, am_obs, freqs, 
     eps = thesis_epsilon(np.asarray(t[:n_t]), t_obs)
     eps_am = float(thesis_epsilon(np.asarray(am[n_t:]), am_obs)) if len(freqs_am) else float("nan")
     dof = max(sol.fun.size - sol.x.size, 1)
-    s2 = 2 * sol.cost / dof
+    s2 = max(2 * sol.cost / dof, 1e-300)
+    fisher = sol.jac.T @ sol.jac / s2
     try:
-        cov = np.linalg.inv(sol.jac.T @ sol.jac) * s2
-        sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+        sd = np.sqrt(np.clip(np.diag(np.linalg.inv(fisher)), 0, None))
     except np.linalg.LinAlgError:
         sd = np.full(sol.x.shape, np.nan)
     tol = 1e-6
     bound = tuple(n for n, x, a, b in zip(names, sol.x, lo, hi) if x <= a + tol or x >= b - tol)
-    return LsqFit(sol.x, eps, eps_am, float(sol.cost), sd, bound, bool(sol.success))
+    return LsqFit(sol.x, eps, eps_am, float(sol.cost), sd, fisher, bound, bool(sol.success))
 
 
 def fit_lsq(

@@ -29,7 +29,7 @@ from bayesfoot.inference.hierarchical import (
 from bayesfoot.inference.lsq import LsqResult, fit_lsq
 from bayesfoot.inference.observations import Observations, observations_from_dataset
 from bayesfoot.inference.priors import PopulationPrior, population_prior
-from bayesfoot.inference.sampling import run_nuts
+from bayesfoot.inference.sampling import POPULATION_BLOCK, run_nuts
 from bayesfoot.models import get_model
 
 #: A parameter is sampled centred when the least-squares Laplace sd of a subject's
@@ -68,6 +68,33 @@ def initial_values(lsq: LsqResult, prior: PopulationPrior, centred: np.ndarray, 
     if np.all(np.isfinite(am_eps)):
         init["sigma_am"] = float(np.clip(am_eps.mean() / np.sqrt(2), 1e-3, None))
     return init
+
+
+def initial_inverse_mass(
+    lsq: LsqResult, init: dict, centred: np.ndarray, prior: PopulationPrior, n_obs: int
+) -> dict[tuple[str, ...], np.ndarray]:
+    """Starting inverse mass matrix (approximate posterior covariance) from the LSQ fits.
+
+    Per subject, in the sampled coordinates θ̃ (θ = μ + τ^(1−c)(θ̃ − cμ)):
+    precision D·F·D + diag(τ^(−2c)), F the Gauss–Newton information, D = diag(τ^(1−c)).
+    Population-level sites get a diagonal guess (log scale for τ and noise scales).
+    Warm-up adaptation refines all of it; a good start shortens the early, costly trees.
+    """
+    tau = init["tau"]
+    d = tau ** (1 - centred)
+    out: dict[tuple[str, ...], np.ndarray] = {}
+    n_sub = len(lsq.subjects)
+    for s, fit in enumerate(lsq.subjects):
+        prec = d[:, None] * fit.fisher * d[None, :] + np.diag(tau ** (-2 * centred))
+        cov = np.linalg.inv(prec)
+        out[(subject_site(s),)] = 0.5 * (cov + cov.T)
+    var_mu = np.where(centred > 0, tau**2 / n_sub, prior.scale**2)
+    var_log_tau = np.where(centred > 0, 1.0 / (2 * n_sub), 0.5)
+    pop = [var_mu, var_log_tau, np.full(len(init["sigma_t"]), 1.0 / max(n_obs, 1))]
+    if "sigma_am" in init:
+        pop.append(np.array([1.0 / max(n_obs, 1)]))
+    out[POPULATION_BLOCK + (("sigma_am",) if "sigma_am" in init else ())] = np.concatenate(pop)
+    return out
 
 
 def _complex_parts(name: str, value: np.ndarray, dims: list[str], coords: dict, dtype=np.float32) -> dict:
@@ -164,10 +191,13 @@ def calibrate(
     inputs = model_inputs(obs, cfg, centred)
     model_fn = make_numpyro_model(m.response_function(cfg.posture), prior, inputs, cfg)
     init = initial_values(lsq, prior, centred, obs) if lsq is not None else None
+    inv_mass = None
+    if init is not None and cfg.dense_mass and not cfg.mass_covariate:
+        inv_mass = initial_inverse_mass(lsq, init, centred, prior, n_obs=2 * obs.t.shape[1] * obs.t.shape[0])
     log(f"NUTS: {cfg.chains} chains x ({cfg.warmup} warm-up + {cfg.draws} draws), model {cfg.model}, "
         f"posture {cfg.posture}, band {cfg.band_hz[0]:g}-{cfg.band_hz[1]:g} Hz, {len(obs.subjects)} subjects")
     t1 = time.perf_counter()
-    mcmc = run_nuts(model_fn, cfg, init_values=init, progress=progress)
+    mcmc = run_nuts(model_fn, cfg, init_values=init, inverse_mass=inv_mass, progress=progress)
     t_sample = time.perf_counter() - t1
     samples = mcmc.get_samples(group_by_chain=True)
     extra = mcmc.get_extra_fields(group_by_chain=True)

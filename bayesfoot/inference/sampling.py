@@ -13,6 +13,7 @@ from numpyro.infer import MCMC, NUTS, init_to_median, init_to_value
 from bayesfoot.inference.config import RunConfig
 
 POPULATION_SITES = ("mu", "tau", "sigma_t", "sigma_am", "beta_mass")
+POPULATION_BLOCK = ("mu", "tau", "sigma_t")
 
 
 def configure_host_devices(chains: int) -> None:
@@ -22,13 +23,28 @@ def configure_host_devices(chains: int) -> None:
         os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={max(chains, 1)}".strip()
 
 
-def run_nuts(model_fn, cfg: RunConfig, init_values: dict | None = None, progress: bool = True) -> MCMC:
-    """Sample the posterior; block-dense mass matrix over population-level sites."""
-    sites = [s for s in POPULATION_SITES if s != "beta_mass" or cfg.mass_covariate]
-    dense = [tuple(sites)] if cfg.dense_mass else False
+def mass_blocks(model_fn, cfg: RunConfig) -> list[tuple[str, ...]] | bool:
+    """Dense mass blocks: one over the population-level sites, one per subject site."""
+    if not cfg.dense_mass:
+        return False
+    from numpyro import handlers
+
+    trace = handlers.trace(handlers.seed(model_fn, 0)).get_trace()
+    latent = [k for k, v in trace.items() if v["type"] == "sample" and not v.get("is_observed", False)]
+    pop = POPULATION_BLOCK + tuple(s for s in ("sigma_am", "beta_mass") if s in latent)
+    return [pop] + [(k,) for k in latent if k.startswith("theta_tilde_")]
+
+
+def run_nuts(
+    model_fn, cfg: RunConfig, init_values: dict | None = None, inverse_mass: dict | None = None,
+    progress: bool = True,
+) -> MCMC:
+    """Sample the posterior; dense mass blocks per subject and over the population-level sites."""
+    dense = mass_blocks(model_fn, cfg)
     init = init_to_value(values=init_values) if init_values else init_to_median(num_samples=15)
     kernel = NUTS(
         model_fn,
+        inverse_mass_matrix=inverse_mass,
         target_accept_prob=cfg.target_accept,
         max_tree_depth=cfg.max_tree_depth,
         dense_mass=dense,
