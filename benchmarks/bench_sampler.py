@@ -4,14 +4,15 @@ All three configurations sample the same hierarchical posterior (default synthet
 cohort, one posture, band 10-100 Hz, model fas8) with the same number of chains,
 warm-up and draws, and the same chain method:
 
-  1. ``bayesfoot``  - what ``bayesfoot.inference.calibrate`` does: least-squares start,
-     per-parameter centring (``choose_centring``), NumPyro NUTS through ``run_nuts``
-     (block-dense mass over the population sites, target_accept 0.85, max_tree_depth 8).
-  2. ``numpyro``    - plain NumPyro NUTS defaults on the same statistical model: fully
-     non-centred (centred = zeros), ``NUTS(model)`` with default arguments (diagonal
-     mass, init_to_uniform, target_accept 0.8, max_tree_depth 10).
+  1. ``bayesfoot``  - what ``bayesfoot.inference.calibrate`` does (``prepare_sampler`` then
+     ``run_nuts``): least-squares start, subject random effects on the parameters the data
+     inform (centred), the others pooled, dense mass blocks per subject and over the
+     population sites, target_accept 0.85, max_tree_depth 8.
+  2. ``numpyro``    - plain NumPyro NUTS defaults on the same model (same random effects),
+     written non-centred, ``NUTS(model)`` with default arguments (diagonal mass,
+     init_to_uniform, target_accept 0.8, max_tree_depth 10).
   3. ``blackjax``   - blackjax NUTS with Stan-style window adaptation on the *same* log
-     density as 1 (same centring, same least-squares start, NumPyro's potential_fn),
+     density as 1 (same layout, same least-squares start, NumPyro's potential_fn),
      target acceptance 0.85 and max_num_doublings 8 as in 1; blackjax has no block-dense
      mass matrix, so it adapts a diagonal one (``--blackjax-mass dense`` for a full one).
 
@@ -136,11 +137,9 @@ def main(argv=None) -> int:
     from bayesfoot.data.schema import is_synthetic
     from bayesfoot.inference.config import RunConfig
     from bayesfoot.inference.hierarchical import make_numpyro_model, model_inputs
-    from bayesfoot.inference.lsq import fit_lsq
     from bayesfoot.inference.observations import observations_from_dataset
-    from bayesfoot.inference.priors import population_prior
-    from bayesfoot.inference.run import choose_centring, initial_values
-    from bayesfoot.inference.sampling import POPULATION_SITES, run_nuts
+    from bayesfoot.inference.run import prepare_sampler
+    from bayesfoot.inference.sampling import run_nuts
     from bayesfoot.models import get_model
 
     jnp.ones(1).block_until_ready()  # initialise the backend outside every timed region
@@ -163,9 +162,7 @@ def main(argv=None) -> int:
     if args.subjects is not None:
         ds = ds.isel(subject=slice(0, args.subjects))
     obs = observations_from_dataset(ds, cfg.posture, cfg.band_hz, m.outputs, source="default cohort")
-    prior = population_prior(cfg.model, cfg.posture, cfg.prior_n, cfg.tau_scale)
     use_am = cfg.use_apparent_mass and obs.am is not None
-    response_fn = m.response_function(cfg.posture)
     pop_sites = [s for s in POP_SITES if s != "sigma_am" or use_am]
     n_dim = len(obs.subjects) * m.n_params + 2 * m.n_params + len(obs.areas) + int(use_am)
 
@@ -226,26 +223,24 @@ def main(argv=None) -> int:
     lsq_cache: dict = {}
 
     def lsq_start():
-        """Least-squares start, centring and initial values as calibrate builds them (timed once)."""
+        """prepare_sampler as calibrate calls it: LSQ start, random-effect layout, model (timed once)."""
         if not lsq_cache:
             t0 = time.perf_counter()
-            lsq = fit_lsq(obs, cfg.model, cfg.posture, bound_factor=cfg.prior_n, use_apparent_mass=use_am)
-            centred = choose_centring(lsq, m.n_params)
-            init = initial_values(lsq, prior, centred, obs)
-            lsq_cache.update(lsq=lsq, centred=centred, init=init, seconds=time.perf_counter() - t0)
-            print(f"  least-squares start: {lsq_cache['seconds']:.1f} s; centred parameters: "
-                  f"{', '.join(n for n, c in zip(m.param_names, centred) if c) or 'none'}", flush=True)
+            setup = prepare_sampler(ds, cfg, source="default cohort", log=lambda s: None)
+            lsq_cache.update(setup=setup, seconds=time.perf_counter() - t0)
+            pooled = [n for j, n in enumerate(m.param_names) if j not in set(setup.varying.tolist())]
+            print(f"  prepare_sampler (least-squares start): {lsq_cache['seconds']:.1f} s; pooled parameters: "
+                  f"{', '.join(pooled) or 'none'}", flush=True)
         return lsq_cache
 
     def run_bayesfoot() -> Result:
-        dense = "/".join(s for s in POPULATION_SITES if s != "beta_mass" or cfg.mass_covariate)
-        res = Result("1 bayesfoot", f"LSQ init, partial centring, block-dense mass over {dense} (other sites "
-                     f"diagonal), target {cfg.target_accept}, depth {cfg.max_tree_depth} (run_nuts)")
+        res = Result("1 bayesfoot", f"LSQ init, random effects on informed parameters (centred), dense mass "
+                     f"blocks per subject and population, target {cfg.target_accept}, depth {cfg.max_tree_depth}")
         start = lsq_start()
         res.start_s = start["seconds"]
-        model_fn = make_numpyro_model(response_fn, prior, model_inputs(obs, cfg, start["centred"]), cfg)
+        setup = start["setup"]
         t0 = time.perf_counter()
-        mcmc = run_nuts(model_fn, cfg, init_values=start["init"], progress=False)
+        mcmc = run_nuts(setup.model_fn, cfg, init_values=setup.init, inverse_mass=setup.inverse_mass, progress=False)
         samples = jax.block_until_ready(mcmc.get_samples(group_by_chain=True))
         res.sampler_s = time.perf_counter() - t0
         if args.chains > 1 and mcmc.chain_method != chain_method:
@@ -255,11 +250,13 @@ def main(argv=None) -> int:
         return res
 
     def run_numpyro_defaults() -> Result:
-        res = Result("2 numpyro defaults", "non-centred, NUTS() defaults: init_to_uniform, diagonal mass, "
-                     "target 0.8, depth 10")
-        model_fn = make_numpyro_model(response_fn, prior, model_inputs(obs, cfg, np.zeros(m.n_params)), cfg)
+        res = Result("2 numpyro defaults", "same model as 1 (same random effects), written non-centred, "
+                     "NUTS() defaults: init_to_uniform, diagonal mass, target 0.8, depth 10")
+        setup = lsq_start()["setup"]  # only for the model's layout; its start values are not used
+        inputs = model_inputs(setup.obs, cfg, np.zeros(len(setup.varying)), setup.varying)
+        plain_fn = make_numpyro_model(m.response_function(cfg.posture), setup.prior, inputs, cfg)
         t0 = time.perf_counter()
-        mcmc = MCMC(NUTS(model_fn), num_warmup=args.warmup, num_samples=args.draws, num_chains=args.chains,
+        mcmc = MCMC(NUTS(plain_fn), num_warmup=args.warmup, num_samples=args.draws, num_chains=args.chains,
                     chain_method=chain_method, progress_bar=False)
         mcmc.run(jax.random.PRNGKey(args.seed), extra_fields=("diverging", "num_steps", "accept_prob"))
         samples = jax.block_until_ready(mcmc.get_samples(group_by_chain=True))
@@ -278,11 +275,11 @@ def main(argv=None) -> int:
                      f"{'dense' if dense else 'diagonal'} mass, target {target}, max_num_doublings {doublings}")
         start = lsq_start()
         res.start_s = start["seconds"]
-        model_fn = make_numpyro_model(response_fn, prior, model_inputs(obs, cfg, start["centred"]), cfg)
+        model_fn = start["setup"].model_fn
         key = jax.random.PRNGKey(args.seed)
 
         t0 = time.perf_counter()
-        info = initialize_model(key, model_fn, init_strategy=init_to_value(values=start["init"]))
+        info = initialize_model(key, model_fn, init_strategy=init_to_value(values=start["setup"].init))
         potential_fn, postprocess_fn = info.potential_fn, info.postprocess_fn
         z0 = info.param_info.z
 

@@ -14,8 +14,8 @@ def _add_data_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--posture", default="backward", choices=POSTURES, help="posture to fit (default: backward)")
     p.add_argument("--band", nargs=2, type=float, default=(10.0, 100.0), metavar=("LOW", "HIGH"),
                    help="transmissibility band [Hz] (default: 10 100, as in the thesis)")
-    p.add_argument("--prior-n", type=float, default=3.0,
-                   help="bound factor n: the prior's central 95%% interval is [V0/n, n*V0] (default: 3)")
+    p.add_argument("--prior-n", type=float, default=10.0,
+                   help="bound factor n: the prior's central 95%% interval is [V0/n, n*V0] (default: 10)")
     p.add_argument("--no-apparent-mass", action="store_true", help="fit the transmissibility only")
 
 
@@ -33,6 +33,8 @@ def register(subparsers) -> None:
     p.add_argument("--mass-covariate", action="store_true", help="add a body-mass effect on every log-parameter")
     p.add_argument("--target-accept", type=float, default=0.85)
     p.add_argument("--max-tree-depth", type=int, default=8)
+    p.add_argument("--random-effects", choices=("informed", "all"), default="informed",
+                   help="subject random effects on the parameters the data inform (default) or on all")
     p.add_argument("--init", choices=("lsq", "prior"), default="lsq",
                    help="start chains from per-subject least squares (default) or the prior centre")
     p.add_argument("--predictive-draws", type=int, default=200, help="thinned draws kept for predictions")
@@ -69,7 +71,7 @@ def run_sample(args: argparse.Namespace) -> int:
         mass_covariate=args.mass_covariate, use_apparent_mass=not args.no_apparent_mass,
         chains=args.chains, warmup=args.warmup, draws=args.draws, seed=args.seed,
         target_accept=args.target_accept, max_tree_depth=args.max_tree_depth,
-        predictive_draws=args.predictive_draws, init=args.init,
+        predictive_draws=args.predictive_draws, init=args.init, random_effects=args.random_effects,
     )
     out = Path(args.out or f"run_{args.posture}.nc")
     if not out.resolve().parent.is_dir():

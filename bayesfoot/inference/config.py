@@ -17,10 +17,15 @@ class RunConfig:
 
     Priors (MODEL.md §7): μ_j ~ Normal(log V0_j, log(n)/1.96), so the thesis's
     hard bounds [V0/n, n·V0] are the central 95 % prior interval. Default
-    n = 3: the thesis found its fits stable once the bound factor exceeded 2
-    (thesis §2.4.6, Figure 20), so n = 3 spans the values it reached, with margin.
+    n = 10, the widest bound factor the thesis tried (§2.4.6: n from 0.5 to 10;
+    fits stable above 2): the thesis's own tables disagree with one another by
+    up to an order of magnitude (e.g. k_h 1.6 vs 19660 N/m, c_d 1299 vs 5608 N·s/m
+    in Tables 12 and 17), and Table 17 does not reproduce the published peak
+    features, so a prior that excluded a factor of 5 would be overconfident.
     τ_j ~ HalfNormal(tau_scale) on the log scale: 0.5 allows subject-to-subject
     variation up to ~±100 % (thesis Table 13 single-subject SDs are 2–70 %).
+    Random effects ("informed", default): only parameters whose subject-level value
+    the data pin down get a subject random effect; the rest are pooled.
     Noise: one scale per area on real and imaginary parts, HalfNormal(sigma_scale),
     and one for the apparent mass.
     """
@@ -28,7 +33,7 @@ class RunConfig:
     model: str = "fas8"
     posture: str = "backward"
     band_hz: tuple[float, float] = (10.0, 100.0)
-    prior_n: float = 3.0
+    prior_n: float = 10.0
     tau_scale: float = 0.5
     sigma_scale: float = 0.2
     likelihood: str = "normal"
@@ -45,6 +50,7 @@ class RunConfig:
     dense_mass: bool = True
     predictive_draws: int = 200
     init: str = "lsq"
+    random_effects: str = "informed"
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -58,6 +64,8 @@ class RunConfig:
         for name in ("chains", "warmup", "draws"):
             if getattr(self, name) < 1:
                 raise BayesfootError(f"--{name} must be at least 1, got {getattr(self, name)}")
+        if self.random_effects not in ("informed", "all"):
+            raise BayesfootError(f"random_effects must be 'informed' or 'all', got {self.random_effects!r}")
         if self.init not in ("lsq", "prior"):
             raise BayesfootError(f"init must be 'lsq' or 'prior', got {self.init!r}")
 

@@ -1,10 +1,12 @@
 """The hierarchical NumPyro model: population μ, τ; partially centred subject effects; likelihood.
 
 θ_s = μ + τ ⊙ z_s (+ β·log(M_s / M̄) with the mass covariate), z_s ~ N(0, I).
-Each parameter is sampled either non-centred (z_s) or centred (θ_s ~ N(μ, τ)),
-chosen per parameter: centred where the data pin a subject's value down much
-more tightly than the population spread (from the least-squares Laplace
-approximation), non-centred where they do not. For centring c ∈ {0, 1}:
+Subject random effects are given to the parameters the data inform at the
+subject level (least-squares Laplace sd below a threshold), sampled centred
+(θ_s ~ N(μ, τ)); the others are pooled (shared by all subjects), because the
+data cannot resolve their subject-to-subject variation and leaving them free
+creates funnels NUTS cannot cross. With ``random_effects="all"`` every
+parameter varies, the uninformed ones non-centred (z_s). For centring c ∈ {0, 1}:
 θ̃ ~ N(c·μ, τ^c), θ = μ + τ^(1−c)·(θ̃ − c·μ), which gives θ ~ N(μ, τ) exactly.
 Each subject's θ̃ is its own sample site, so NUTS adapts a dense 16×16 mass
 block per subject (plus one for the population-level sites).
@@ -40,14 +42,15 @@ class ModelInputs(NamedTuple):
     am_obs: jnp.ndarray | None
     body_mass: jnp.ndarray  # (S,)
     log_mass_ratio: jnp.ndarray  # (S,)
-    centred: jnp.ndarray  # (P,) 1.0 centred, 0.0 non-centred
+    centred: jnp.ndarray  # (V,) 1.0 centred, 0.0 non-centred, for the subject-varying parameters
+    varying: np.ndarray  # (V,) indices of the parameters with a subject random effect
 
 
 def subject_site(s: int) -> str:
     return f"theta_tilde_{s}"
 
 
-def model_inputs(obs: Observations, cfg: RunConfig, centred: np.ndarray) -> ModelInputs:
+def model_inputs(obs: Observations, cfg: RunConfig, centred: np.ndarray, varying: np.ndarray) -> ModelInputs:
     if cfg.coherence_weighting:
         # the H1 estimate's variance grows like (1 − γ²)/γ²; weights normalised to mean 1 per area
         g2 = np.clip(obs.coherence, 0.05, 0.999)
@@ -66,6 +69,7 @@ def model_inputs(obs: Observations, cfg: RunConfig, centred: np.ndarray) -> Mode
         body_mass=jnp.asarray(obs.body_mass),
         log_mass_ratio=jnp.asarray(np.log(obs.body_mass / obs.body_mass.mean())),
         centred=jnp.asarray(centred, dtype=float),
+        varying=np.asarray(varying, dtype=int),
     )
 
 
@@ -83,18 +87,27 @@ def tilde_from_theta(theta, mu, tau, centred):
 
 
 def make_numpyro_model(response_fn, prior: PopulationPrior, inputs: ModelInputs, cfg: RunConfig):
-    """Return a NumPyro model function of no arguments (data are closed over)."""
+    """Return a NumPyro model function of no arguments (data are closed over).
+
+    Only the parameters in ``inputs.varying`` get subject random effects (site
+    ``tau_re`` holds their τ); the others are shared by all subjects (τ = 0),
+    which is how the deterministic full-length ``tau`` records them.
+    """
     n_sub = inputs.body_mass.shape[0]
     n_par = prior.loc.shape[0]
     n_area = inputs.t_obs.shape[-1]
     c = inputs.centred
+    idx = inputs.varying
     batched = jax.vmap(response_fn, in_axes=(0, 0, None))
 
     def model():
         mu = numpyro.sample("mu", dist.Normal(jnp.asarray(prior.loc), jnp.asarray(prior.scale)))
-        tau = numpyro.sample("tau", dist.HalfNormal(jnp.asarray(prior.tau_scale)))
-        tilde = [numpyro.sample(subject_site(s), dist.Normal(c * mu, tau**c)) for s in range(n_sub)]
-        theta = mu + tau ** (1 - c) * (jnp.stack(tilde) - c * mu)
+        tau_re = numpyro.sample("tau_re", dist.HalfNormal(jnp.asarray(prior.tau_scale[idx])))
+        numpyro.deterministic("tau", jnp.zeros(n_par).at[idx].set(tau_re))
+        mu_v = mu[idx]
+        tilde = [numpyro.sample(subject_site(s), dist.Normal(c * mu_v, tau_re**c)) for s in range(n_sub)]
+        theta_v = mu_v + tau_re ** (1 - c) * (jnp.stack(tilde) - c * mu_v)
+        theta = jnp.broadcast_to(mu, (n_sub, n_par)).at[:, idx].set(theta_v)
         if cfg.mass_covariate:
             beta = numpyro.sample("beta_mass", dist.Normal(jnp.zeros(n_par), 0.5))
             theta = theta + beta * inputs.log_mass_ratio[:, None]

@@ -9,6 +9,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import NamedTuple
 
 import arviz as az
 import jax
@@ -32,9 +33,9 @@ from bayesfoot.inference.priors import PopulationPrior, population_prior
 from bayesfoot.inference.sampling import POPULATION_BLOCK, run_nuts
 from bayesfoot.models import get_model
 
-#: A parameter is sampled centred when the least-squares Laplace sd of a subject's
-#: log-value (median over subjects) is below this [log units]; otherwise non-centred.
-CENTRING_THRESHOLD = 0.1
+#: A parameter gets a subject random effect (sampled centred) when the least-squares
+#: Laplace sd of a subject's log-value (median over subjects) is below this [log units].
+INFORMED_THRESHOLD = 0.1
 
 
 def file_sha256(path: str | os.PathLike) -> str:
@@ -45,23 +46,36 @@ def file_sha256(path: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
-def choose_centring(lsq: LsqResult | None, n_par: int) -> np.ndarray:
-    """1.0 (centred) for parameters each subject's data pin down, else 0.0 (non-centred)."""
+def informed_parameters(lsq: LsqResult | None, n_par: int) -> np.ndarray:
+    """Boolean mask of the parameters each subject's data pin down (LSQ Laplace sd)."""
     if lsq is None:
-        return np.zeros(n_par)
+        return np.zeros(n_par, dtype=bool)
     sd = np.array([f.laplace_sd for f in lsq.subjects])
     sd = np.where(np.isfinite(sd), sd, np.inf)
-    return (np.median(sd, axis=0) < CENTRING_THRESHOLD).astype(float)
+    return np.median(sd, axis=0) < INFORMED_THRESHOLD
 
 
-def initial_values(lsq: LsqResult, prior: PopulationPrior, centred: np.ndarray, obs: Observations) -> dict:
+def random_effect_layout(informed: np.ndarray, mode: str) -> tuple[np.ndarray, np.ndarray]:
+    """(indices of subject-varying parameters, their centring 1.0/0.0).
+
+    ``informed``: informed parameters vary (centred), the rest are pooled;
+    ``all`` (or nothing informed): every parameter varies, uninformed ones non-centred.
+    """
+    if mode == "informed" and informed.any():
+        varying = np.flatnonzero(informed)
+    else:
+        varying = np.arange(len(informed))
+    return varying, informed[varying].astype(float)
+
+
+def initial_values(lsq: LsqResult, prior: PopulationPrior, varying: np.ndarray, centred: np.ndarray) -> dict:
     """Start every chain near the least-squares fits (subject values, their mean and spread)."""
     theta = np.array([f.theta for f in lsq.subjects])
     mu = theta.mean(axis=0)
-    tau = np.clip(theta.std(axis=0), 0.05, 2 * prior.tau_scale)
-    tilde = np.asarray(tilde_from_theta(theta, mu, tau, centred))
+    tau = np.clip(theta[:, varying].std(axis=0), 0.05, 2 * prior.tau_scale[varying])
+    tilde = np.asarray(tilde_from_theta(theta[:, varying], mu[varying], tau, centred))
     eps = np.array([f.epsilon for f in lsq.subjects])
-    init = {"mu": mu, "tau": tau, "sigma_t": np.clip(eps.mean(axis=0) / np.sqrt(2), 1e-3, None)}
+    init = {"mu": mu, "tau_re": tau, "sigma_t": np.clip(eps.mean(axis=0) / np.sqrt(2), 1e-3, None)}
     for s in range(theta.shape[0]):
         init[subject_site(s)] = tilde[s]
     am_eps = np.array([f.epsilon_am for f in lsq.subjects])
@@ -71,24 +85,29 @@ def initial_values(lsq: LsqResult, prior: PopulationPrior, centred: np.ndarray, 
 
 
 def initial_inverse_mass(
-    lsq: LsqResult, init: dict, centred: np.ndarray, prior: PopulationPrior, n_obs: int
+    lsq: LsqResult, init: dict, varying: np.ndarray, centred: np.ndarray, prior: PopulationPrior, n_obs: int
 ) -> dict[tuple[str, ...], np.ndarray]:
     """Starting inverse mass matrix (approximate posterior covariance) from the LSQ fits.
 
     Per subject, in the sampled coordinates θ̃ (θ = μ + τ^(1−c)(θ̃ − cμ)):
-    precision D·F·D + diag(τ^(−2c)), F the Gauss–Newton information, D = diag(τ^(1−c)).
-    Population-level sites get a diagonal guess (log scale for τ and noise scales).
-    Warm-up adaptation refines all of it; a good start shortens the early, costly trees.
+    precision D·F·D + diag(τ^(−2c)), F the Gauss–Newton information of the varying
+    parameters, D = diag(τ^(1−c)). Population-level sites get a diagonal guess (log
+    scale for τ and the noise scales). Warm-up adaptation refines all of it; a good
+    start shortens the early, costly trees.
     """
-    tau = init["tau"]
+    tau = init["tau_re"]
     d = tau ** (1 - centred)
     out: dict[tuple[str, ...], np.ndarray] = {}
     n_sub = len(lsq.subjects)
-    for s, fit in enumerate(lsq.subjects):
-        prec = d[:, None] * fit.fisher * d[None, :] + np.diag(tau ** (-2 * centred))
+    fisher = np.array([f.fisher for f in lsq.subjects])
+    for s in range(n_sub):
+        f_vv = fisher[s][np.ix_(varying, varying)]
+        prec = d[:, None] * f_vv * d[None, :] + np.diag(tau ** (-2 * centred))
         cov = np.linalg.inv(prec)
         out[(subject_site(s),)] = 0.5 * (cov + cov.T)
-    var_mu = np.where(centred > 0, tau**2 / n_sub, prior.scale**2)
+    pooled_info = np.einsum("sjj->j", fisher) + prior.scale**-2
+    var_mu = 1.0 / pooled_info
+    var_mu[varying] = np.where(centred > 0, tau**2 / n_sub, prior.scale[varying] ** 2)
     var_log_tau = np.where(centred > 0, 1.0 / (2 * n_sub), 0.5)
     pop = [var_mu, var_log_tau, np.full(len(init["sigma_t"]), 1.0 / max(n_obs, 1))]
     if "sigma_am" in init:
@@ -173,11 +192,25 @@ def posterior_predictive(
     return xr.Dataset(out)
 
 
-def calibrate(
-    ds: xr.Dataset, cfg: RunConfig, source: str = "data", data_sha256: str = "", progress: bool = True,
-    log: Callable[[str], None] = print,
-) -> az.InferenceData:
-    """Fit the hierarchical model of one posture and return the full InferenceData."""
+class SamplerSetup(NamedTuple):
+    """Everything NUTS needs for one posterior, built from the data and the configuration."""
+
+    obs: Observations
+    prior: PopulationPrior
+    model_fn: Callable
+    init: dict | None
+    inverse_mass: dict | None
+    lsq: LsqResult | None
+    informed: np.ndarray
+    varying: np.ndarray
+    use_am: bool
+    lsq_seconds: float
+
+
+def prepare_sampler(
+    ds: xr.Dataset, cfg: RunConfig, source: str = "data", log: Callable[[str], None] = print
+) -> SamplerSetup:
+    """Observations, priors, least-squares start, random-effect layout and the NumPyro model."""
     m = get_model(cfg.model)
     obs = observations_from_dataset(ds, cfg.posture, cfg.band_hz, m.outputs, source=source)
     prior = population_prior(cfg.model, cfg.posture, cfg.prior_n, cfg.tau_scale)
@@ -187,17 +220,37 @@ def calibrate(
     if cfg.init == "lsq":
         log(f"least-squares start: {len(obs.subjects)} subjects ...")
         lsq = fit_lsq(obs, cfg.model, cfg.posture, bound_factor=cfg.prior_n, use_apparent_mass=use_am)
-    centred = choose_centring(lsq, m.n_params)
-    inputs = model_inputs(obs, cfg, centred)
+    lsq_seconds = time.perf_counter() - t0
+    informed = informed_parameters(lsq, m.n_params)
+    varying, centred = random_effect_layout(informed, cfg.random_effects)
+    inputs = model_inputs(obs, cfg, centred, varying)
     model_fn = make_numpyro_model(m.response_function(cfg.posture), prior, inputs, cfg)
-    init = initial_values(lsq, prior, centred, obs) if lsq is not None else None
+    init = initial_values(lsq, prior, varying, centred) if lsq is not None else None
     inv_mass = None
     if init is not None and cfg.dense_mass and not cfg.mass_covariate:
-        inv_mass = initial_inverse_mass(lsq, init, centred, prior, n_obs=2 * obs.t.shape[1] * obs.t.shape[0])
+        n_obs = 2 * obs.t.shape[0] * obs.t.shape[1]
+        inv_mass = initial_inverse_mass(lsq, init, varying, centred, prior, n_obs=n_obs)
+    return SamplerSetup(obs, prior, model_fn, init, inv_mass, lsq, informed, varying, use_am, lsq_seconds)
+
+
+def calibrate(
+    ds: xr.Dataset, cfg: RunConfig, source: str = "data", data_sha256: str = "", progress: bool = True,
+    log: Callable[[str], None] = print,
+) -> az.InferenceData:
+    """Fit the hierarchical model of one posture and return the full InferenceData."""
+    m = get_model(cfg.model)
+    t0 = time.perf_counter()
+    setup = prepare_sampler(ds, cfg, source=source, log=log)
+    obs, prior, lsq, informed, varying, use_am = (
+        setup.obs, setup.prior, setup.lsq, setup.informed, setup.varying, setup.use_am)
+    pooled = [m.param_names[j] for j in range(m.n_params) if j not in set(varying.tolist())]
+    log(f"subject random effects: {', '.join(m.param_names[j] for j in varying)}; "
+        f"pooled (data cannot resolve subject variation): {', '.join(pooled) or 'none'}")
     log(f"NUTS: {cfg.chains} chains x ({cfg.warmup} warm-up + {cfg.draws} draws), model {cfg.model}, "
         f"posture {cfg.posture}, band {cfg.band_hz[0]:g}-{cfg.band_hz[1]:g} Hz, {len(obs.subjects)} subjects")
     t1 = time.perf_counter()
-    mcmc = run_nuts(model_fn, cfg, init_values=init, inverse_mass=inv_mass, progress=progress)
+    mcmc = run_nuts(setup.model_fn, cfg, init_values=setup.init, inverse_mass=setup.inverse_mass,
+                    progress=progress)
     t_sample = time.perf_counter() - t1
     samples = mcmc.get_samples(group_by_chain=True)
     extra = mcmc.get_extra_fields(group_by_chain=True)
@@ -238,7 +291,9 @@ def calibrate(
         "prior_mu_loc": xr.DataArray(prior.loc, dims=["parameter"], coords={"parameter": names}),
         "prior_mu_scale": xr.DataArray(prior.scale, dims=["parameter"], coords={"parameter": names}),
         "prior_tau_scale": xr.DataArray(prior.tau_scale, dims=["parameter"], coords={"parameter": names}),
-        "centred": xr.DataArray(centred, dims=["parameter"], coords={"parameter": names}),
+        "informed": xr.DataArray(informed.astype(int), dims=["parameter"], coords={"parameter": names}),
+        "random_effect": xr.DataArray(np.isin(np.arange(len(names)), varying).astype(int), dims=["parameter"],
+                                      coords={"parameter": names}),
     }))
     if lsq is not None:
         idata.constant_data["lsq_theta"] = xr.DataArray(
@@ -260,7 +315,7 @@ def calibrate(
         "data_title": str(ds.attrs.get("title", "")),
         "sampling_seconds": round(t_sample, 2),
         "total_seconds": round(time.perf_counter() - t0, 2),
-        "centring_threshold": CENTRING_THRESHOLD,
+        "informed_threshold": INFORMED_THRESHOLD,
         "predictive_storage": "thinned draws, float32 real/imag parts",
     }
     for group in idata.groups():

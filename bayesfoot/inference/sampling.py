@@ -13,7 +13,7 @@ from numpyro.infer import MCMC, NUTS, init_to_median, init_to_value
 from bayesfoot.inference.config import RunConfig
 
 POPULATION_SITES = ("mu", "tau", "sigma_t", "sigma_am", "beta_mass")
-POPULATION_BLOCK = ("mu", "tau", "sigma_t")
+POPULATION_BLOCK = ("mu", "tau_re", "sigma_t")
 
 
 def configure_host_devices(chains: int) -> None:
@@ -84,6 +84,8 @@ def diagnose(idata: az.InferenceData, cfg: RunConfig, rhat_max: float = 1.01, es
     post = idata.posterior
     names = [v for v in POPULATION_SITES if v in post]
     summ = az.summary(idata, var_names=names, kind="diagnostics")
+    spread = np.concatenate([post[v].std(("chain", "draw")).values.ravel() for v in names])
+    summ = summ[spread > 0]  # pooled parameters have τ ≡ 0: nothing to diagnose
     stats = idata.sample_stats
     div = int(stats["diverging"].sum())
     depth = np.log2(stats["n_steps"].values + 1)

@@ -33,3 +33,28 @@ def test_lsq_respects_bounds(dataset_factory):
     v0 = m.default_log_params("backward")
     for fit in (res.average, *res.subjects):
         assert np.all(np.abs(fit.theta - v0) <= np.log(1.2) + 1e-9)
+
+
+def test_random_effect_layout_rules():
+    from bayesfoot.inference.run import random_effect_layout
+
+    informed = np.array([True, False, True, False])
+    varying, centred = random_effect_layout(informed, "informed")
+    assert varying.tolist() == [0, 2] and centred.tolist() == [1.0, 1.0]
+    varying, centred = random_effect_layout(informed, "all")
+    assert varying.tolist() == [0, 1, 2, 3] and centred.tolist() == [1.0, 0.0, 1.0, 0.0]
+    varying, centred = random_effect_layout(np.zeros(3, bool), "informed")  # nothing informed: all vary
+    assert varying.tolist() == [0, 1, 2] and centred.tolist() == [0.0, 0.0, 0.0]
+
+
+def test_informed_parameters_from_laplace_sd(dataset_factory):
+    from bayesfoot.inference.run import INFORMED_THRESHOLD, informed_parameters
+
+    ds, _ = dataset_factory(n_subjects=2, noise=0.02)
+    m = get_model("fas8")
+    obs = observations_from_dataset(ds, "backward", (10.0, 100.0), m.outputs)
+    res = fit_lsq(obs, "fas8", "backward", bound_factor=10.0)
+    mask = informed_parameters(res, m.n_params)
+    sd = np.median([f.laplace_sd for f in res.subjects], axis=0)
+    assert mask.tolist() == (sd < INFORMED_THRESHOLD).tolist()
+    assert mask[m.param_index("k_heel_pad")]  # the heel pad dominates the heel response: always informed

@@ -38,18 +38,23 @@ def test_run_groups_and_names(tiny_run):
     assert list(post["parameter"].values) == names
     assert post["mu"].shape == (2, 10, 16)
     assert post["theta"].shape == (2, 10, 3, 16)
-    assert np.all(post["tau"].values > 0)
+    assert np.all(post["tau"].values >= 0)
     assert idata.log_likelihood["log_lik"].dims == ("chain", "draw", "subject")
     assert json.loads(post.attrs["run_config"])["draws"] == 10
     assert post.attrs["synthetic"] == 1
 
 
-def test_theta_is_mu_plus_tau_times_effects(tiny_run):
-    """θ − μ must scale with τ: standardised effects from the posterior are finite and O(1)."""
+def test_theta_structure_pooled_and_varying(tiny_run):
+    """Pooled parameters (τ ≡ 0) equal μ for every subject; varying ones have finite standardised effects."""
     idata, _ = tiny_run
     post = idata.posterior
-    z = (post["theta"] - post["mu"]) / post["tau"]
-    assert np.all(np.isfinite(z.values))
+    varying = idata.constant_data["random_effect"].values.astype(bool)
+    tau = post["tau"].values
+    assert np.all(tau[..., ~varying] == 0) and np.all(tau[..., varying] > 0)
+    theta, mu = post["theta"].values, post["mu"].values[:, :, None, :]
+    np.testing.assert_array_equal(theta[..., ~varying], np.broadcast_to(mu, theta.shape)[..., ~varying])
+    z = (theta - mu)[..., varying] / tau[:, :, None, varying]
+    assert np.all(np.isfinite(z))
 
 
 def test_predictive_is_thinned_float32(tiny_run):
