@@ -251,8 +251,8 @@ def calibrate(
     t1 = time.perf_counter()
     mcmc = run_nuts(setup.model_fn, cfg, init_values=setup.init, inverse_mass=setup.inverse_mass,
                     progress=progress)
+    samples = jax.block_until_ready(mcmc.get_samples(group_by_chain=True))  # JAX dispatches asynchronously
     t_sample = time.perf_counter() - t1
-    samples = mcmc.get_samples(group_by_chain=True)
     extra = mcmc.get_extra_fields(group_by_chain=True)
 
     names = list(m.param_names)
@@ -313,6 +313,7 @@ def calibrate(
         "data_sha256": data_sha256,
         "synthetic": int(is_synthetic(ds)),
         "data_title": str(ds.attrs.get("title", "")),
+        "lsq_seconds": round(setup.lsq_seconds, 2),
         "sampling_seconds": round(t_sample, 2),
         "total_seconds": round(time.perf_counter() - t0, 2),
         "informed_threshold": INFORMED_THRESHOLD,
