@@ -35,6 +35,8 @@ def register(subparsers) -> None:
     p.add_argument("--max-tree-depth", type=int, default=8)
     p.add_argument("--random-effects", choices=("informed", "all"), default="informed",
                    help="subject random effects on the parameters the data inform (default) or on all")
+    p.add_argument("--discrepancy", choices=("none", "gain"), default="none",
+                   help="gain: integrate out a complex gain/phase error and its drift per subject and area")
     p.add_argument("--init", choices=("lsq", "prior"), default="lsq",
                    help="start chains from per-subject least squares (default) or the prior centre")
     p.add_argument("--predictive-draws", type=int, default=200, help="thinned draws kept for predictions")
@@ -72,6 +74,7 @@ def run_sample(args: argparse.Namespace) -> int:
         chains=args.chains, warmup=args.warmup, draws=args.draws, seed=args.seed,
         target_accept=args.target_accept, max_tree_depth=args.max_tree_depth,
         predictive_draws=args.predictive_draws, init=args.init, random_effects=args.random_effects,
+        discrepancy=args.discrepancy,
     )
     out = Path(args.out or f"run_{args.posture}.nc")
     if not out.resolve().parent.is_dir():

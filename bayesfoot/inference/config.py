@@ -51,6 +51,7 @@ class RunConfig:
     predictive_draws: int = 200
     init: str = "lsq"
     random_effects: str = "informed"
+    discrepancy: str = "none"
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -66,6 +67,10 @@ class RunConfig:
                 raise BayesfootError(f"--{name} must be at least 1, got {getattr(self, name)}")
         if self.random_effects not in ("informed", "all"):
             raise BayesfootError(f"random_effects must be 'informed' or 'all', got {self.random_effects!r}")
+        if self.discrepancy not in ("none", "gain"):
+            raise BayesfootError(f"discrepancy must be 'none' or 'gain', got {self.discrepancy!r}")
+        if self.discrepancy == "gain" and (self.likelihood != "normal" or self.coherence_weighting):
+            raise BayesfootError("the gain discrepancy needs the normal likelihood without coherence weighting")
         if self.init not in ("lsq", "prior"):
             raise BayesfootError(f"init must be 'lsq' or 'prior', got {self.init!r}")
 

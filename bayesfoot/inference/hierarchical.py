@@ -44,6 +44,7 @@ class ModelInputs(NamedTuple):
     log_mass_ratio: jnp.ndarray  # (S,)
     centred: jnp.ndarray  # (V,) 1.0 centred, 0.0 non-centred, for the subject-varying parameters
     varying: np.ndarray  # (V,) indices of the parameters with a subject random effect
+    x_band: jnp.ndarray  # (F,) band frequencies scaled to [−½, ½] (gain-drift regressor)
 
 
 def subject_site(s: int) -> str:
@@ -70,6 +71,7 @@ def model_inputs(obs: Observations, cfg: RunConfig, centred: np.ndarray, varying
         log_mass_ratio=jnp.asarray(np.log(obs.body_mass / obs.body_mass.mean())),
         centred=jnp.asarray(centred, dtype=float),
         varying=np.asarray(varying, dtype=int),
+        x_band=jnp.asarray((obs.freqs - obs.freqs.mean()) / max(np.ptp(obs.freqs), 1e-12)),
     )
 
 
@@ -79,6 +81,39 @@ def residual_loglik(resid, scale, cfg: RunConfig):
     if cfg.likelihood == "student":
         return dist.StudentT(cfg.student_df, 0.0, scale).log_prob(parts).sum(0)
     return dist.Normal(0.0, scale).log_prob(parts).sum(0)
+
+
+def gain_marginal_loglik(resid, model_t, sigma, gain_sd, slope_sd, x):
+    """Log-likelihood per subject and area with an unknown complex gain error, integrated out.
+
+    Per subject s and area a the observation is T_obs = T·(1 + g0 + g1·x_f) + e, with
+    complex g0 ~ CN(0, gain_sd²), g1 ~ CN(0, slope_sd²) (a gain/phase offset of the
+    area's markers and its linear drift over the band, x_f ∈ [−½, ½]) and white
+    complex noise e ~ CN(0, 2σ²) (real and imaginary parts N(0, σ)). Integrating
+    g0, g1 out gives r = T_obs − T ~ CN(0, s²I + U Γ Uᴴ), U = [T, x⊙T], evaluated
+    exactly with the Woodbury identity (a 2×2 system per subject and area).
+
+    Args: resid, model_t complex (S, F, A); sigma, gain_sd, slope_sd (A,); x (F,).
+    Returns: (S, A) log densities.
+    """
+    n_f = resid.shape[1]
+    s2 = 2.0 * sigma**2  # (A,)
+    u0, u1 = model_t, model_t * x[None, :, None]
+
+    def inner(a, b):  # aᴴb over frequencies -> (S, A)
+        return jnp.sum(jnp.conj(a) * b, axis=1)
+
+    g00, g01, g11 = inner(u0, u0).real, inner(u0, u1), inner(u1, u1).real
+    b0, b1 = inner(u0, resid), inner(u1, resid)
+    # K = Γ⁻¹ + UᴴU/s² (2×2 Hermitian); quad = |r|²/s² − bᴴK⁻¹b/s⁴; logdet = F log s² + log det(ΓK)
+    k00 = 1.0 / gain_sd**2 + g00 / s2
+    k11 = 1.0 / slope_sd**2 + g11 / s2
+    k01 = g01 / s2
+    det_k = k00 * k11 - jnp.abs(k01) ** 2
+    bkb = (k11 * jnp.abs(b0) ** 2 + k00 * jnp.abs(b1) ** 2 - 2.0 * jnp.real(jnp.conj(b0) * k01 * b1)) / det_k
+    quad = jnp.sum(jnp.abs(resid) ** 2, axis=1) / s2 - bkb / s2**2
+    logdet = n_f * jnp.log(s2) + jnp.log(det_k * gain_sd**2 * slope_sd**2)
+    return -n_f * jnp.log(jnp.pi) - logdet - quad
 
 
 def tilde_from_theta(theta, mu, tau, centred):
@@ -115,9 +150,15 @@ def make_numpyro_model(response_fn, prior: PopulationPrior, inputs: ModelInputs,
         sigma_t = numpyro.sample("sigma_t", dist.HalfNormal(cfg.sigma_scale * jnp.ones(n_area)))
 
         t_pred, am_pred = batched(theta, inputs.body_mass, inputs.freqs_all)
-        resid_t = inputs.t_obs - t_pred[:, : inputs.n_t, :]
-        ll_t = residual_loglik(resid_t, sigma_t / jnp.sqrt(inputs.t_weight), cfg)  # (S, F, A)
-        ll_subject = ll_t.sum(axis=(1, 2))
+        t_band = t_pred[:, : inputs.n_t, :]
+        resid_t = inputs.t_obs - t_band
+        if cfg.discrepancy == "gain":
+            gain_sd = numpyro.sample("gain_sd", dist.HalfNormal(0.1 * jnp.ones(n_area)))
+            slope_sd = numpyro.sample("gain_slope_sd", dist.HalfNormal(0.1 * jnp.ones(n_area)))
+            ll_subject = gain_marginal_loglik(resid_t, t_band, sigma_t, gain_sd, slope_sd, inputs.x_band).sum(-1)
+        else:
+            ll_t = residual_loglik(resid_t, sigma_t / jnp.sqrt(inputs.t_weight), cfg)  # (S, F, A)
+            ll_subject = ll_t.sum(axis=(1, 2))
         total = ll_subject.sum()
         if inputs.am_obs is not None:
             sigma_am = numpyro.sample("sigma_am", dist.HalfNormal(cfg.sigma_scale))

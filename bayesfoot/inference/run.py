@@ -68,7 +68,9 @@ def random_effect_layout(informed: np.ndarray, mode: str) -> tuple[np.ndarray, n
     return varying, informed[varying].astype(float)
 
 
-def initial_values(lsq: LsqResult, prior: PopulationPrior, varying: np.ndarray, centred: np.ndarray) -> dict:
+def initial_values(
+    lsq: LsqResult, prior: PopulationPrior, varying: np.ndarray, centred: np.ndarray, discrepancy: str = "none"
+) -> dict:
     """Start every chain near the least-squares fits (subject values, their mean and spread)."""
     theta = np.array([f.theta for f in lsq.subjects])
     mu = theta.mean(axis=0)
@@ -81,6 +83,9 @@ def initial_values(lsq: LsqResult, prior: PopulationPrior, varying: np.ndarray, 
     am_eps = np.array([f.epsilon_am for f in lsq.subjects])
     if np.all(np.isfinite(am_eps)):
         init["sigma_am"] = float(np.clip(am_eps.mean() / np.sqrt(2), 1e-3, None))
+    if discrepancy == "gain":
+        init["gain_sd"] = np.full(eps.shape[1], 0.05)
+        init["gain_slope_sd"] = np.full(eps.shape[1], 0.05)
     return init
 
 
@@ -110,9 +115,10 @@ def initial_inverse_mass(
     var_mu[varying] = np.where(centred > 0, tau**2 / n_sub, prior.scale[varying] ** 2)
     var_log_tau = np.where(centred > 0, 1.0 / (2 * n_sub), 0.5)
     pop = [var_mu, var_log_tau, np.full(len(init["sigma_t"]), 1.0 / max(n_obs, 1))]
-    if "sigma_am" in init:
-        pop.append(np.array([1.0 / max(n_obs, 1)]))
-    out[POPULATION_BLOCK + (("sigma_am",) if "sigma_am" in init else ())] = np.concatenate(pop)
+    extra = tuple(k for k in ("sigma_am", "gain_sd", "gain_slope_sd") if k in init)
+    for k in extra:  # log-scale variances: noise scales are sharp; gain spreads are learned from 21 subjects
+        pop.append(np.full(np.size(init[k]), 1.0 / max(n_obs, 1) if k == "sigma_am" else 1.0 / (2 * n_sub)))
+    out[POPULATION_BLOCK + extra] = np.concatenate(pop)
     return out
 
 
@@ -225,7 +231,7 @@ def prepare_sampler(
     varying, centred = random_effect_layout(informed, cfg.random_effects)
     inputs = model_inputs(obs, cfg, centred, varying)
     model_fn = make_numpyro_model(m.response_function(cfg.posture), prior, inputs, cfg)
-    init = initial_values(lsq, prior, varying, centred) if lsq is not None else None
+    init = initial_values(lsq, prior, varying, centred, cfg.discrepancy) if lsq is not None else None
     inv_mass = None
     if init is not None and cfg.dense_mass and not cfg.mass_covariate:
         n_obs = 2 * obs.t.shape[0] * obs.t.shape[1]
@@ -259,9 +265,10 @@ def calibrate(
     subjects = list(obs.subjects)
     post = {"mu": samples["mu"], "tau": samples["tau"], "theta": samples["theta"], "sigma_t": samples["sigma_t"]}
     dims = {"mu": ["parameter"], "tau": ["parameter"], "theta": ["subject", "parameter"], "sigma_t": ["area"],
-            "beta_mass": ["parameter"]}
-    if "sigma_am" in samples:
-        post["sigma_am"] = samples["sigma_am"]
+            "beta_mass": ["parameter"], "gain_sd": ["area"], "gain_slope_sd": ["area"]}
+    for k in ("sigma_am", "gain_sd", "gain_slope_sd"):
+        if k in samples:
+            post[k] = samples[k]
     if "beta_mass" in samples:
         post["beta_mass"] = samples["beta_mass"]
     coords = {"parameter": names, "subject": subjects, "area": list(obs.areas), "frequency": obs.freqs,

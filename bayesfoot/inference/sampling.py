@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import warnings
 from typing import NamedTuple
 
 import arviz as az
@@ -12,7 +13,7 @@ from numpyro.infer import MCMC, NUTS, init_to_median, init_to_value
 
 from bayesfoot.inference.config import RunConfig
 
-POPULATION_SITES = ("mu", "tau", "sigma_t", "sigma_am", "beta_mass")
+POPULATION_SITES = ("mu", "tau", "sigma_t", "sigma_am", "gain_sd", "gain_slope_sd", "beta_mass")
 POPULATION_BLOCK = ("mu", "tau_re", "sigma_t")
 
 
@@ -31,7 +32,7 @@ def mass_blocks(model_fn, cfg: RunConfig) -> list[tuple[str, ...]] | bool:
 
     trace = handlers.trace(handlers.seed(model_fn, 0)).get_trace()
     latent = [k for k, v in trace.items() if v["type"] == "sample" and not v.get("is_observed", False)]
-    pop = POPULATION_BLOCK + tuple(s for s in ("sigma_am", "beta_mass") if s in latent)
+    pop = POPULATION_BLOCK + tuple(s for s in ("sigma_am", "gain_sd", "gain_slope_sd", "beta_mass") if s in latent)
     return [pop] + [(k,) for k in latent if k.startswith("theta_tilde_")]
 
 
@@ -83,7 +84,9 @@ class Diagnostics(NamedTuple):
 def diagnose(idata: az.InferenceData, cfg: RunConfig, rhat_max: float = 1.01, ess_min: float = 400.0) -> Diagnostics:
     post = idata.posterior
     names = [v for v in POPULATION_SITES if v in post]
-    summ = az.summary(idata, var_names=names, kind="diagnostics")
+    with warnings.catch_warnings():  # pooled parameters have τ ≡ 0, whose R-hat is 0/0; dropped below
+        warnings.simplefilter("ignore", RuntimeWarning)
+        summ = az.summary(idata, var_names=names, kind="diagnostics")
     spread = np.concatenate([post[v].std(("chain", "draw")).values.ravel() for v in names])
     summ = summ[spread > 0]  # pooled parameters have τ ≡ 0: nothing to diagnose
     stats = idata.sample_stats

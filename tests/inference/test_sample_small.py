@@ -100,12 +100,16 @@ def test_write_and_reload(tiny_run, tmp_path):
 def test_cli_sample_end_to_end(small_data_file, tmp_path, capsys):
     out = tmp_path / "cli_run.nc"
     rc = main(["sample", "--data", str(small_data_file), "--out", str(out), "--chains", "1", "--warmup", "10",
-               "--draws", "8", "--predictive-draws", "4", "--max-tree-depth", "4", "--no-progress", "--strict"])
+               "--draws", "8", "--predictive-draws", "4", "--max-tree-depth", "4", "--no-progress", "--strict",
+               "--discrepancy", "gain"])
     text = capsys.readouterr().out
     assert rc == 3  # --strict: a run this short fails the convergence checks, and says so
     assert "CONVERGENCE CHECKS FAILED" in text and "SYNTHETIC" in text
     assert out.exists()
     assert "k_e" in text and "thesis" in text
+    run = az.from_netcdf(out)
+    assert run.posterior["gain_sd"].dims == ("chain", "draw", "area")
+    assert json.loads(run.posterior.attrs["run_config"])["discrepancy"] == "gain"
 
 
 @pytest.mark.parametrize(
