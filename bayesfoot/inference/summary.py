@@ -38,8 +38,9 @@ def format_summary(idata: az.InferenceData, diag: Diagnostics) -> str:
     lines.append(f"{'param':6s} {'median':>11s} {'90% interval':>25s} {'thesis V0':>11s} {'units':10s} "
                  f"{'tau':>6s} {'contr.':>6s}")
     for r in population_table(idata):
+        tau = f"{r['tau_median']:6.3f}" if r["tau_median"] > 0 else "pooled"
         lines.append(f"{r['parameter']:6s} {r['median']:11.4g} [{r['q05']:11.4g}, {r['q95']:11.4g}] "
-                     f"{r['thesis']:11.4g} {r['units']:10s} {r['tau_median']:6.3f} {r['contraction']:6.2f}")
+                     f"{r['thesis']:11.4g} {r['units']:10s} {tau:>6s} {r['contraction']:6.2f}")
     sig = post["sigma_t"].median(("chain", "draw")).values
     areas = [str(a) for a in post["area"].values]
     lines.append("noise scale (median) per area: " + ", ".join(f"{a} {s:.4f}" for a, s in zip(areas, sig)))
