@@ -5,7 +5,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -18,8 +17,8 @@ import numpy as np
 import xarray as xr
 
 from bayesfoot import __version__
+from bayesfoot.data.io import atomic_write
 from bayesfoot.data.schema import is_synthetic
-from bayesfoot.errors import BayesfootError
 from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.hierarchical import (
     make_numpyro_model,
@@ -333,15 +332,4 @@ def calibrate(
 
 def write_run(idata: az.InferenceData, path: str | os.PathLike) -> Path:
     """Write the run file atomically (a temporary file renamed into place)."""
-    path = Path(path)
-    if not path.parent.exists():
-        raise BayesfootError(f"output directory {path.parent} does not exist")
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".nc.tmp")
-    os.close(fd)
-    try:
-        idata.to_netcdf(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-    return path
+    return atomic_write(path, lambda tmp: idata.to_netcdf(str(tmp)))

@@ -3,22 +3,16 @@
 from __future__ import annotations
 
 import os
-import tempfile
 
 import numpy as np
+
+from bayesfoot.data.io import atomic_write
 
 
 def save_figure_atomic(fig, path: str, **kwargs) -> None:
     """Write a matplotlib figure to ``path`` via a temporary file (nothing partial on error)."""
-    directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=directory, suffix=os.path.splitext(path)[1] or ".png")
-    os.close(fd)
-    try:
-        fig.savefig(tmp, **kwargs)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    fmt = os.path.splitext(path)[1].lstrip(".") or "png"
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format=fmt, **kwargs))
 
 
 def plot_response(freqs, t, am, outputs, *, title: str, path: str) -> None:
