@@ -47,8 +47,12 @@ class ModelInputs(NamedTuple):
     x_band: jnp.ndarray  # (F,) band frequencies scaled to [−½, ½] (gain-drift regressor)
 
 
+SUBJECT_SITE_PREFIX = "theta_tilde_"
+
+
 def subject_site(s: int) -> str:
-    return f"theta_tilde_{s}"
+    """Name of subject s's sample site (its own site, so it gets its own dense mass block)."""
+    return f"{SUBJECT_SITE_PREFIX}{s}"
 
 
 def model_inputs(obs: Observations, cfg: RunConfig, centred: np.ndarray, varying: np.ndarray) -> ModelInputs:

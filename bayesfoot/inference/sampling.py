@@ -12,6 +12,7 @@ import numpy as np
 from numpyro.infer import MCMC, NUTS, init_to_median, init_to_value
 
 from bayesfoot.inference.config import RunConfig
+from bayesfoot.inference.hierarchical import SUBJECT_SITE_PREFIX
 
 POPULATION_SITES = ("mu", "tau", "sigma_t", "sigma_am", "gain_sd", "gain_slope_sd", "beta_mass")
 POPULATION_BLOCK = ("mu", "tau_re", "sigma_t")
@@ -33,7 +34,7 @@ def mass_blocks(model_fn, cfg: RunConfig) -> list[tuple[str, ...]] | bool:
     trace = handlers.trace(handlers.seed(model_fn, 0)).get_trace()
     latent = [k for k, v in trace.items() if v["type"] == "sample" and not v.get("is_observed", False)]
     pop = POPULATION_BLOCK + tuple(s for s in ("sigma_am", "gain_sd", "gain_slope_sd", "beta_mass") if s in latent)
-    return [pop] + [(k,) for k in latent if k.startswith("theta_tilde_")]
+    return [pop] + [(k,) for k in latent if k.startswith(SUBJECT_SITE_PREFIX)]
 
 
 def run_nuts(
