@@ -44,6 +44,9 @@ def register(subparsers) -> None:
     p.add_argument("--discrepancy", choices=("none", "gain", "ar1"), default="none",
                    help="gain: integrate out a complex gain/phase error and its drift per subject and area; "
                         "ar1: residuals correlated over frequency (lag-one correlation per area)")
+    p.add_argument("--exclude-areas", nargs="+", default=(), metavar="AREA",
+                   help="areas left out of the likelihood but still predicted (e.g. toes: their soft-tissue "
+                        "resonance is not in fas8)")
     p.add_argument("--init", choices=("lsq", "prior"), default="lsq",
                    help="start chains from per-subject least squares (default) or the prior centre")
     p.add_argument("--predictive-draws", type=int, default=200, help="thinned draws kept for predictions")
@@ -82,7 +85,7 @@ def run_sample(args: argparse.Namespace) -> int:
         target_accept=args.target_accept, max_tree_depth=args.max_tree_depth,
         predictive_draws=args.predictive_draws, init=args.init, random_effects=args.random_effects,
         discrepancy=args.discrepancy, posture_effect_scale=args.posture_effect_scale,
-        tau_scale_uninformed=args.tau_scale_uninformed,
+        tau_scale_uninformed=args.tau_scale_uninformed, exclude_areas=tuple(args.exclude_areas),
     )
     out = Path(args.out or f"run_{args.posture}.nc")
     if not out.resolve().parent.is_dir():

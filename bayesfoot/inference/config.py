@@ -31,7 +31,9 @@ class RunConfig:
     random_effects="all", tau_scale_uninformed (if set) is the τ prior scale of the
     parameters the data do not inform: a smaller one narrows their funnels.
     Noise: one scale per area on real and imaginary parts, HalfNormal(sigma_scale),
-    and one for the apparent mass.
+    and one for the apparent mass. ``exclude_areas``: areas left out of the
+    likelihood (and the least-squares start), e.g. the toes, whose soft tissue
+    resonates above 100 Hz in a way fas8 cannot represent; they are still predicted.
     Joint model (posture "all"): posture log-changes δ ~ Normal(0, posture_effect_scale)
     relative to neutral; 0.5 makes a change beyond ×/÷2.7 a 5 % prior event, while
     thesis Table 17 changes reach 36 % (0.31 log units). Centred on no change, so
@@ -62,6 +64,7 @@ class RunConfig:
     random_effects: str = "informed"
     discrepancy: str = "none"
     posture_effect_scale: float = 0.5
+    exclude_areas: tuple[str, ...] = ()
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -88,6 +91,8 @@ class RunConfig:
                 f"tau scale of uninformed parameters must be positive, got {self.tau_scale_uninformed}")
         if self.posture_effect_scale <= 0:
             raise BayesfootError(f"posture effect scale must be positive, got {self.posture_effect_scale}")
+        if len(set(self.exclude_areas)) != len(self.exclude_areas):
+            raise BayesfootError(f"--exclude-areas names an area twice: {', '.join(self.exclude_areas)}")
         if self.init not in ("lsq", "prior"):
             raise BayesfootError(f"init must be 'lsq' or 'prior', got {self.init!r}")
 

@@ -29,7 +29,7 @@ import numpyro
 import numpyro.distributions as dist
 
 from bayesfoot.inference.config import RunConfig
-from bayesfoot.inference.observations import Observations
+from bayesfoot.inference.observations import Observations, fitted_area_mask
 from bayesfoot.inference.priors import PopulationPrior
 
 
@@ -46,6 +46,7 @@ class ModelInputs(NamedTuple):
     centred: jnp.ndarray  # (V,) 1.0 centred, 0.0 non-centred, for the subject-varying parameters
     varying: np.ndarray  # (V,) indices of the parameters with a subject random effect
     x_band: jnp.ndarray  # (F,) band frequencies scaled to [−½, ½] (gain-drift regressor)
+    area_mask: jnp.ndarray  # (A,) 1.0 for the areas the likelihood fits, 0.0 for excluded ones
 
 
 SUBJECT_SITE_PREFIX = "theta_tilde_"
@@ -77,6 +78,7 @@ def model_inputs(obs: Observations, cfg: RunConfig, centred: np.ndarray, varying
         centred=jnp.asarray(centred, dtype=float),
         varying=np.asarray(varying, dtype=int),
         x_band=jnp.asarray((obs.freqs - obs.freqs.mean()) / max(np.ptp(obs.freqs), 1e-12)),
+        area_mask=jnp.asarray(fitted_area_mask(obs.areas, cfg.exclude_areas)),
     )
 
 
@@ -197,13 +199,13 @@ def posture_loglik(batched, theta, inputs: ModelInputs, cfg: RunConfig, noise: d
     t_band = t_pred[:, : inputs.n_t, :]
     resid_t = inputs.t_obs - t_band
     if cfg.discrepancy == "gain":
-        ll_subject = gain_marginal_loglik(
-            resid_t, t_band, noise["sigma_t"], noise["gain_sd"], noise["gain_slope_sd"], inputs.x_band).sum(-1)
+        ll_area = gain_marginal_loglik(
+            resid_t, t_band, noise["sigma_t"], noise["gain_sd"], noise["gain_slope_sd"], inputs.x_band)
     elif cfg.discrepancy == "ar1":
-        ll_subject = ar1_loglik(resid_t, noise["sigma_t"], noise["rho_t"]).sum(-1)
+        ll_area = ar1_loglik(resid_t, noise["sigma_t"], noise["rho_t"])
     else:
-        ll_t = residual_loglik(resid_t, noise["sigma_t"] / jnp.sqrt(inputs.t_weight), cfg)  # (S, F, A)
-        ll_subject = ll_t.sum(axis=(1, 2))
+        ll_area = residual_loglik(resid_t, noise["sigma_t"] / jnp.sqrt(inputs.t_weight), cfg).sum(1)  # (S, A)
+    ll_subject = (ll_area * inputs.area_mask).sum(-1)
     total = ll_subject.sum()
     if inputs.am_obs is not None:
         am_sub = am_pred[:, inputs.n_t :]

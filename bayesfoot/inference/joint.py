@@ -24,7 +24,7 @@ from bayesfoot.errors import BayesfootError
 from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.hierarchical import make_joint_model, model_inputs
 from bayesfoot.inference.lsq import fit_lsq
-from bayesfoot.inference.observations import Observations, observations_from_dataset
+from bayesfoot.inference.observations import Observations, fitted_area_mask, observations_from_dataset
 from bayesfoot.inference.priors import population_prior
 from bayesfoot.inference.run import (
     POSTERIOR_DIMS,
@@ -77,12 +77,14 @@ def prepare_joint_sampler(
     _check_same_subjects(obs, postures, source)
     prior = population_prior(cfg.model, postures[0], cfg.prior_n, cfg.tau_scale)
     use_am = cfg.use_apparent_mass and all(o.am is not None for o in obs)
+    area_mask = fitted_area_mask(obs[0].areas, cfg.exclude_areas)
     t0 = time.perf_counter()
     lsq = []
     if cfg.init == "lsq":
         for p, o in zip(postures, obs):
             log(f"least-squares start, {p}: {len(o.subjects)} subjects ...")
-            lsq.append(fit_lsq(o, cfg.model, p, bound_factor=cfg.prior_n, use_apparent_mass=use_am))
+            lsq.append(fit_lsq(o, cfg.model, p, bound_factor=cfg.prior_n, use_apparent_mass=use_am,
+                               area_mask=area_mask))
     lsq_seconds = time.perf_counter() - t0
     # a shared subject effect is informed when any posture's data pin it down
     informed = np.any([informed_parameters(r, m.n_params) for r in lsq], axis=0) if lsq else np.zeros(
@@ -107,7 +109,7 @@ def prepare_joint_sampler(
             n_obs = 2 * sum(o.t.shape[0] * o.t.shape[1] for o in obs)
             inv_mass = initial_inverse_mass(fisher, init, varying, centred, prior, n_obs=n_obs)
     setup = SamplerSetup(obs[0], prior, model_fn, init, inv_mass, lsq[0] if lsq else None, informed, varying,
-                         use_am, lsq_seconds)
+                         use_am, lsq_seconds, area_mask)
     return setup, postures, obs
 
 

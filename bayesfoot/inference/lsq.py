@@ -44,14 +44,17 @@ def thesis_epsilon(t_model: np.ndarray, t_data: np.ndarray, axis: int = 0) -> np
     return np.sqrt(np.mean(np.abs(np.asarray(t_model) - np.asarray(t_data)) ** 2, axis=axis))
 
 
-def _residual_builder(model: str, posture: str, freqs: np.ndarray, freqs_am: np.ndarray, am_weight: float):
+def _residual_builder(
+    model: str, posture: str, freqs: np.ndarray, freqs_am: np.ndarray, am_weight: float, area_mask: np.ndarray
+):
     fn = get_model(model).response_function(posture)
     n_t = len(freqs)
     f_all = jnp.asarray(np.concatenate([freqs, freqs_am]))
+    fitted = np.flatnonzero(area_mask)
 
     def resid(theta, body_mass, t_obs, am_obs):
         t, am = fn(theta, body_mass, f_all)
-        parts = [(t[:n_t] - t_obs).ravel()]
+        parts = [(t[:n_t, fitted] - t_obs[:, fitted]).ravel()]
         if len(freqs_am):
             parts.append(am_weight * (am[n_t:] - am_obs))
         r = jnp.concatenate(parts)
@@ -96,19 +99,23 @@ def fit_lsq(
     am_weight: float = 1.0,
     theta0: np.ndarray | None = None,
     progress=None,
+    area_mask: np.ndarray | None = None,
 ) -> LsqResult:
     """Bounded least squares on the averaged response and on each subject.
 
     The averaged fit uses the complex mean of the subjects' area responses, the mean
     body mass and the cohort-mean apparent mass; subject fits use their own data
     (their own apparent mass when measured per subject, otherwise the cohort mean).
+    ``area_mask`` (A,): areas with weight 0 are left out of the residuals (ε is still
+    reported for every area).
     """
     m = get_model(model)
     v0 = m.default_log_params(posture) if theta0 is None else np.asarray(theta0, float)
     lo, hi = v0 - np.log(bound_factor), v0 + np.log(bound_factor)
     use_am = use_apparent_mass and obs.am is not None
     freqs_am = obs.freqs_am if use_am else np.zeros(0)
-    resid, jac, fn = _residual_builder(model, posture, obs.freqs, freqs_am, am_weight)
+    mask = np.ones(len(obs.areas)) if area_mask is None else np.asarray(area_mask)
+    resid, jac, fn = _residual_builder(model, posture, obs.freqs, freqs_am, am_weight, mask)
     am_mean = obs.am.mean(axis=0) if obs.am_per_subject else obs.am
     empty = np.zeros(0, complex)
     fit = lambda th0, mass, t, am: _one_fit(  # noqa: E731

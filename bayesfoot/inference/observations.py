@@ -73,3 +73,15 @@ def observations_from_dataset(
         subjects=tuple(str(s) for s in areas_ds["subject"].values),
         areas=tuple(outputs),
     )
+
+
+def fitted_area_mask(areas: tuple[str, ...], exclude: tuple[str, ...]) -> np.ndarray:
+    """(A,) 1.0 for the areas the likelihood fits, 0.0 for the excluded ones (validated by name)."""
+    unknown = [a for a in exclude if a not in areas]
+    if unknown:
+        raise BayesfootError(f"--exclude-areas: unknown area(s) {', '.join(unknown)}; the model's areas are "
+                             f"{', '.join(areas)}")
+    mask = np.array([a not in exclude for a in areas], dtype=float)
+    if not mask.any():
+        raise BayesfootError("--exclude-areas: every area is excluded; at least one must be fitted")
+    return mask

@@ -29,7 +29,7 @@ from bayesfoot.inference.hierarchical import (
     tilde_from_theta,
 )
 from bayesfoot.inference.lsq import LsqResult, fit_lsq
-from bayesfoot.inference.observations import Observations, observations_from_dataset
+from bayesfoot.inference.observations import Observations, fitted_area_mask, observations_from_dataset
 from bayesfoot.inference.priors import PopulationPrior, population_prior
 from bayesfoot.inference.sampling import OPTIONAL_POPULATION_SITES, POPULATION_BLOCK, run_nuts
 from bayesfoot.models import get_model
@@ -247,6 +247,7 @@ class SamplerSetup(NamedTuple):
     varying: np.ndarray
     use_am: bool
     lsq_seconds: float
+    area_mask: np.ndarray  # (A,) 1.0 for the areas the likelihood fits
 
 
 def prepare_sampler(
@@ -257,11 +258,13 @@ def prepare_sampler(
     obs = observations_from_dataset(ds, cfg.posture, cfg.band_hz, m.outputs, source=source)
     prior = population_prior(cfg.model, cfg.posture, cfg.prior_n, cfg.tau_scale)
     use_am = cfg.use_apparent_mass and obs.am is not None
+    area_mask = fitted_area_mask(obs.areas, cfg.exclude_areas)
     t0 = time.perf_counter()
     lsq = None
     if cfg.init == "lsq":
         log(f"least-squares start: {len(obs.subjects)} subjects ...")
-        lsq = fit_lsq(obs, cfg.model, cfg.posture, bound_factor=cfg.prior_n, use_apparent_mass=use_am)
+        lsq = fit_lsq(obs, cfg.model, cfg.posture, bound_factor=cfg.prior_n, use_apparent_mass=use_am,
+                      area_mask=area_mask)
     lsq_seconds = time.perf_counter() - t0
     informed = informed_parameters(lsq, m.n_params)
     varying, centred = random_effect_layout(informed, cfg.random_effects)
@@ -274,7 +277,7 @@ def prepare_sampler(
         n_obs = 2 * obs.t.shape[0] * obs.t.shape[1]
         fisher = np.array([f.fisher for f in lsq.subjects])
         inv_mass = initial_inverse_mass(fisher, init, varying, centred, prior, n_obs=n_obs)
-    return SamplerSetup(obs, prior, model_fn, init, inv_mass, lsq, informed, varying, use_am, lsq_seconds)
+    return SamplerSetup(obs, prior, model_fn, init, inv_mass, lsq, informed, varying, use_am, lsq_seconds, area_mask)
 
 
 #: posterior variables written to the run file, with their dimensions after (chain, draw)
@@ -315,6 +318,7 @@ def constant_group(obs: Observations, setup: SamplerSetup, names: list[str]) -> 
         "prior_tau_scale": per_parameter(setup.prior.tau_scale),
         "informed": per_parameter(setup.informed.astype(int)),
         "random_effect": per_parameter(np.isin(np.arange(len(names)), setup.varying).astype(int)),
+        "area_fitted": xr.DataArray(setup.area_mask.astype(int), dims=["area"], coords={"area": list(obs.areas)}),
     }
     return xr.Dataset(out)
 
@@ -342,6 +346,8 @@ def log_layout(m, setup: SamplerSetup, cfg: RunConfig, n_subjects: int, log: Cal
     pooled = [m.param_names[j] for j in range(m.n_params) if j not in varying]
     log(f"subject random effects: {', '.join(m.param_names[j] for j in setup.varying)}; "
         f"pooled (data cannot resolve subject variation): {', '.join(pooled) or 'none'}")
+    if cfg.exclude_areas:
+        log(f"areas left out of the likelihood (predicted only): {', '.join(cfg.exclude_areas)}")
     log(f"NUTS: {cfg.chains} chains x ({cfg.warmup} warm-up + {cfg.draws} draws), model {cfg.model}, "
         f"posture {cfg.posture}, band {cfg.band_hz[0]:g}-{cfg.band_hz[1]:g} Hz, {n_subjects} subjects")
 
