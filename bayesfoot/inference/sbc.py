@@ -7,7 +7,7 @@ One replication = one Dask task (:func:`bayesfoot.inference.sbc_simulate.run_rep
 
 - Cluster: an embedded ``LocalCluster`` (worker processes, one thread each, so one
   JAX process per worker; XLA/BLAS/OpenMP threads pinned to 1 through the worker
-  environment) or an existing scheduler by address.
+  environment) or an existing scheduler by address (``bayesfoot.inference.cluster``).
 - Checkpoints: each finished replication is written atomically to
   ``OUT/replications/rep_XXXX.json`` by the client as it arrives; a restarted run
   skips the ones present (same configuration hash, else an error). Replications
@@ -30,18 +30,9 @@ import numpy as np
 
 from bayesfoot.data.io import atomic_write
 from bayesfoot.errors import BayesfootError
+from bayesfoot.inference.cluster import WORKER_ENV, dask_client, describe_client, local_cluster  # noqa: F401 (re-export)
 from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.sbc_stats import uniformity_verdict
-
-#: Environment of embedded workers: one thread for XLA, OpenMP and BLAS, one XLA device.
-WORKER_ENV = {
-    "XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1 "
-                 "--xla_force_host_platform_device_count=1",
-    "OMP_NUM_THREADS": "1",
-    "MKL_NUM_THREADS": "1",
-    "OPENBLAS_NUM_THREADS": "1",
-    "JAX_PLATFORMS": "cpu",
-}
 
 
 @dataclass(frozen=True)
@@ -151,16 +142,6 @@ def _write_config(out: Path, cfg: SbcConfig) -> None:
 # --------------------------------------------------------------------------- orchestration
 
 
-def local_cluster(workers: int, allowed_failures: int = 3):
-    """An embedded LocalCluster: ``workers`` processes, 1 thread each, pinned threads, no dashboard."""
-    import dask
-    from dask.distributed import LocalCluster
-
-    with dask.config.set({"distributed.scheduler.allowed-failures": allowed_failures}):
-        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, env=dict(WORKER_ENV),
-                            dashboard_address=":0", memory_limit=0, silence_logs=40)
-
-
 def run_sbc(
     cfg: SbcConfig, replications: int, out: str | os.PathLike, *, workers: int = 1, scheduler: str | None = None,
     client=None, retries: int = 2, log: Callable[[str], None] = print,
@@ -183,43 +164,29 @@ def run_sbc(
         f"{len(todo)} to run")
     if not todo:
         return done
-    from dask.distributed import Client, as_completed
+    from dask.distributed import as_completed
 
     from bayesfoot.inference.sbc_simulate import run_replication
 
-    own_cluster = own_client = None
-    if client is None:
-        if scheduler:
-            try:
-                own_client = Client(scheduler, timeout="30s")
-            except (OSError, TimeoutError) as err:
-                raise BayesfootError(f"--scheduler {scheduler}: cannot connect ({err})") from err
-        else:
-            own_cluster = local_cluster(workers, allowed_failures=retries + 1)
-            own_client = Client(own_cluster)
-        client = own_client
-    log(f"Dask: {len(client.scheduler_info(n_workers=-1)['workers'])} workers at {client.scheduler.address}")
-    cfg_json = cfg.to_json()
-    tag = cfg.sha256()[:10]
-    t0 = time.perf_counter()
-    futures = [client.submit(run_replication, cfg_json, i, key=f"sbc-{tag}-{i:04d}", retries=retries, pure=False)
-               for i in todo]
-    try:
-        for n_done, fut in enumerate(as_completed(futures), start=1):
-            res = fut.result()
-            write_checkpoint(out, res)
-            done[res["index"]] = res
-            rate = n_done / (time.perf_counter() - t0) * 3600
-            msg = res["status"] if res["status"] == "ok" else f"FAILED ({res['error']})"
-            log(f"[sbc] {len(done)}/{replications} done: replication {res['index']} {msg}, "
-                f"{res['seconds']:.0f} s (worker pid {res['worker_pid']}); {rate:.1f} replications/hour")
-    finally:
-        for fut in futures:
-            fut.cancel()
-        if own_client is not None:
-            own_client.close()
-        if own_cluster is not None:
-            own_cluster.close()
+    with dask_client(workers, scheduler, client, allowed_failures=retries + 1) as client:
+        log(f"Dask: {describe_client(client)}")
+        cfg_json = cfg.to_json()
+        tag = cfg.sha256()[:10]
+        t0 = time.perf_counter()
+        futures = [client.submit(run_replication, cfg_json, i, key=f"sbc-{tag}-{i:04d}", retries=retries,
+                                 pure=False) for i in todo]
+        try:
+            for n_done, fut in enumerate(as_completed(futures), start=1):
+                res = fut.result()
+                write_checkpoint(out, res)
+                done[res["index"]] = res
+                rate = n_done / (time.perf_counter() - t0) * 3600
+                msg = res["status"] if res["status"] == "ok" else f"FAILED ({res['error']})"
+                log(f"[sbc] {len(done)}/{replications} done: replication {res['index']} {msg}, "
+                    f"{res['seconds']:.0f} s (worker pid {res['worker_pid']}); {rate:.1f} replications/hour")
+        finally:
+            for fut in futures:
+                fut.cancel()
     return done
 
 
