@@ -10,22 +10,25 @@ from bayesfoot.models import POSTURES
 
 def _add_data_args(p: argparse.ArgumentParser, postures: tuple[str, ...] = POSTURES, help_all: str = "") -> None:
     p.add_argument("--data", metavar="FILE", help="measurement NetCDF (default: the bundled SYNTHETIC cohort)")
-    p.add_argument("--model", default="fas8", help="registered model (default: fas8)")
     p.add_argument("--posture", default="backward", choices=postures,
                    help="posture to fit (default: backward)" + (help_all if "all" in postures else ""))
     p.add_argument("--band", nargs=2, type=float, default=(10.0, 100.0), metavar=("LOW", "HIGH"),
                    help="transmissibility band [Hz] (default: 10 100, as in the thesis)")
+    add_model_args(p)
+
+
+def add_model_args(p: argparse.ArgumentParser) -> None:
+    """--model, --prior-n, --no-apparent-mass (``sample``, ``fit``, ``batch``)."""
+    p.add_argument("--model", default="fas8", help="registered model (default: fas8)")
     p.add_argument("--prior-n", type=float, default=10.0,
                    help="bound factor n: the prior's central 95%% interval is [V0/n, n*V0] (default: 10)")
     p.add_argument("--no-apparent-mass", action="store_true", help="fit the transmissibility only")
 
 
-def register(subparsers) -> None:
-    p = subparsers.add_parser("sample", help="hierarchical Bayesian calibration (NUTS)")
-    _add_data_args(p, POSTURES + ("all",), "; all: one joint model of every posture with posture effects on mu")
+def add_sampler_args(p: argparse.ArgumentParser) -> None:
+    """Likelihood, random-effect and NUTS options of a posterior run (``sample`` and ``batch``)."""
     p.add_argument("--posture-effect-scale", type=float, default=0.5,
                    help="--posture all: prior sd of a posture's log-change vs neutral (default: 0.5)")
-    p.add_argument("--out", metavar="FILE", help="run file to write (default: run_<posture>.nc)")
     p.add_argument("--chains", type=int, default=4)
     p.add_argument("--warmup", type=int, default=500)
     p.add_argument("--draws", type=int, default=500)
@@ -50,6 +53,29 @@ def register(subparsers) -> None:
     p.add_argument("--init", choices=("lsq", "prior"), default="lsq",
                    help="start chains from per-subject least squares (default) or the prior centre")
     p.add_argument("--predictive-draws", type=int, default=200, help="thinned draws kept for predictions")
+
+
+def run_config_from_args(args: argparse.Namespace, posture: str, band_hz: tuple[float, float]):
+    """The RunConfig of the options added by :func:`add_model_args` and :func:`add_sampler_args`."""
+    from bayesfoot.inference import RunConfig
+
+    return RunConfig(
+        model=args.model, posture=posture, band_hz=tuple(band_hz), prior_n=args.prior_n,
+        likelihood=args.likelihood, coherence_weighting=args.coherence_weighting,
+        mass_covariate=args.mass_covariate, use_apparent_mass=not args.no_apparent_mass,
+        chains=args.chains, warmup=args.warmup, draws=args.draws, seed=args.seed,
+        target_accept=args.target_accept, max_tree_depth=args.max_tree_depth,
+        predictive_draws=args.predictive_draws, init=args.init, random_effects=args.random_effects,
+        discrepancy=args.discrepancy, posture_effect_scale=args.posture_effect_scale,
+        tau_scale_uninformed=args.tau_scale_uninformed, exclude_areas=tuple(args.exclude_areas),
+    )
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("sample", help="hierarchical Bayesian calibration (NUTS)")
+    _add_data_args(p, POSTURES + ("all",), "; all: one joint model of every posture with posture effects on mu")
+    p.add_argument("--out", metavar="FILE", help="run file to write (default: run_<posture>.nc)")
+    add_sampler_args(p)
     p.add_argument("--strict", action="store_true", help="exit 3 when convergence checks fail")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run_sample)
@@ -74,19 +100,10 @@ def run_sample(args: argparse.Namespace) -> int:
     configure_host_devices(args.chains)  # must precede any JAX computation
     from pathlib import Path
 
-    from bayesfoot.inference import RunConfig, calibrate, diagnose, write_run
+    from bayesfoot.inference import calibrate, diagnose, write_run
     from bayesfoot.inference.summary import format_summary
 
-    cfg = RunConfig(
-        model=args.model, posture=args.posture, band_hz=tuple(args.band), prior_n=args.prior_n,
-        likelihood=args.likelihood, coherence_weighting=args.coherence_weighting,
-        mass_covariate=args.mass_covariate, use_apparent_mass=not args.no_apparent_mass,
-        chains=args.chains, warmup=args.warmup, draws=args.draws, seed=args.seed,
-        target_accept=args.target_accept, max_tree_depth=args.max_tree_depth,
-        predictive_draws=args.predictive_draws, init=args.init, random_effects=args.random_effects,
-        discrepancy=args.discrepancy, posture_effect_scale=args.posture_effect_scale,
-        tau_scale_uninformed=args.tau_scale_uninformed, exclude_areas=tuple(args.exclude_areas),
-    )
+    cfg = run_config_from_args(args, args.posture, args.band)
     out = Path(args.out or f"run_{args.posture}.nc")
     if not out.resolve().parent.is_dir():
         from bayesfoot.errors import BayesfootError
