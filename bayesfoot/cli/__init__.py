@@ -21,6 +21,7 @@ COMMAND_MODULES = (
     "bayesfoot.cli.report_cmd",
     "bayesfoot.cli.insole_cmd",
     "bayesfoot.cli.sbc_cmd",
+    "bayesfoot.cli.batch_cmd",
 )
 
 

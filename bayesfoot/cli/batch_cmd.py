@@ -1,0 +1,85 @@
+"""``bayesfoot batch``: many fits at once (data files × postures × bands) on Dask."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from bayesfoot.cli.sample_cmd import add_model_args, add_sampler_args, run_config_from_args
+
+
+def register(subparsers) -> None:
+    from bayesfoot.inference.batch import BATCH_POSTURES
+
+    p = subparsers.add_parser("batch", help="many fits at once (files x postures x bands) on Dask")
+    p.add_argument("--data", nargs="+", metavar="FILE",
+                   help="measurement NetCDF files (default: the bundled SYNTHETIC cohort)")
+    p.add_argument("--posture", nargs="+", choices=BATCH_POSTURES, default=None, metavar="P",
+                   help="postures: neutral forward backward, all = the joint model "
+                        "(default: neutral forward backward, each alone)")
+    p.add_argument("--band", nargs=2, type=float, action="append", metavar=("LOW", "HIGH"),
+                   help="transmissibility band [Hz]; repeat for several (default: 10 100)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output folder: one run file per fit, <data-stem>_<posture>_<lo>-<hi>Hz.nc, and batch.json")
+    p.add_argument("--workers", type=int, default=1, help="embedded LocalCluster worker processes (default 1)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="use an existing Dask scheduler instead (tcp://host:port)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="refit outputs that exist from another configuration (default: error)")
+    p.add_argument("--retries", type=int, default=2, help="retries of a fit whose worker or task failed")
+    add_model_args(p)
+    add_sampler_args(p)
+    p.add_argument("--strict", action="store_true", help="exit 3 when a fit's convergence checks fail")
+    p.set_defaults(func=run_batch_cmd)
+
+
+def _fmt(value, spec: str) -> str:
+    return "-" if value is None else format(value, spec)
+
+
+def format_table(entries: list[dict]) -> str:
+    """fit, status, R-hat, min ESS, divergences, seconds, convergence checks."""
+    width = max([len(e["fit"]) for e in entries] + [3])
+    lines = [f"{'fit':{width}s} {'status':8s} {'R-hat':>6s} {'min ESS':>8s} {'div.':>5s} {'seconds':>8s}  checks"]
+    for e in entries:
+        d = e["diagnostics"] or {}
+        checks = "-" if not d else ("pass" if d["ok"] else "FAIL")
+        status = e["status"] + (" *" if e.get("resumed") else "")
+        lines.append(f"{e['fit']:{width}s} {status:8s} {_fmt(d.get('max_rhat'), '6.3f')} "
+                     f"{_fmt(d.get('min_ess_bulk'), '8.0f')} {_fmt(d.get('divergences'), '5d')} "
+                     f"{_fmt(e['seconds'], '8.0f')}  {checks}")
+    if any(e.get("resumed") for e in entries):
+        lines.append("* done by an earlier run (same configuration and data): not refitted")
+    return "\n".join(lines)
+
+
+def run_batch_cmd(args: argparse.Namespace) -> int:
+    from bayesfoot.data import default_cohort_path
+    from bayesfoot.inference.batch import MANIFEST_NAME, plan_batch, run_batch
+    from bayesfoot.models import POSTURES
+
+    base = run_config_from_args(args, "backward", (10.0, 100.0))  # posture and band are set per fit
+    plan = plan_batch(args.data or [default_cohort_path()], args.posture or list(POSTURES),
+                      [tuple(b) for b in (args.band or [(10.0, 100.0)])], base, args.out, overwrite=args.overwrite)
+    synthetic = sorted({j.data for j in plan.jobs if j.synthetic})
+    if synthetic:
+        print(f"*** SYNTHETIC DATA: {', '.join(synthetic)} ***")
+    try:
+        entries = run_batch(plan, workers=args.workers, scheduler=args.scheduler, retries=args.retries)
+    except KeyboardInterrupt:
+        print(f"interrupted: finished fits are in {plan.out} (see {MANIFEST_NAME}); "
+              "run the same command again to resume", file=sys.stderr)
+        return 130
+    print(format_table(entries))
+    if synthetic:
+        print("*** these fits are of SYNTHETIC data, not measurements of people ***")
+    print(f"wrote {plan.out / MANIFEST_NAME}")
+    failed = [e["fit"] for e in entries if e["status"] != "ok"]
+    if failed:
+        print(f"bayesfoot: {len(failed)} of {len(entries)} fits failed: {', '.join(failed)} "
+              f"(messages in {plan.out / MANIFEST_NAME})", file=sys.stderr)
+        return 1
+    unconverged = [e["fit"] for e in entries if not e["diagnostics"]["ok"]]
+    if args.strict and unconverged:
+        print(f"bayesfoot: convergence checks failed (--strict): {', '.join(unconverged)}", file=sys.stderr)
+        return 3
+    return 0

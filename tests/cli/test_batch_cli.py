@@ -1,0 +1,97 @@
+"""``bayesfoot batch`` end to end on a subset of the bundled SYNTHETIC cohort (tiny, unconverged fits)."""
+
+import json
+
+import pytest
+
+from bayesfoot.cli import main
+from bayesfoot.data import load_default_cohort, save_measurements
+
+distributed = pytest.importorskip("dask.distributed")
+pytestmark = pytest.mark.timeout(600)  # stall guard, with room for a loaded machine
+
+TINY = ["--chains", "1", "--warmup", "20", "--draws", "20", "--predictive-draws", "10", "--max-tree-depth", "5",
+        "--init", "prior"]
+
+
+@pytest.fixture(scope="module")
+def cohort_file(tmp_path_factory):
+    """Two subjects, neutral and backward, 10-100 Hz every 10 Hz, of the bundled synthetic cohort."""
+    ds = load_default_cohort()
+    f = ds["frequency"].values
+    small = ds.isel(subject=[0, 1]).sel(posture=["neutral", "backward"], frequency=f[(f >= 10) & (f <= 100)][::10])
+    return save_measurements(small, tmp_path_factory.mktemp("cli_batch") / "cohort2.nc")
+
+
+def test_batch_end_to_end_and_resume(cohort_file, tmp_path, capsys):
+    out = tmp_path / "runs"
+    args = ["batch", "--data", str(cohort_file), "--posture", "backward", "--band", "10", "100", "--out", str(out),
+            "--workers", "1", *TINY]
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    assert "SYNTHETIC DATA" in text and "batch: 1 fits, 0 already done" in text and "Dask: 1 workers" in text
+    assert "[batch] 1/1 done: cohort2_backward_10-100Hz.nc ok, R-hat" in text
+    header = next(line for line in text.splitlines() if line.startswith("fit "))
+    assert header.split() == ["fit", "status", "R-hat", "min", "ESS", "div.", "seconds", "checks"]
+    row = next(line for line in text.splitlines() if line.startswith("cohort2_backward_10-100Hz.nc "))
+    assert row.split()[1] == "ok" and row.split()[-1] == "FAIL"  # 20 draws fail the ESS check, and say so
+    manifest = json.loads((out / "batch.json").read_text())
+    assert [(e["fit"], e["status"]) for e in manifest["fits"]] == [("cohort2_backward_10-100Hz.nc", "ok")]
+    assert manifest["synthetic"] == 1
+    assert (out / "cohort2_backward_10-100Hz.nc").is_file()
+    assert main(args + ["--strict"]) == 3  # resumed, not refitted; --strict reports the failed checks
+    captured = capsys.readouterr()
+    assert "1 already done" in captured.out and "[batch]" not in captured.out and "not refitted" in captured.out
+    assert "convergence checks failed (--strict): cohort2_backward_10-100Hz.nc" in captured.err
+    assert main(args[:-len(TINY)] + ["--draws", "30"]) == 1  # another configuration, no --overwrite
+    err = capsys.readouterr().err.strip()
+    assert "cohort2_backward_10-100Hz.nc: exists from another configuration" in err and "\n" not in err
+
+
+def test_failed_fit_exits_1_and_names_it(cohort_file, tmp_path, capsys, monkeypatch):
+    """A fit that raises on the worker (in-process worker threads, so the monkeypatch reaches them)."""
+    import bayesfoot.inference.batch as batch
+
+    def crash(job, cfg, output):
+        raise RuntimeError(f"simulated sampler crash in {job.posture}")
+
+    monkeypatch.setattr(batch, "fit_job", crash)
+    out = tmp_path / "runs"
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as lc:
+        rc = main(["batch", "--data", str(cohort_file), "--posture", "neutral", "backward", "--out", str(out),
+                   "--scheduler", lc.scheduler_address, *TINY])
+    captured = capsys.readouterr()
+    assert rc == 1
+    assert "FAILED (RuntimeError: simulated sampler crash in neutral)" in captured.out
+    assert "2 of 2 fits failed: cohort2_neutral_10-100Hz.nc, cohort2_backward_10-100Hz.nc" in captured.err
+    manifest = json.loads((out / "batch.json").read_text())
+    assert manifest["n_failed"] == 2 and all(e["error"].startswith("RuntimeError") for e in manifest["fits"])
+    assert sorted(p.name for p in out.iterdir()) == ["batch.json"]
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--posture", "forward"], "cohort2.nc: no data for posture 'forward'"),
+        (["--band", "10", "100", "--band", "10", "150"], "cohort2.nc: band 10-150 Hz lies outside"),
+        (["--posture", "all", "--workers", "0"], "--workers must be at least 1"),
+    ],
+)
+def test_bad_input_one_line_nothing_written(cohort_file, tmp_path, capsys, extra, message):
+    out = tmp_path / "runs"
+    assert main(["batch", "--data", str(cohort_file), "--out", str(out), *extra]) == 1
+    err = capsys.readouterr().err.strip()
+    assert message in err and "\n" not in err
+    assert not out.exists()
+
+
+def test_batch_and_sample_share_the_sampler_options():
+    from bayesfoot.cli import build_parser
+    from bayesfoot.cli.sample_cmd import run_config_from_args
+
+    opts = ["--chains", "2", "--seed", "7", "--discrepancy", "gain", "--exclude-areas", "toes", "--prior-n", "3"]
+    parser = build_parser()
+    sample = parser.parse_args(["sample", "--posture", "all", "--band", "10", "90", *opts])
+    batch = parser.parse_args(["batch", "--out", "x", "--posture", "all", "--band", "10", "90", *opts])
+    assert run_config_from_args(batch, "all", (10.0, 90.0)) == run_config_from_args(sample, "all", (10.0, 90.0))
+    assert batch.band == [[10.0, 90.0]] and batch.posture == ["all"]
