@@ -51,7 +51,8 @@ def numpy_loop(lin, theta, masses, freqs):
     return t_out, am_out
 
 
-def dense_jax(lin):
+def dense_response(lin):
+    """Unbatched ``fn(log_params, body_mass, freqs) -> (T, am)`` with a dense LAPACK solve per frequency."""
     g, p, m0, m1 = (jnp.asarray(a) for a in lin)
     n_el = g.shape[0]
 
@@ -64,7 +65,11 @@ def dense_jax(lin):
         x = jnp.concatenate([x, jnp.ones_like(x[:, :1])], axis=1)
         return x @ p.T, (d[:, -1, :] * x).sum(-1) / (-(w**2)) / (mass / 2)
 
-    return jax.jit(jax.vmap(one, in_axes=(0, 0, None)))
+    return one
+
+
+def dense_jax(lin):
+    return jax.jit(jax.vmap(dense_response(lin), in_axes=(0, 0, None)))
 
 
 def main() -> None:

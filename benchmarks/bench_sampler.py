@@ -16,6 +16,11 @@ warm-up and draws, and the same chain method:
      target acceptance 0.85 and max_num_doublings 8 as in 1; blackjax has no block-dense
      mass matrix, so it adapts a diagonal one (``--blackjax-mass dense`` for a full one).
 
+Ablations of 1 (``--configs 1,4,5,6``), the speed-up of each of its choices measured side by side:
+  4. ``no-fisher``   - as 1, dense mass blocks adapted from the identity (no Gauss-Newton start);
+  5. ``diag``        - as 1, a diagonal mass matrix;
+  6. ``median-init`` - as 1 (same layout), chains from init_to_median, mass from the identity.
+
 Score: the minimum bulk ESS (ArviZ) over mu, tau, sigma_t and sigma_am, divided by the
 sampler's wall time. The sampler wall time covers everything the sampler call does:
 initialisation, JIT compilation, warm-up and draws (progress bars off). The
@@ -24,11 +29,13 @@ least-squares start of 1 and 3 is timed separately and counted in the "incl. sta
 Usage:
   python benchmarks/bench_sampler.py                      # full benchmark (4 chains x 500 + 500)
   python benchmarks/bench_sampler.py --subjects 3 --chains 1 --warmup 30 --draws 30   # smoke test
+  python benchmarks/bench_sampler.py --configs 1,4,5,6    # ablations
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import os
 import platform
@@ -39,8 +46,9 @@ import traceback
 import warnings
 from dataclasses import dataclass, field
 
-CONFIGS = ("bayesfoot", "numpyro", "blackjax")
-ALIASES = {"1": "bayesfoot", "2": "numpyro", "3": "blackjax"}
+CONFIGS = ("bayesfoot", "numpyro", "blackjax", "no-fisher", "diag", "median-init")
+ALIASES = {"1": "bayesfoot", "2": "numpyro", "3": "blackjax", "4": "no-fisher", "5": "diag", "6": "median-init"}
+DEFAULT_CONFIGS = CONFIGS[:3]
 POP_SITES = ("mu", "tau", "sigma_t", "sigma_am")
 
 
@@ -54,8 +62,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--model", default="fas8")
     ap.add_argument("--band", type=float, nargs=2, default=(10.0, 100.0), metavar=("LO", "HI"))
     ap.add_argument("--subjects", type=int, default=None, help="use only the first N subjects (smoke tests)")
-    ap.add_argument("--configs", default=",".join(CONFIGS),
-                    help="comma-separated subset of bayesfoot,numpyro,blackjax (or 1,2,3); default all")
+    ap.add_argument("--configs", default=",".join(DEFAULT_CONFIGS),
+                    help="comma-separated subset of " + ",".join(CONFIGS) + " (or 1-6); default 1,2,3. "
+                         "4-6 are ablations of 1: each removes one of its performance choices")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--chain-method", choices=("sequential", "parallel"), default="sequential",
                     help="run chains one after another (default) or one per XLA host device; the same for all "
@@ -70,7 +79,7 @@ def parse_args(argv=None) -> argparse.Namespace:
             continue
         name = ALIASES.get(tok, tok)
         if name not in CONFIGS:
-            ap.error(f"--configs: unknown configuration {tok!r}; choose from {', '.join(CONFIGS)} or 1,2,3")
+            ap.error(f"--configs: unknown configuration {tok!r}; choose from {', '.join(CONFIGS)} or 1-6")
         if name not in names:
             names.append(name)
     if not names:
@@ -249,6 +258,33 @@ def main(argv=None) -> int:
         score(res, samples)
         return res
 
+    def run_ablation(name: str, settings: str, run_cfg: RunConfig, use_init: bool, use_mass: bool) -> Result:
+        """Configuration 1 on the same model and layout, with one of its choices removed."""
+        res = Result(name, settings)
+        start = lsq_start()
+        res.start_s = start["seconds"] if use_init or use_mass else 0.0
+        setup = start["setup"]
+        t0 = time.perf_counter()
+        mcmc = run_nuts(setup.model_fn, run_cfg, init_values=setup.init if use_init else None,
+                        inverse_mass=setup.inverse_mass if use_mass else None, progress=False)
+        samples = jax.block_until_ready(mcmc.get_samples(group_by_chain=True))
+        res.sampler_s = time.perf_counter() - t0
+        numpyro_stats(res, mcmc, run_cfg.max_tree_depth)
+        score(res, samples)
+        return res
+
+    def run_no_fisher() -> Result:
+        return run_ablation("4 no Fisher mass", "as 1, but the dense mass blocks start from the identity instead "
+                            "of the least-squares Gauss-Newton information", cfg, True, False)
+
+    def run_diag() -> Result:
+        return run_ablation("5 diagonal mass", "as 1, but a diagonal mass matrix (adapted from the identity)",
+                            dataclasses.replace(cfg, dense_mass=False), True, False)
+
+    def run_median_init() -> Result:
+        return run_ablation("6 median init", "as 1 (same layout), but chains start at init_to_median and the "
+                            "dense mass blocks from the identity: no least-squares start", cfg, False, False)
+
     def run_numpyro_defaults() -> Result:
         res = Result("2 numpyro defaults", "same model as 1 (same random effects), written non-centred, "
                      "NUTS() defaults: init_to_uniform, diagonal mass, target 0.8, depth 10")
@@ -327,7 +363,8 @@ def main(argv=None) -> int:
         score(res, samples)
         return res
 
-    runners = {"bayesfoot": run_bayesfoot, "numpyro": run_numpyro_defaults, "blackjax": run_blackjax}
+    runners = {"bayesfoot": run_bayesfoot, "numpyro": run_numpyro_defaults, "blackjax": run_blackjax,
+               "no-fisher": run_no_fisher, "diag": run_diag, "median-init": run_median_init}
     for name in args.configs:
         print(f"running {name} ...", flush=True)
         t0 = time.perf_counter()
@@ -368,7 +405,7 @@ def main(argv=None) -> int:
 
     ok = {r.name[0]: r for r in results if not r.error}
     if "1" in ok:
-        for other in ("2", "3"):
+        for other in "23456":
             if other in ok:
                 r1, r2 = ok["1"], ok[other]
                 print(f"ratio ESS/s  {r1.name} vs {r2.name}: {r1.ess_per_s / r2.ess_per_s:.2f}x "
