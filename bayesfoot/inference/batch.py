@@ -167,7 +167,7 @@ def plan_batch(
     for lo, hi in bands:
         if not 0 < lo < hi:
             raise BayesfootError(f"--band {lo:g} {hi:g}: must satisfy 0 < LOW < HIGH [Hz]")
-    out = Path(out)
+    out = Path(out).absolute()  # workers (maybe with another working directory) write there
     if out.exists() and not out.is_dir():
         raise BayesfootError(f"--out {out}: exists and is not a directory")
     if not out.resolve().parent.is_dir():
