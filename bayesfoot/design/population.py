@@ -97,6 +97,9 @@ def load_run_posterior(
     for var in ("tau", "theta"):
         if var not in post:
             raise BayesfootError(f"{p}: run file has no posterior {var!r}")
+    if "toe_fr_hz" in post:
+        raise BayesfootError(f"{p}: run was made with --toe-resonance, which insole design does not model yet; "
+                             "use a run without it")
     available = [str(x) for x in post["posture"].values] if "posture" in post.dims else []
     chosen = _choose_posture(str(attrs.get("posture", "")), posture, str(p), available)
     if chosen not in POSTURES:

@@ -34,6 +34,9 @@ class RunConfig:
     and one for the apparent mass. ``exclude_areas``: areas left out of the
     likelihood (and the least-squares start), e.g. the toes, whose soft tissue
     resonates above 100 Hz in a way fas8 cannot represent; they are still predicted.
+    ``toe_resonance``: instead, multiply the toes' model response by a soft-tissue
+    factor (bayesfoot.models.soft_tissue) with population-level f_r and ζ and
+    priors from the thesis's toe peaks (inference.priors.toe_resonance_prior).
     Joint model (posture "all"): posture log-changes δ ~ Normal(0, posture_effect_scale)
     relative to neutral; 0.5 makes a change beyond ×/÷2.7 a 5 % prior event, while
     thesis Table 17 changes reach 36 % (0.31 log units). Centred on no change, so
@@ -65,6 +68,7 @@ class RunConfig:
     discrepancy: str = "none"
     posture_effect_scale: float = 0.5
     exclude_areas: tuple[str, ...] = ()
+    toe_resonance: bool = False
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -93,6 +97,8 @@ class RunConfig:
             raise BayesfootError(f"posture effect scale must be positive, got {self.posture_effect_scale}")
         if len(set(self.exclude_areas)) != len(self.exclude_areas):
             raise BayesfootError(f"--exclude-areas names an area twice: {', '.join(self.exclude_areas)}")
+        if self.toe_resonance and "toes" in self.exclude_areas:
+            raise BayesfootError("--toe-resonance models the toes: it cannot be combined with --exclude-areas toes")
         if self.init not in ("lsq", "prior"):
             raise BayesfootError(f"init must be 'lsq' or 'prior', got {self.init!r}")
 

@@ -15,7 +15,9 @@ Transmissibility residuals (real and imaginary parts) have one noise scale per
 area (with ``discrepancy="ar1"`` also a lag-one correlation over frequency); the
 apparent mass is compared per subject when measured per subject, otherwise the
 cohort-mean curve is compared with the mean of the subjects' predicted curves.
-The per-subject log-likelihood is recorded for PSIS-LOO.
+With ``toe_resonance`` the toes' model response is multiplied by a soft-tissue
+factor whose f_r and ζ are population-level sites. The per-subject
+log-likelihood is recorded for PSIS-LOO.
 """
 
 from __future__ import annotations
@@ -28,9 +30,11 @@ import numpy as np
 import numpyro
 import numpyro.distributions as dist
 
+from bayesfoot.errors import BayesfootError
 from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.observations import Observations, fitted_area_mask
-from bayesfoot.inference.priors import PopulationPrior
+from bayesfoot.inference.priors import PopulationPrior, toe_resonance_prior
+from bayesfoot.models.soft_tissue import with_soft_tissue
 
 
 class ModelInputs(NamedTuple):
@@ -47,6 +51,7 @@ class ModelInputs(NamedTuple):
     varying: np.ndarray  # (V,) indices of the parameters with a subject random effect
     x_band: jnp.ndarray  # (F,) band frequencies scaled to [−½, ½] (gain-drift regressor)
     area_mask: jnp.ndarray  # (A,) 1.0 for the areas the likelihood fits, 0.0 for excluded ones
+    toe_index: int  # index of the toes area (its soft-tissue factor with --toe-resonance), −1 if none
 
 
 SUBJECT_SITE_PREFIX = "theta_tilde_"
@@ -79,7 +84,17 @@ def model_inputs(obs: Observations, cfg: RunConfig, centred: np.ndarray, varying
         varying=np.asarray(varying, dtype=int),
         x_band=jnp.asarray((obs.freqs - obs.freqs.mean()) / max(np.ptp(obs.freqs), 1e-12)),
         area_mask=jnp.asarray(fitted_area_mask(obs.areas, cfg.exclude_areas)),
+        toe_index=toe_area_index(obs.areas, cfg),
     )
+
+
+def toe_area_index(areas: tuple[str, ...], cfg: RunConfig) -> int:
+    """Index of the toes area when the run models its soft-tissue resonance, else −1."""
+    if not cfg.toe_resonance:
+        return -1
+    if "toes" not in areas:
+        raise BayesfootError(f"--toe-resonance needs a toes area; the model's areas are {', '.join(areas)}")
+    return areas.index("toes")
 
 
 def residual_loglik(resid, scale, cfg: RunConfig):
@@ -186,6 +201,9 @@ def sample_noise_scales(cfg: RunConfig, shape: tuple[int, ...], n_area: int, wit
         out["gain_slope_sd"] = numpyro.sample("gain_slope_sd", dist.HalfNormal(0.1 * jnp.ones(shape + (n_area,))))
     if cfg.discrepancy == "ar1":
         out["rho_t"] = numpyro.sample("rho_t", dist.Uniform(jnp.zeros(shape + (n_area,)), 1.0))
+    if cfg.toe_resonance:
+        for site, (loc, scale) in toe_resonance_prior().items():
+            out[site] = numpyro.sample(site, dist.LogNormal(loc * jnp.ones(shape), scale))
     if with_am:
         out["sigma_am"] = numpyro.sample("sigma_am", dist.HalfNormal(cfg.sigma_scale * jnp.ones(shape)))
         if cfg.discrepancy == "ar1":
@@ -197,6 +215,9 @@ def posture_loglik(batched, theta, inputs: ModelInputs, cfg: RunConfig, noise: d
     """(per-subject log-likelihood (S,), total) of one posture's data; ``noise`` from :func:`sample_noise_scales`."""
     t_pred, am_pred = batched(theta, inputs.body_mass, inputs.freqs_all)
     t_band = t_pred[:, : inputs.n_t, :]
+    if inputs.toe_index >= 0:
+        t_band = with_soft_tissue(t_band, inputs.freqs_all[: inputs.n_t], inputs.toe_index, noise["toe_fr_hz"],
+                                  noise["toe_zeta"])
     resid_t = inputs.t_obs - t_band
     if cfg.discrepancy == "gain":
         ll_area = gain_marginal_loglik(

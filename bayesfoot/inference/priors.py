@@ -6,6 +6,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from bayesfoot._reference import thesis
 from bayesfoot.models import get_model
 
 
@@ -23,3 +24,17 @@ def population_prior(model: str, posture: str, n: float, tau_scale: float) -> Po
     loc = m.default_log_params(posture)
     scale = np.full_like(loc, np.log(n) / 1.959963984540054)
     return PopulationPrior(loc=loc, scale=scale, tau_scale=np.full_like(loc, tau_scale))
+
+
+
+def toe_resonance_prior() -> dict[str, tuple[float, float]]:
+    """Log-normal (log-mean, log-sd) priors of the toe soft-tissue resonance (``--toe-resonance``).
+
+    f_r: its central 95 % interval is the thesis's toe peak band, 93–147 Hz (thesis §2.4.3,
+    thesis.toml ``toes_peak_hz``). ζ: centred on 0.25, 95 % within 0.08–0.8. A base-excited
+    SDOF peaks at about 1/(2ζ); the thesis's toe peaks of 1.35–2.45 (``toes_peak_mag``, which
+    include the foot's own response) suggest ζ ≈ 0.2–0.45, and the prior is wider than that.
+    """
+    lo, hi = thesis()["published_features"]["toes_peak_hz"]
+    return {"toe_fr_hz": (float(np.log(np.sqrt(lo * hi))), float(np.log(hi / lo) / (2 * 1.959963984540054))),
+            "toe_zeta": (float(np.log(0.25)), 0.6)}

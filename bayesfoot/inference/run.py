@@ -30,9 +30,10 @@ from bayesfoot.inference.hierarchical import (
 )
 from bayesfoot.inference.lsq import LsqResult, fit_lsq
 from bayesfoot.inference.observations import Observations, fitted_area_mask, observations_from_dataset
-from bayesfoot.inference.priors import PopulationPrior, population_prior
+from bayesfoot.inference.priors import PopulationPrior, population_prior, toe_resonance_prior
 from bayesfoot.inference.sampling import OPTIONAL_POPULATION_SITES, POPULATION_BLOCK, run_nuts
 from bayesfoot.models import get_model
+from bayesfoot.models.soft_tissue import with_soft_tissue
 
 #: A parameter gets a subject random effect (sampled centred) when the least-squares
 #: Laplace sd of a subject's log-value (median over subjects) is below this [log units].
@@ -72,6 +73,14 @@ def random_effect_layout(informed: np.ndarray, mode: str) -> tuple[np.ndarray, n
     return varying, informed[varying].astype(float)
 
 
+def lsq_area_mask(areas: tuple[str, ...], area_mask: np.ndarray, cfg: RunConfig) -> np.ndarray:
+    """Areas the least-squares start fits: the likelihood's, less the toes when their resonance is modelled
+    (the start has no soft-tissue factor, so the toes' data would pull the foot parameters)."""
+    if not cfg.toe_resonance:
+        return area_mask
+    return area_mask * np.array([a != "toes" for a in areas], dtype=float)
+
+
 def with_uninformed_tau_scale(prior: PopulationPrior, informed: np.ndarray, cfg: RunConfig) -> PopulationPrior:
     """τ prior scale of the parameters the data do not inform, when the run sets one of its own."""
     if cfg.tau_scale_uninformed is None:
@@ -80,18 +89,19 @@ def with_uninformed_tau_scale(prior: PopulationPrior, informed: np.ndarray, cfg:
 
 
 def initial_values(
-    lsq: LsqResult, prior: PopulationPrior, varying: np.ndarray, centred: np.ndarray, discrepancy: str = "none"
+    lsq: LsqResult, prior: PopulationPrior, varying: np.ndarray, centred: np.ndarray, discrepancy: str = "none",
+    toe_resonance: bool = False,
 ) -> dict:
     """Start every chain near the least-squares fits (subject values, their mean and spread)."""
     theta = np.array([f.theta for f in lsq.subjects])
     eps = np.array([f.epsilon for f in lsq.subjects])
     am_eps = np.array([f.epsilon_am for f in lsq.subjects])
-    return start_from_fits(theta, eps, am_eps, prior, varying, centred, discrepancy)
+    return start_from_fits(theta, eps, am_eps, prior, varying, centred, discrepancy, toe_resonance)
 
 
 def start_from_fits(
     theta: np.ndarray, eps: np.ndarray, am_eps: np.ndarray, prior: PopulationPrior, varying: np.ndarray,
-    centred: np.ndarray, discrepancy: str = "none",
+    centred: np.ndarray, discrepancy: str = "none", toe_resonance: bool = False,
 ) -> dict:
     """Initial values from per-subject fits: θ (S, P); thesis errors ε (..., S, A) and ε_am (..., S).
 
@@ -109,6 +119,9 @@ def start_from_fits(
     if discrepancy == "gain":
         init["gain_sd"] = np.full(sigma_t.shape, 0.05)
         init["gain_slope_sd"] = np.full(sigma_t.shape, 0.05)
+    if toe_resonance:  # the prior medians
+        for site, (loc, _) in toe_resonance_prior().items():
+            init[site] = np.full(sigma_t.shape[:-1], np.exp(loc))
     if discrepancy == "ar1":
         init["rho_t"] = np.full(sigma_t.shape, 0.5)
         if "sigma_am" in init:
@@ -149,6 +162,8 @@ def initial_inverse_mass(
             pop.append(np.tile(2.0 * var_mu, np.shape(init[k])[0]))
         elif k.startswith("rho"):  # logit scale
             pop.append(np.full(np.size(init[k]), 0.1))
+        elif k.startswith("toe_"):  # log scale; the prior sds are 0.12 (f_r) and 0.6 (ζ)
+            pop.append(np.full(np.size(init[k]), 0.01))
         else:
             pop.append(np.full(np.size(init[k]), 1.0 / max(n_obs, 1) if k == "sigma_am" else 1.0 / (2 * n_sub)))
     out[POPULATION_BLOCK + extra] = np.concatenate(pop)
@@ -179,7 +194,8 @@ def posterior_predictive(
     AR(1) over frequency when the run has ``rho_t``) in the band; noise-free
     model curves per subject, their cohort mean, and a new subject drawn from the
     population (cohort-mean body mass) on the data's full frequency grid and on
-    the apparent-mass grid.
+    the apparent-mass grid. With ``toe_fr_hz`` in the draws (``--toe-resonance``) the
+    toes' curves include the soft-tissue factor.
     """
     fn = jax.vmap(get_model(model).response_function(posture), in_axes=(0, 0, None))
     n_chain, n_draw = samples["mu"].shape[:2]
@@ -192,11 +208,15 @@ def posterior_predictive(
     mass = jnp.asarray(obs.body_mass)
     mean_mass = jnp.full((1,), float(obs.body_mass.mean()))
 
+    toe = obs.areas.index("toes") if "toe_fr_hz" in samples else -1
+
     def one(args):
-        theta, mu, tau, sigma_t, rho_t, key = args
+        theta, mu, tau, sigma_t, rho_t, toe_fr, toe_zeta, key = args
         k1, k2 = jax.random.split(key, 2)
         t, am = fn(theta, mass, f_all)
         t_new, am_new = fn((mu + tau * jax.random.normal(k1, mu.shape))[None], mean_mass, f_all)
+        if toe >= 0:
+            t, t_new = (with_soft_tissue(x, f_all, toe, toe_fr, toe_zeta) for x in (t, t_new))
         shape = (theta.shape[0], band_idx.shape[0], t.shape[-1])
         noise = ar1_complex_noise(k2, shape, sigma_t, rho_t)
         t_full, am_sub = t[:, :n_full], am[:, n_full:]
@@ -208,8 +228,10 @@ def posterior_predictive(
 
     keys = jax.random.split(jax.random.PRNGKey(seed + 1), n_chain * len(draw_idx))
     rho = take("rho_t") if "rho_t" in samples else jnp.zeros_like(take("sigma_t"))
+    ones = jnp.ones(len(keys))
+    toe_fr, toe_zeta = (take(k) if toe >= 0 else ones for k in ("toe_fr_hz", "toe_zeta"))
     res = jax.jit(lambda a: jax.lax.map(one, a))(
-        (take("theta"), take("mu"), take("tau"), take("sigma_t"), rho, keys))
+        (take("theta"), take("mu"), take("tau"), take("sigma_t"), rho, toe_fr, toe_zeta, keys))
     arr = {k: np.asarray(v).reshape((n_chain, len(draw_idx)) + v.shape[1:]) for k, v in zip(PREDICTIVE_KEYS, res)}
     coords = {
         "chain": np.arange(n_chain), "draw": draw_idx, "subject": list(obs.subjects), "area": list(obs.areas),
@@ -259,19 +281,22 @@ def prepare_sampler(
     prior = population_prior(cfg.model, cfg.posture, cfg.prior_n, cfg.tau_scale)
     use_am = cfg.use_apparent_mass and obs.am is not None
     area_mask = fitted_area_mask(obs.areas, cfg.exclude_areas)
+    lsq_mask = lsq_area_mask(obs.areas, area_mask, cfg)
     t0 = time.perf_counter()
     lsq = None
     if cfg.init == "lsq":
         log(f"least-squares start: {len(obs.subjects)} subjects ...")
         lsq = fit_lsq(obs, cfg.model, cfg.posture, bound_factor=cfg.prior_n, use_apparent_mass=use_am,
-                      area_mask=area_mask)
+                      area_mask=lsq_mask)
     lsq_seconds = time.perf_counter() - t0
     informed = informed_parameters(lsq, m.n_params)
     varying, centred = random_effect_layout(informed, cfg.random_effects)
     prior = with_uninformed_tau_scale(prior, informed, cfg)
     inputs = model_inputs(obs, cfg, centred, varying)
     model_fn = make_numpyro_model(m.response_function(cfg.posture), prior, inputs, cfg)
-    init = initial_values(lsq, prior, varying, centred, cfg.discrepancy) if lsq is not None else None
+    init = None
+    if lsq is not None:
+        init = initial_values(lsq, prior, varying, centred, cfg.discrepancy, cfg.toe_resonance)
     inv_mass = None
     if init is not None and cfg.dense_mass and not cfg.mass_covariate:
         n_obs = 2 * obs.t.shape[0] * obs.t.shape[1]
@@ -283,7 +308,7 @@ def prepare_sampler(
 #: posterior variables written to the run file, with their dimensions after (chain, draw)
 POSTERIOR_DIMS = {"mu": ["parameter"], "tau": ["parameter"], "theta": ["subject", "parameter"], "sigma_t": ["area"],
                   "sigma_am": [], "beta_mass": ["parameter"], "gain_sd": ["area"], "gain_slope_sd": ["area"],
-                  "rho_t": ["area"], "rho_am": []}
+                  "rho_t": ["area"], "rho_am": [], "toe_fr_hz": [], "toe_zeta": []}
 
 
 def observed_group(obs: Observations, use_am: bool) -> xr.Dataset:

@@ -14,10 +14,12 @@ from numpyro.infer import MCMC, NUTS, init_to_median, init_to_value
 from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.hierarchical import SUBJECT_SITE_PREFIX
 
-POPULATION_SITES = ("mu", "tau", "sigma_t", "sigma_am", "gain_sd", "gain_slope_sd", "rho_t", "rho_am", "beta_mass")
+POPULATION_SITES = ("mu", "tau", "sigma_t", "sigma_am", "gain_sd", "gain_slope_sd", "rho_t", "rho_am", "toe_fr_hz",
+                    "toe_zeta", "beta_mass")
 POPULATION_BLOCK = ("mu", "tau_re", "sigma_t")
 #: further population-level sites of the dense population block, in this order, when the model has them
-OPTIONAL_POPULATION_SITES = ("sigma_am", "gain_sd", "gain_slope_sd", "rho_t", "rho_am", "beta_mass", "delta")
+OPTIONAL_POPULATION_SITES = ("sigma_am", "gain_sd", "gain_slope_sd", "rho_t", "rho_am", "toe_fr_hz", "toe_zeta",
+                             "beta_mass", "delta")
 
 
 def configure_host_devices(chains: int) -> None:

@@ -71,6 +71,11 @@ def _noise_lines(idata: az.InferenceData, posture: str | None) -> list[str]:
     lines = ["noise scale (median) per area: " + ", ".join(f"{a} {s:.4f}" for a, s in zip(areas, sig))]
     if "sigma_am" in post:
         lines.append(f"noise scale apparent mass: {float(_at_posture(post['sigma_am'], posture).median()):.4f}")
+    if "toe_fr_hz" in post:
+        fr, zeta = (_at_posture(post[k], posture) for k in ("toe_fr_hz", "toe_zeta"))
+        q = [float(v) for v in fr.quantile([0.05, 0.5, 0.95]).values]
+        lines.append(f"toe soft-tissue resonance: f_r {q[1]:.1f} Hz [{q[0]:.1f}, {q[2]:.1f}], damping ratio "
+                     f"{float(zeta.median()):.3f}")
     return lines
 
 

@@ -1,0 +1,72 @@
+"""``--toe-resonance``: the toes' response times a soft-tissue factor with population f_r and ζ."""
+
+import numpy as np
+import pytest
+from numpyro import handlers
+from scipy.stats import norm
+
+from bayesfoot.data.synthetic import _sdof
+from bayesfoot.errors import BayesfootError
+from bayesfoot.inference import RunConfig, calibrate
+from bayesfoot.inference.hierarchical import model_inputs, posture_loglik
+from bayesfoot.inference.observations import observations_from_dataset
+from bayesfoot.models import get_model
+
+AREAS = get_model("fas8").outputs
+TOES = AREAS.index("toes")
+
+
+def test_loglik_applies_the_factor_to_the_toes_only(dataset_factory):
+    """posture_loglik = independent Gaussian sum with the toes prediction multiplied by the generator's SDOF."""
+    ds, _ = dataset_factory(n_subjects=2, noise=0.02)
+    obs = observations_from_dataset(ds, "backward", (10.0, 100.0), AREAS)
+    cfg = RunConfig(toe_resonance=True, use_apparent_mass=False)
+    inputs = model_inputs(obs, cfg, np.ones(16), np.arange(16))
+    rng = np.random.default_rng(1)
+    t_pred = obs.t * (1 + 0.05 * rng.normal(size=obs.t.shape))
+
+    def batched(theta, mass, freqs):
+        return t_pred, np.zeros(t_pred.shape[:2])
+
+    sigma = np.array([0.03, 0.04, 0.05, 0.06, 0.2])
+    ll_subject, _ = posture_loglik(batched, None, inputs, cfg, {"sigma_t": sigma, "toe_fr_hz": 118.0,
+                                                                 "toe_zeta": 0.3})
+    pred = t_pred.copy()
+    pred[..., TOES] *= _sdof(obs.freqs, 118.0, 0.3)[None, :]
+    r = obs.t - pred
+    want = [sum(norm.logpdf(part[s], scale=sigma).sum() for part in (r.real, r.imag)) for s in range(2)]
+    np.testing.assert_allclose(np.asarray(ll_subject), want, rtol=1e-10)
+
+
+def test_option_errors():
+    with pytest.raises(BayesfootError, match="cannot be combined with --exclude-areas toes"):
+        RunConfig(toe_resonance=True, exclude_areas=("toes",))
+
+
+def test_joint_model_has_a_resonance_per_posture(dataset_factory):
+    from bayesfoot.inference.joint import prepare_joint_sampler
+
+    ds, _ = dataset_factory(n_subjects=2, postures=["neutral", "backward"])
+    cfg = RunConfig(posture="all", toe_resonance=True)
+    setup, postures, _ = prepare_joint_sampler(ds, cfg, source="test", log=lambda s: None)
+    trace = handlers.trace(handlers.seed(setup.model_fn, 0)).get_trace()
+    assert trace["toe_fr_hz"]["value"].shape == (2,) and trace["toe_zeta"]["value"].shape == (2,)
+    assert setup.init["toe_fr_hz"].shape == (2,)
+
+
+@pytest.mark.timeout(600)
+def test_run_stores_the_resonance_and_predicts_with_it(small_dataset):
+    ds, _ = small_dataset
+    cfg = RunConfig(chains=1, warmup=15, draws=10, predictive_draws=4, max_tree_depth=5, toe_resonance=True)
+    idata = calibrate(ds, cfg, source="test", progress=False, log=lambda s: None)
+    post, pp = idata.posterior, idata.posterior_predictive
+    assert post["toe_fr_hz"].dims == ("chain", "draw") and float(post["toe_fr_hz"].min()) > 0
+    d = int(pp["draw"].values[0])
+    theta = post["theta"].sel(chain=0, draw=d).values[0]
+    fr, zeta = (float(post[k].sel(chain=0, draw=d)) for k in ("toe_fr_hz", "toe_zeta"))
+    f = pp["frequency_full"].values
+    t, _ = get_model("fas8").response_function("backward")(theta, float(idata.constant_data["body_mass_kg"][0]), f)
+    t = np.asarray(t)
+    got = (pp["t_subject_re"] + 1j * pp["t_subject_im"]).sel(chain=0, draw=d).values[0]
+    np.testing.assert_allclose(got[:, TOES], t[:, TOES] * _sdof(f, fr, zeta), rtol=2e-4, atol=2e-5)
+    np.testing.assert_allclose(got[:, :TOES], t[:, :TOES], rtol=2e-4, atol=2e-5)
