@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 
 from bayesfoot.inference.lsq import thesis_epsilon
+from bayesfoot.inference.sampling import POPULATION_SITES as INFERENCE_POPULATION_SITES
 from bayesfoot.models import get_model
 from bayesfoot.reports.runfile import SAMPLE_DIMS, PostureView, band_index, complex_var, draws
 
@@ -22,7 +23,7 @@ Q_LO, Q_HI = (1 - LEVEL) / 2, 1 - (1 - LEVEL) / 2
 #: z of the central 90 % interval of a normal distribution.
 Z90 = 1.6448536269514722
 #: Population-level sites a run may hold (diagnosed in the R-hat/ESS table).
-POPULATION_SITES = ("mu", "tau", "sigma_t", "sigma_am", "gain_sd", "gain_slope_sd", "beta_mass", "change_pct")
+POPULATION_SITES = INFERENCE_POPULATION_SITES + ("change_pct",)
 #: sd of HalfNormal(1): a HalfNormal(s) prior on τ has sd s·HALFNORMAL_SD.
 HALFNORMAL_SD = float(np.sqrt(1 - 2 / np.pi))
 
@@ -79,10 +80,11 @@ def noise_table(view: PostureView) -> pd.DataFrame:
     rows = [{"quantity": f"sigma_t {a}", "median": float(np.median(sig[:, i])),
              "5%": float(np.quantile(sig[:, i], Q_LO)), "95%": float(np.quantile(sig[:, i], Q_HI))}
             for i, a in enumerate(post["area"].values)]
-    if "sigma_am" in post:
-        s = draws(post["sigma_am"]).ravel()
-        rows.append({"quantity": "sigma_am", "median": float(np.median(s)), "5%": float(np.quantile(s, Q_LO)),
-                     "95%": float(np.quantile(s, Q_HI))})
+    for name in ("sigma_am", "toe_fr_hz", "toe_zeta"):  # scalars: AM noise, toe soft-tissue resonance
+        if name in post:
+            s = draws(post[name]).ravel()
+            rows.append({"quantity": name, "median": float(np.median(s)), "5%": float(np.quantile(s, Q_LO)),
+                         "95%": float(np.quantile(s, Q_HI))})
     return pd.DataFrame(rows)
 
 

@@ -70,3 +70,11 @@ def test_run_stores_the_resonance_and_predicts_with_it(small_dataset):
     got = (pp["t_subject_re"] + 1j * pp["t_subject_im"]).sel(chain=0, draw=d).values[0]
     np.testing.assert_allclose(got[:, TOES], t[:, TOES] * _sdof(f, fr, zeta), rtol=2e-4, atol=2e-5)
     np.testing.assert_allclose(got[:, :TOES], t[:, :TOES], rtol=2e-4, atol=2e-5)
+    # the report tables list the resonance with the noise scales and diagnose it with the population sites
+    from bayesfoot.reports.runfile import posture_view
+    from bayesfoot.reports.tables import diagnostics_table, noise_table
+
+    rows = noise_table(posture_view(idata, "backward")).set_index("quantity")
+    assert rows.loc["toe_fr_hz", "median"] == pytest.approx(float(post["toe_fr_hz"].median()))
+    assert "toe_zeta" in rows.index
+    assert "toe_fr_hz" in set(diagnostics_table(idata)["quantity"])
