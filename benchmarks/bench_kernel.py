@@ -111,7 +111,7 @@ def measure_variant(state_file: str, solver: str, dtype: str, repeats: int, out_
 
 
 def nuts_run(state: dict, solver: str, draws: int) -> dict:
-    """One chain of the default sampler (LSQ start, Fisher-started dense mass) on this variant's model."""
+    """One chain of the default sampler (LSQ start, the default mass matrix) on this variant's model."""
     import arviz as az
 
     from bayesfoot.inference.sampling import run_nuts
@@ -201,7 +201,8 @@ def main(argv=None) -> int:
     a, b = results["1 default f64"], results["3 default f32"]
     if "nuts_s" in a and "nuts_s" in b:
         n = args.nuts_draws
-        print(f"\nNUTS, 1 chain x ({n} warm-up + {n} draws), LSQ start, Fisher-started dense mass blocks:")
+        mass = "Fisher-started dense mass blocks" if cfg.dense_mass else "diagonal mass"
+        print(f"\nNUTS, 1 chain x ({n} warm-up + {n} draws), LSQ start, {mass}:")
         for label, r in (("float64", a), ("float32", b)):
             print(f"  {label}: {float(r['nuts_s']):.1f} s, min ESS(mu) {float(r['mu_min_ess']):.0f}, "
                   f"ESS/s {float(r['mu_min_ess']) / float(r['nuts_s']):.2f}, {int(r['divergences'])} divergences, "

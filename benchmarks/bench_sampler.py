@@ -6,8 +6,8 @@ warm-up and draws, and the same chain method:
 
   1. ``bayesfoot``  - what ``bayesfoot.inference.calibrate`` does (``prepare_sampler`` then
      ``run_nuts``): least-squares start, subject random effects on the parameters the data
-     inform (centred), the others pooled, dense mass blocks per subject and over the
-     population sites, target_accept 0.85, max_tree_depth 8.
+     inform (centred), the others pooled, the package's default mass matrix (diagonal since
+     the ablation below; ``RunConfig.dense_mass``), target_accept 0.85, max_tree_depth 8.
   2. ``numpyro``    - plain NumPyro NUTS defaults on the same model (same random effects),
      written non-centred, ``NUTS(model)`` with default arguments (diagonal mass,
      init_to_uniform, target_accept 0.8, max_tree_depth 10).
@@ -16,10 +16,12 @@ warm-up and draws, and the same chain method:
      target acceptance 0.85 and max_num_doublings 8 as in 1; blackjax has no block-dense
      mass matrix, so it adapts a diagonal one (``--blackjax-mass dense`` for a full one).
 
-Ablations of 1 (``--configs 1,4,5,6``), the speed-up of each of its choices measured side by side:
-  4. ``no-fisher``   - as 1, dense mass blocks adapted from the identity (no Gauss-Newton start);
-  5. ``diag``        - as 1, a diagonal mass matrix;
-  6. ``median-init`` - as 1 (same layout), chains from init_to_median, mass from the identity.
+Variants of 1 on the same model and layout (``--configs 1,4,5,6``), measured side by side:
+  4. ``dense-identity`` - dense mass blocks per subject and over the population sites,
+                          adapted from the identity;
+  5. ``dense-fisher``   - the same blocks started from the least-squares Gauss-Newton
+                          information (``--dense-mass``; the default before the ablation);
+  6. ``median-init``    - as 1, but chains start at init_to_median: no least-squares start.
 
 Score: the minimum bulk ESS (ArviZ) over mu, tau, sigma_t and sigma_am, divided by the
 sampler's wall time. The sampler wall time covers everything the sampler call does:
@@ -46,8 +48,9 @@ import traceback
 import warnings
 from dataclasses import dataclass, field
 
-CONFIGS = ("bayesfoot", "numpyro", "blackjax", "no-fisher", "diag", "median-init")
-ALIASES = {"1": "bayesfoot", "2": "numpyro", "3": "blackjax", "4": "no-fisher", "5": "diag", "6": "median-init"}
+CONFIGS = ("bayesfoot", "numpyro", "blackjax", "dense-identity", "dense-fisher", "median-init")
+ALIASES = {"1": "bayesfoot", "2": "numpyro", "3": "blackjax", "4": "dense-identity", "5": "dense-fisher",
+           "6": "median-init"}
 DEFAULT_CONFIGS = CONFIGS[:3]
 POP_SITES = ("mu", "tau", "sigma_t", "sigma_am")
 
@@ -64,7 +67,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--subjects", type=int, default=None, help="use only the first N subjects (smoke tests)")
     ap.add_argument("--configs", default=",".join(DEFAULT_CONFIGS),
                     help="comma-separated subset of " + ",".join(CONFIGS) + " (or 1-6); default 1,2,3. "
-                         "4-6 are ablations of 1: each removes one of its performance choices")
+                         "4-6 are variants of 1 on the same model (mass matrix, start)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--chain-method", choices=("sequential", "parallel"), default="sequential",
                     help="run chains one after another (default) or one per XLA host device; the same for all "
@@ -235,7 +238,10 @@ def main(argv=None) -> int:
         """prepare_sampler as calibrate calls it: LSQ start, random-effect layout, model (timed once)."""
         if not lsq_cache:
             t0 = time.perf_counter()
-            setup = prepare_sampler(ds, cfg, source="default cohort", log=lambda s: None)
+            # with dense_mass on, prepare_sampler also computes the Gauss-Newton inverse mass (config 5);
+            # the model, layout and start are the same either way
+            setup = prepare_sampler(ds, dataclasses.replace(cfg, dense_mass=True), source="default cohort",
+                                    log=lambda s: None)
             lsq_cache.update(setup=setup, seconds=time.perf_counter() - t0)
             pooled = [n for j, n in enumerate(m.param_names) if j not in set(setup.varying.tolist())]
             print(f"  prepare_sampler (least-squares start): {lsq_cache['seconds']:.1f} s; pooled parameters: "
@@ -243,13 +249,15 @@ def main(argv=None) -> int:
         return lsq_cache
 
     def run_bayesfoot() -> Result:
-        res = Result("1 bayesfoot", f"LSQ init, random effects on informed parameters (centred), dense mass "
-                     f"blocks per subject and population, target {cfg.target_accept}, depth {cfg.max_tree_depth}")
+        mass = "dense mass blocks per subject and population" if cfg.dense_mass else "diagonal mass"
+        res = Result("1 bayesfoot", f"LSQ init, random effects on informed parameters (centred), {mass}, "
+                     f"target {cfg.target_accept}, depth {cfg.max_tree_depth}")
         start = lsq_start()
         res.start_s = start["seconds"]
         setup = start["setup"]
         t0 = time.perf_counter()
-        mcmc = run_nuts(setup.model_fn, cfg, init_values=setup.init, inverse_mass=setup.inverse_mass, progress=False)
+        mcmc = run_nuts(setup.model_fn, cfg, init_values=setup.init,
+                        inverse_mass=setup.inverse_mass if cfg.dense_mass else None, progress=False)
         samples = jax.block_until_ready(mcmc.get_samples(group_by_chain=True))
         res.sampler_s = time.perf_counter() - t0
         if args.chains > 1 and mcmc.chain_method != chain_method:
@@ -259,7 +267,7 @@ def main(argv=None) -> int:
         return res
 
     def run_ablation(name: str, settings: str, run_cfg: RunConfig, use_init: bool, use_mass: bool) -> Result:
-        """Configuration 1 on the same model and layout, with one of its choices removed."""
+        """Configuration 1's model and layout with another mass matrix or start."""
         res = Result(name, settings)
         start = lsq_start()
         res.start_s = start["seconds"] if use_init or use_mass else 0.0
@@ -273,17 +281,19 @@ def main(argv=None) -> int:
         score(res, samples)
         return res
 
-    def run_no_fisher() -> Result:
-        return run_ablation("4 no Fisher mass", "as 1, but the dense mass blocks start from the identity instead "
-                            "of the least-squares Gauss-Newton information", cfg, True, False)
+    dense_cfg = dataclasses.replace(cfg, dense_mass=True)
 
-    def run_diag() -> Result:
-        return run_ablation("5 diagonal mass", "as 1, but a diagonal mass matrix (adapted from the identity)",
-                            dataclasses.replace(cfg, dense_mass=False), True, False)
+    def run_dense_identity() -> Result:
+        return run_ablation("4 dense, identity", "as 1, but dense mass blocks per subject and over the population "
+                            "sites, adapted from the identity", dense_cfg, True, False)
+
+    def run_dense_fisher() -> Result:
+        return run_ablation("5 dense, Fisher", "as 4, the blocks started from the least-squares Gauss-Newton "
+                            "information (--dense-mass)", dense_cfg, True, True)
 
     def run_median_init() -> Result:
-        return run_ablation("6 median init", "as 1 (same layout), but chains start at init_to_median and the "
-                            "dense mass blocks from the identity: no least-squares start", cfg, False, False)
+        return run_ablation("6 median init", "as 1, but chains start at init_to_median: no least-squares start",
+                            cfg, False, False)
 
     def run_numpyro_defaults() -> Result:
         res = Result("2 numpyro defaults", "same model as 1 (same random effects), written non-centred, "
@@ -364,7 +374,7 @@ def main(argv=None) -> int:
         return res
 
     runners = {"bayesfoot": run_bayesfoot, "numpyro": run_numpyro_defaults, "blackjax": run_blackjax,
-               "no-fisher": run_no_fisher, "diag": run_diag, "median-init": run_median_init}
+               "dense-identity": run_dense_identity, "dense-fisher": run_dense_fisher, "median-init": run_median_init}
     for name in args.configs:
         print(f"running {name} ...", flush=True)
         t0 = time.perf_counter()

@@ -53,6 +53,9 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--toe-resonance", action="store_true",
                    help="multiply the toes' response by a soft-tissue resonance (population f_r and damping, "
                         "prior from the thesis's 93-147 Hz toe peaks)")
+    p.add_argument("--dense-mass", action="store_true",
+                   help="dense mass blocks per subject and over the population sites, started from the "
+                        "least-squares information (default: diagonal, which was faster in BENCHMARKS.md)")
     p.add_argument("--init", choices=("lsq", "prior"), default="lsq",
                    help="start chains from per-subject least squares (default) or the prior centre")
     p.add_argument("--predictive-draws", type=int, default=200, help="thinned draws kept for predictions")
@@ -71,7 +74,7 @@ def run_config_from_args(args: argparse.Namespace, posture: str, band_hz: tuple[
         predictive_draws=args.predictive_draws, init=args.init, random_effects=args.random_effects,
         discrepancy=args.discrepancy, posture_effect_scale=args.posture_effect_scale,
         tau_scale_uninformed=args.tau_scale_uninformed, exclude_areas=tuple(args.exclude_areas),
-        toe_resonance=args.toe_resonance,
+        toe_resonance=args.toe_resonance, dense_mass=args.dense_mass,
     )
 
 

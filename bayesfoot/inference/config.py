@@ -41,6 +41,10 @@ class RunConfig:
     relative to neutral; 0.5 makes a change beyond ×/÷2.7 a 5 % prior event, while
     thesis Table 17 changes reach 36 % (0.31 log units). Centred on no change, so
     P(change > 0) starts at one half and is moved by the data alone.
+    Mass matrix: diagonal, adapted in warm-up (default), or ``dense_mass``: a dense
+    block per subject and one over the population sites, started from the
+    least-squares Gauss–Newton information. Side by side at full size the diagonal
+    one gave 1.6–1.7× the ESS per second of the dense blocks (BENCHMARKS.md §5).
     """
 
     model: str = "fas8"
@@ -61,7 +65,7 @@ class RunConfig:
     seed: int = 0
     target_accept: float = 0.85
     max_tree_depth: int = 8
-    dense_mass: bool = True
+    dense_mass: bool = False
     predictive_draws: int = 200
     init: str = "lsq"
     random_effects: str = "informed"

@@ -45,7 +45,7 @@ def run_nuts(
     model_fn, cfg: RunConfig, init_values: dict | None = None, inverse_mass: dict | None = None,
     progress: bool = True,
 ) -> MCMC:
-    """Sample the posterior; dense mass blocks per subject and over the population-level sites."""
+    """Sample the posterior: diagonal mass, or (``cfg.dense_mass``) dense blocks per subject and population."""
     dense = mass_blocks(model_fn, cfg)
     init = init_to_value(values=init_values) if init_values else init_to_median(num_samples=15)
     kernel = NUTS(
