@@ -26,7 +26,6 @@ def population_prior(model: str, posture: str, n: float, tau_scale: float) -> Po
     return PopulationPrior(loc=loc, scale=scale, tau_scale=np.full_like(loc, tau_scale))
 
 
-
 def toe_resonance_prior() -> dict[str, tuple[float, float]]:
     """Log-normal (log-mean, log-sd) priors of the toe soft-tissue resonance (``--toe-resonance``).
 
