@@ -22,6 +22,7 @@ def register(subparsers) -> None:
     p.add_argument("--draws", type=int, default=200)
     p.add_argument("--rank-draws", type=int, default=49, help="L: thinned draws the truth is ranked among")
     p.add_argument("--max-tree-depth", type=int, default=8)
+    p.add_argument("--dense-mass", action="store_true", help="dense mass blocks per subject, as `sample --dense-mass`")
     p.add_argument("--prior-n", type=float, default=2.0,
                    help="prior bound factor used to draw the truth AND to fit (default 2; `sample` uses 10)")
     p.add_argument("--tau-scale", type=float, default=0.2, help="HalfNormal scale of tau, generator and fit")
@@ -47,7 +48,8 @@ def run_sbc_cmd(args: argparse.Namespace) -> int:
     cfg = SbcConfig(
         model=args.model, posture=args.posture, n_subjects=args.subjects, prior_n=args.prior_n,
         tau_scale=args.tau_scale, sigma_scale=args.sigma_scale, warmup=args.warmup, draws=args.draws,
-        max_tree_depth=args.max_tree_depth, n_rank_draws=args.rank_draws, seed=args.seed, fit=args.fit,
+        max_tree_depth=args.max_tree_depth, dense_mass=args.dense_mass, n_rank_draws=args.rank_draws,
+        seed=args.seed, fit=args.fit,
     )
     out = Path(args.out)
     print("*** SYNTHETIC DATA: every replication is simulated from the prior ***")

@@ -60,6 +60,7 @@ class SbcConfig:
     warmup: int = 150
     draws: int = 200
     max_tree_depth: int = 8
+    dense_mass: bool = False
     n_rank_draws: int = 49
     seed: int = 0
     fit: str = "model"  # "model" or "toy" (conjugate normal, for tests of the orchestration)
@@ -88,6 +89,7 @@ class SbcConfig:
             model=self.model, posture=self.posture, band_hz=(self.freq_hz[0], self.freq_hz[1]),
             prior_n=self.prior_n, tau_scale=self.tau_scale, sigma_scale=self.sigma_scale,
             chains=self.chains, warmup=self.warmup, draws=self.draws, max_tree_depth=self.max_tree_depth,
+            dense_mass=self.dense_mass,
             seed=int(np.random.SeedSequence([self.seed, index, 1]).generate_state(1)[0] % 2**31),
         )
 

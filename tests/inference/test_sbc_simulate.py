@@ -55,3 +55,10 @@ def test_one_model_replication_runs_the_sample_code_path():
     ranks = res["ranks"]
     assert all(0 <= r <= 10 for r in ranks.values() if r is not None)
     assert len([k for k in ranks if k.startswith("mu[")]) == 16
+
+
+def test_mass_matrix_is_part_of_the_configuration():
+    """The fit's mass matrix follows SbcConfig, and changes its hash (no resuming across samplers)."""
+    assert SbcConfig().run_config(0).dense_mass is False
+    assert SbcConfig(dense_mass=True).run_config(0).dense_mass is True
+    assert SbcConfig(dense_mass=True).sha256() != SbcConfig().sha256()
