@@ -88,11 +88,6 @@ class BatchPlan:
         return tuple(j for j in self.jobs if j.name not in self.done)
 
 
-def run_config_from_json(text: str) -> RunConfig:
-    """Inverse of :meth:`RunConfig.to_json`."""
-    return RunConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(text).items()})
-
-
 # --------------------------------------------------------------------------- validation
 
 
@@ -236,7 +231,7 @@ def run_fit_task(job_json: str, cfg_json: str, output: str) -> dict:
     t0 = time.perf_counter()
     job = FitJob.from_json(job_json)
     try:
-        out = {"status": "ok", "error": None, "diagnostics": fit_job(job, run_config_from_json(cfg_json), output)}
+        out = {"status": "ok", "error": None, "diagnostics": fit_job(job, RunConfig.from_json(cfg_json), output)}
     except Exception as err:  # noqa: BLE001 - a failed fit is recorded in the manifest, not lost
         out = {"status": "failed", "error": f"{type(err).__name__}: {err}".splitlines()[0][:500],
                "diagnostics": None}

@@ -77,15 +77,15 @@ def noise_table(view: PostureView) -> pd.DataFrame:
     """Noise scales (real/imaginary sd of a transmissibility residual) per area, and of the apparent mass."""
     post = view.posterior
     sig = draws(post["sigma_t"])
-    rows = [{"quantity": f"sigma_t {a}", "median": float(np.median(sig[:, i])),
-             "5%": float(np.quantile(sig[:, i], Q_LO)), "95%": float(np.quantile(sig[:, i], Q_HI))}
-            for i, a in enumerate(post["area"].values)]
-    for name in ("sigma_am", "toe_fr_hz", "toe_zeta"):  # scalars: AM noise, toe soft-tissue resonance
-        if name in post:
-            s = draws(post[name]).ravel()
-            rows.append({"quantity": name, "median": float(np.median(s)), "5%": float(np.quantile(s, Q_LO)),
-                         "95%": float(np.quantile(s, Q_HI))})
+    rows = [_quantile_row(f"sigma_t {a}", sig[:, i]) for i, a in enumerate(post["area"].values)]
+    rows += [_quantile_row(name, draws(post[name]).ravel())  # scalars: AM noise, toe soft-tissue resonance
+             for name in ("sigma_am", "toe_fr_hz", "toe_zeta") if name in post]
     return pd.DataFrame(rows)
+
+
+def _quantile_row(name: str, values: np.ndarray) -> dict:
+    return {"quantity": name, "median": float(np.median(values)), "5%": float(np.quantile(values, Q_LO)),
+            "95%": float(np.quantile(values, Q_HI))}
 
 
 def reference_posture(idata: az.InferenceData) -> str:

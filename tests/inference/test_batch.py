@@ -15,7 +15,6 @@ from bayesfoot.inference.batch import (
     FitJob,
     plan_batch,
     run_batch,
-    run_config_from_json,
     run_fit_task,
 )
 from bayesfoot.inference.run import read_run
@@ -141,7 +140,7 @@ def test_task_failure_is_returned_not_raised(data_dir, tmp_path):
 
 def test_config_and_job_json_round_trip():
     cfg = RunConfig(exclude_areas=("toes",), band_hz=(12.5, 80.0), posture="all")
-    assert run_config_from_json(cfg.to_json()) == cfg
+    assert RunConfig.from_json(cfg.to_json()) == cfg
     job = FitJob("/x/y.nc", "ab", "forward", (12.5, 80.0), True)
     assert FitJob.from_json(job.to_json()) == job and job.name == "y_forward_12.5-80Hz.nc"
 
