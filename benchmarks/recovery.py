@@ -5,6 +5,12 @@ truth, for the run's posture), the posterior median and 90 % interval of μ, whe
 the truth lies inside, and the prior-to-posterior contraction 1 − Var_post/Var_prior.
 A parameter counts as *informed* when its contraction exceeds 0.5.
 
+The last column is the realised cohort: the mean over the 21 subjects of their true
+log-parameters. It differs from the population median by the luck of the draw (its
+sd is about τ/√21 ≈ 0.04 log units), and a hierarchical posterior of μ centres on
+it when the subjects' values are well determined. It is printed to tell a biased
+posterior from an unlucky cohort; the recovery criterion stays the population truth.
+
 Usage: python benchmarks/recovery.py RUN.nc [--data COHORT.nc]   (default data: the bundled cohort)
 """
 
@@ -20,10 +26,11 @@ import bayesfoot  # noqa: F401
 from bayesfoot.data import default_cohort_path, load_measurements, read_truth
 
 
-def recovery_table(mu: np.ndarray, prior_sd: np.ndarray, true_mu: np.ndarray, names: list[str]) -> None:
-    """Print truth vs posterior of μ (P, n_draws) for one posture."""
+def recovery_table(mu: np.ndarray, prior_sd: np.ndarray, true_mu: np.ndarray, names: list[str],
+                   cohort_mean: np.ndarray) -> None:
+    """Print truth vs posterior of μ (P, n_draws) for one posture; ``cohort_mean`` (P,) of the subjects' truths."""
     print(f"{'param':6s} {'truth':>9s} {'median':>9s} {'90% interval (log)':>22s} {'inside':>6s} "
-          f"{'contr.':>7s} informed")
+          f"{'contr.':>7s} informed {'cohort':>8s} inside")
     inside_informed, n_informed, inside_all = 0, 0, 0
     for j, n in enumerate(names):
         lo, med, hi = np.quantile(mu[j], [0.05, 0.5, 0.95])
@@ -34,8 +41,9 @@ def recovery_table(mu: np.ndarray, prior_sd: np.ndarray, true_mu: np.ndarray, na
         if informed:
             n_informed += 1
             inside_informed += inside
+        c_inside = "yes" if lo <= cohort_mean[j] <= hi else "NO"
         print(f"{n:6s} {true_mu[j]:9.3f} {med:9.3f} [{lo:9.3f}, {hi:9.3f}] {'yes' if inside else 'NO':>6s} "
-              f"{contraction:7.2f} {'yes' if informed else 'no'}")
+              f"{contraction:7.2f} {'yes' if informed else 'no':8s} {cohort_mean[j]:8.3f} {c_inside}")
     print(f"truth inside the 90% interval: {inside_informed}/{n_informed} informed parameters, "
           f"{inside_all}/{len(names)} overall; posterior tighter than prior for "
           f"{int(np.sum(mu.var(axis=1) < prior_sd**2))}/{len(names)}")
@@ -81,7 +89,8 @@ def main() -> int:
         prior_sd = idata.constant_data["prior_mu_scale"].sel(sel).values
         if posture == "all":
             print(f"-- posture {p} --")
-        recovery_table(mu, prior_sd, true_mu, names)
+        subjects = np.asarray(truth["subject_log_params"])[:, truth["postures"].index(p)][:, order]
+        recovery_table(mu, prior_sd, true_mu, names, subjects.mean(axis=0))
     if posture == "all":
         change_recovery(idata, truth, names, order)
     return 0

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from bayesfoot.inference.config import INFORMED_THRESHOLD
 from bayesfoot.models import POSTURES
 
 
@@ -41,6 +42,9 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-tree-depth", type=int, default=8)
     p.add_argument("--random-effects", choices=("informed", "all"), default="informed",
                    help="subject random effects on the parameters the data inform (default) or on all")
+    p.add_argument("--informed-threshold", type=float, default=INFORMED_THRESHOLD,
+                   help="a parameter gets subject random effects when the median least-squares Laplace sd of a "
+                        f"subject's log-value is below this (default: {INFORMED_THRESHOLD:g})")
     p.add_argument("--tau-scale-uninformed", type=float, default=None,
                    help="with --random-effects all: HalfNormal scale of tau for the parameters the data do not "
                         "inform (default: the same 0.5 as the others)")
@@ -53,6 +57,10 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--toe-resonance", action="store_true",
                    help="multiply the toes' response by a soft-tissue resonance (population f_r and damping, "
                         "prior from the thesis's 93-147 Hz toe peaks)")
+    p.add_argument("--am-discrepancy", action="store_true",
+                   help="multiply the model's apparent mass by a smooth complex factor 1 + delta(f) shared by the "
+                        "subjects (cubic splines, prior sd 0.25), for a body model that cannot fit the measured "
+                        "apparent mass")
     p.add_argument("--dense-mass", action="store_true",
                    help="dense mass blocks per subject and over the population sites, started from the "
                         "least-squares information (default: diagonal, which was faster in BENCHMARKS.md)")
@@ -72,9 +80,10 @@ def run_config_from_args(args: argparse.Namespace, posture: str, band_hz: tuple[
         chains=args.chains, warmup=args.warmup, draws=args.draws, seed=args.seed,
         target_accept=args.target_accept, max_tree_depth=args.max_tree_depth,
         predictive_draws=args.predictive_draws, init=args.init, random_effects=args.random_effects,
+        informed_threshold=args.informed_threshold,
         discrepancy=args.discrepancy, posture_effect_scale=args.posture_effect_scale,
         tau_scale_uninformed=args.tau_scale_uninformed, exclude_areas=tuple(args.exclude_areas),
-        toe_resonance=args.toe_resonance, dense_mass=args.dense_mass,
+        toe_resonance=args.toe_resonance, dense_mass=args.dense_mass, am_discrepancy=args.am_discrepancy,
     )
 
 

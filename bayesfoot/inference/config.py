@@ -11,6 +11,9 @@ from bayesfoot.errors import BayesfootError
 LIKELIHOODS = ("normal", "student")
 #: residual models beyond white noise: a complex gain error per subject and area, or AR(1) over frequency
 DISCREPANCIES = ("none", "gain", "ar1")
+#: A parameter gets a subject random effect (sampled centred) when the least-squares
+#: Laplace sd of a subject's log-value (median over subjects) is below this [log units].
+INFORMED_THRESHOLD = 0.1
 
 
 @dataclass(frozen=True)
@@ -27,13 +30,18 @@ class RunConfig:
     τ_j ~ HalfNormal(tau_scale) on the log scale: 0.5 allows subject-to-subject
     variation up to ~±100 % (thesis Table 13 single-subject SDs are 2–70 %).
     Random effects ("informed", default): only parameters whose subject-level value
-    the data pin down get a subject random effect; the rest are pooled. With
+    the data pin down get a subject random effect (median least-squares Laplace sd of
+    a subject's log-value below ``informed_threshold``); the rest are pooled. With
     random_effects="all", tau_scale_uninformed (if set) is the τ prior scale of the
     parameters the data do not inform: a smaller one narrows their funnels.
     Noise: one scale per area on real and imaginary parts, HalfNormal(sigma_scale),
     and one for the apparent mass. ``exclude_areas``: areas left out of the
     likelihood (and the least-squares start), e.g. the toes, whose soft tissue
     resonates above 100 Hz in a way fas8 cannot represent; they are still predicted.
+    ``am_discrepancy``: the apparent mass is the model's times 1 + δ(f), δ a smooth
+    complex function (``am_discrepancy_basis`` cubic B-splines, weights ~
+    Normal(0, ``am_discrepancy_sd``)) shared by the subjects of a posture
+    (inference.am_discrepancy). The least-squares start is the default's.
     ``toe_resonance``: instead, multiply the toes' model response by a soft-tissue
     factor (bayesfoot.models.soft_tissue) with population-level f_r and ζ and
     priors from the thesis's toe peaks (inference.priors.toe_resonance_prior).
@@ -69,10 +77,14 @@ class RunConfig:
     predictive_draws: int = 200
     init: str = "lsq"
     random_effects: str = "informed"
+    informed_threshold: float = INFORMED_THRESHOLD
     discrepancy: str = "none"
     posture_effect_scale: float = 0.5
     exclude_areas: tuple[str, ...] = ()
     toe_resonance: bool = False
+    am_discrepancy: bool = False
+    am_discrepancy_basis: int = 10
+    am_discrepancy_sd: float = 0.25
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -103,6 +115,16 @@ class RunConfig:
             raise BayesfootError(f"--exclude-areas names an area twice: {', '.join(self.exclude_areas)}")
         if self.toe_resonance and "toes" in self.exclude_areas:
             raise BayesfootError("--toe-resonance models the toes: it cannot be combined with --exclude-areas toes")
+        if self.am_discrepancy and not self.use_apparent_mass:
+            raise BayesfootError("--am-discrepancy models the apparent mass: it cannot be combined with "
+                                 "--no-apparent-mass")
+        if self.am_discrepancy_basis < 4:
+            raise BayesfootError(f"apparent-mass discrepancy needs at least 4 basis functions, got "
+                                 f"{self.am_discrepancy_basis}")
+        if self.am_discrepancy_sd <= 0:
+            raise BayesfootError(f"apparent-mass discrepancy prior sd must be positive, got {self.am_discrepancy_sd}")
+        if self.informed_threshold <= 0:
+            raise BayesfootError(f"--informed-threshold must be positive, got {self.informed_threshold}")
         if self.init not in ("lsq", "prior"):
             raise BayesfootError(f"init must be 'lsq' or 'prior', got {self.init!r}")
 

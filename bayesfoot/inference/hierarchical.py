@@ -16,7 +16,9 @@ area (with ``discrepancy="ar1"`` also a lag-one correlation over frequency); the
 apparent mass is compared per subject when measured per subject, otherwise the
 cohort-mean curve is compared with the mean of the subjects' predicted curves.
 With ``toe_resonance`` the toes' model response is multiplied by a soft-tissue
-factor whose f_r and ζ are population-level sites. The per-subject
+factor whose f_r and ζ are population-level sites. With ``am_discrepancy`` the
+apparent mass is the model's times a smooth shared factor 1 + δ(f)
+(:mod:`.am_discrepancy`). The per-subject
 log-likelihood is recorded for PSIS-LOO.
 """
 
@@ -31,6 +33,7 @@ import numpyro
 import numpyro.distributions as dist
 
 from bayesfoot.errors import BayesfootError
+from bayesfoot.inference import am_discrepancy
 from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.observations import Observations, fitted_area_mask
 from bayesfoot.inference.priors import PopulationPrior, toe_resonance_prior
@@ -52,6 +55,7 @@ class ModelInputs(NamedTuple):
     x_band: jnp.ndarray  # (F,) band frequencies scaled to [−½, ½] (gain-drift regressor)
     area_mask: jnp.ndarray  # (A,) 1.0 for the areas the likelihood fits, 0.0 for excluded ones
     toe_index: int  # index of the toes area (its soft-tissue factor with --toe-resonance), −1 if none
+    am_basis: jnp.ndarray | None = None  # (F_am, K) spline basis of the apparent-mass discrepancy, if modelled
 
 
 SUBJECT_SITE_PREFIX = "theta_tilde_"
@@ -85,6 +89,8 @@ def model_inputs(obs: Observations, cfg: RunConfig, centred: np.ndarray, varying
         x_band=jnp.asarray((obs.freqs - obs.freqs.mean()) / max(np.ptp(obs.freqs), 1e-12)),
         area_mask=jnp.asarray(fitted_area_mask(obs.areas, cfg.exclude_areas)),
         toe_index=toe_area_index(obs.areas, cfg),
+        am_basis=(jnp.asarray(am_discrepancy.spline_basis(obs.freqs_am, cfg.am_discrepancy_basis))
+                  if use_am and cfg.am_discrepancy else None),
     )
 
 
@@ -208,6 +214,9 @@ def sample_noise_scales(cfg: RunConfig, shape: tuple[int, ...], n_area: int, wit
         out["sigma_am"] = numpyro.sample("sigma_am", dist.HalfNormal(cfg.sigma_scale * jnp.ones(shape)))
         if cfg.discrepancy == "ar1":
             out["rho_am"] = numpyro.sample("rho_am", dist.Uniform(jnp.zeros(shape), 1.0))
+        if cfg.am_discrepancy:
+            out[am_discrepancy.SITE] = numpyro.sample(am_discrepancy.SITE, dist.Normal(
+                jnp.zeros(shape + (cfg.am_discrepancy_basis, 2)), cfg.am_discrepancy_sd))
     return out
 
 
@@ -230,6 +239,8 @@ def posture_loglik(batched, theta, inputs: ModelInputs, cfg: RunConfig, noise: d
     total = ll_subject.sum()
     if inputs.am_obs is not None:
         am_sub = am_pred[:, inputs.n_t :]
+        if inputs.am_basis is not None:  # shared by the subjects, so it also multiplies their mean curve
+            am_sub = am_sub * am_discrepancy.factor(inputs.am_basis, noise[am_discrepancy.SITE])
         if inputs.am_obs.ndim == 2:
             ll_am = _am_loglik(inputs.am_obs - am_sub, noise, cfg)
             ll_subject = ll_subject + ll_am

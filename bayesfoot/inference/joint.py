@@ -21,6 +21,7 @@ import pandas as pd
 import xarray as xr
 
 from bayesfoot.errors import BayesfootError
+from bayesfoot.inference import am_discrepancy
 from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.hierarchical import make_joint_model, model_inputs
 from bayesfoot.inference.lsq import fit_lsq
@@ -29,6 +30,7 @@ from bayesfoot.inference.priors import population_prior
 from bayesfoot.inference.run import (
     POSTERIOR_DIMS,
     SamplerSetup,
+    am_discrepancy_coords,
     assemble,
     coherence_array,
     constant_group,
@@ -48,7 +50,7 @@ from bayesfoot.models import POSTURES, get_model
 
 #: posterior variables that carry a posture dimension (after chain, draw) in a joint run
 PER_POSTURE = ("mu", "theta", "sigma_t", "sigma_am", "gain_sd", "gain_slope_sd", "rho_t", "rho_am", "toe_fr_hz",
-               "toe_zeta")
+               "toe_zeta", am_discrepancy.SITE)
 
 
 def posture_samples(post: dict, i: int) -> dict:
@@ -86,12 +88,12 @@ def prepare_joint_sampler(
     if cfg.init == "lsq":
         for p, o in zip(postures, obs):
             log(f"least-squares start, {p}: {len(o.subjects)} subjects ...")
-            lsq.append(fit_lsq(o, cfg.model, p, bound_factor=cfg.prior_n, use_apparent_mass=use_am,
-                               area_mask=lsq_mask))
+            lsq.append(fit_lsq(o, cfg.model, p, bound_factor=cfg.prior_n,
+                               use_apparent_mass=use_am, area_mask=lsq_mask))
     lsq_seconds = time.perf_counter() - t0
     # a shared subject effect is informed when any posture's data pin it down
-    informed = np.any([informed_parameters(r, m.n_params) for r in lsq], axis=0) if lsq else np.zeros(
-        m.n_params, dtype=bool)
+    informed = (np.any([informed_parameters(r, m.n_params, cfg.informed_threshold) for r in lsq], axis=0)
+                if lsq else np.zeros(m.n_params, dtype=bool))
     varying, centred = random_effect_layout(informed, cfg.random_effects)
     prior = with_uninformed_tau_scale(prior, informed, cfg)
     cfg_inputs = cfg if use_am else _without_am(cfg)
@@ -106,6 +108,8 @@ def prepare_joint_sampler(
         eps = np.array([[f.epsilon for f in r.subjects] for r in lsq])
         am_eps = np.array([[f.epsilon_am for f in r.subjects] for r in lsq]) if use_am else np.array([np.nan])
         init = start_from_fits(theta_ref, eps, am_eps, prior, varying, centred, cfg.discrepancy, cfg.toe_resonance)
+        if inputs[0].am_basis is not None:
+            am_discrepancy.start_values(init, cfg.am_discrepancy_basis)
         init["delta"] = mu_p[1:] - mu_p[0]
         if cfg.dense_mass and not cfg.mass_covariate:
             fisher = np.array([[f.fisher for f in r.subjects] for r in lsq]).sum(axis=0)
@@ -117,7 +121,7 @@ def prepare_joint_sampler(
 
 
 def _without_am(cfg: RunConfig) -> RunConfig:
-    return dataclasses.replace(cfg, use_apparent_mass=False)
+    return dataclasses.replace(cfg, use_apparent_mass=False, am_discrepancy=False)
 
 
 def _check_same_subjects(obs: list[Observations], postures: tuple[str, ...], source: str) -> None:
@@ -150,7 +154,7 @@ def calibrate_joint(
     dims = {k: (["posture"] + v if k in PER_POSTURE else v) for k, v in POSTERIOR_DIMS.items()}
     dims["change_pct"] = ["contrast", "parameter"]
     coords = {"parameter": names, "subject": list(obs[0].subjects), "area": list(obs[0].areas),
-              "posture": list(postures), "contrast": list(postures[1:])}
+              "posture": list(postures), "contrast": list(postures[1:])} | am_discrepancy_coords(obs[0], cfg)
     constant = constant_group(obs[0], setup, names)
     constant = constant.drop_vars(["coherence", "prior_mu_loc", "prior_mu_scale"])
     constant["coherence"] = _stack([coherence_array(o).to_dataset(name="coherence") for o in obs],

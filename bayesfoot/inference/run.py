@@ -20,7 +20,8 @@ from bayesfoot import __version__
 from bayesfoot.data.io import atomic_write
 from bayesfoot.data.schema import is_synthetic
 from bayesfoot.errors import BayesfootError
-from bayesfoot.inference.config import RunConfig
+from bayesfoot.inference import am_discrepancy
+from bayesfoot.inference.config import INFORMED_THRESHOLD, RunConfig
 from bayesfoot.inference.hierarchical import (
     ar1_complex_noise,
     make_numpyro_model,
@@ -35,10 +36,6 @@ from bayesfoot.inference.sampling import OPTIONAL_POPULATION_SITES, POPULATION_B
 from bayesfoot.models import get_model
 from bayesfoot.models.soft_tissue import with_soft_tissue
 
-#: A parameter gets a subject random effect (sampled centred) when the least-squares
-#: Laplace sd of a subject's log-value (median over subjects) is below this [log units].
-INFORMED_THRESHOLD = 0.1
-
 #: ``--posture all``: one joint model of every posture in the data
 ALL_POSTURES = "all"
 
@@ -51,13 +48,13 @@ def file_sha256(path: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
-def informed_parameters(lsq: LsqResult | None, n_par: int) -> np.ndarray:
-    """Boolean mask of the parameters each subject's data pin down (LSQ Laplace sd)."""
+def informed_parameters(lsq: LsqResult | None, n_par: int, threshold: float = INFORMED_THRESHOLD) -> np.ndarray:
+    """Boolean mask of the parameters each subject's data pin down (median LSQ Laplace sd < threshold)."""
     if lsq is None:
         return np.zeros(n_par, dtype=bool)
     sd = np.array([f.laplace_sd for f in lsq.subjects])
     sd = np.where(np.isfinite(sd), sd, np.inf)
-    return np.median(sd, axis=0) < INFORMED_THRESHOLD
+    return np.median(sd, axis=0) < threshold
 
 
 def random_effect_layout(informed: np.ndarray, mode: str) -> tuple[np.ndarray, np.ndarray]:
@@ -164,6 +161,8 @@ def initial_inverse_mass(
             pop.append(np.full(np.size(init[k]), 0.1))
         elif k.startswith("toe_"):  # log scale; the prior sds are 0.12 (f_r) and 0.6 (ζ)
             pop.append(np.full(np.size(init[k]), 0.01))
+        elif k == am_discrepancy.SITE:  # weights of δ; 21 subjects' curves pin the shared misfit down
+            pop.append(np.full(np.size(init[k]), 0.01))
         else:
             pop.append(np.full(np.size(init[k]), 1.0 / max(n_obs, 1) if k == "sigma_am" else 1.0 / (2 * n_sub)))
     out[POPULATION_BLOCK + extra] = np.concatenate(pop)
@@ -195,7 +194,8 @@ def posterior_predictive(
     model curves per subject, their cohort mean, and a new subject drawn from the
     population (cohort-mean body mass) on the data's full frequency grid and on
     the apparent-mass grid. With ``toe_fr_hz`` in the draws (``--toe-resonance``) the
-    toes' curves include the soft-tissue factor.
+    toes' curves include the soft-tissue factor; with ``am_delta`` (``--am-discrepancy``)
+    the apparent-mass curves include the fitted discrepancy factor 1 + δ(f).
     """
     fn = jax.vmap(get_model(model).response_function(posture), in_axes=(0, 0, None))
     n_chain, n_draw = samples["mu"].shape[:2]
@@ -209,9 +209,12 @@ def posterior_predictive(
     mean_mass = jnp.full((1,), float(obs.body_mass.mean()))
 
     toe = obs.areas.index("toes") if "toe_fr_hz" in samples else -1
+    with_delta = use_am and am_discrepancy.SITE in samples
+    basis = jnp.asarray(am_discrepancy.spline_basis(freqs_am, samples[am_discrepancy.SITE].shape[-2])
+                        if with_delta else np.zeros((len(freqs_am), 1)))
 
     def one(args):
-        theta, mu, tau, sigma_t, rho_t, toe_fr, toe_zeta, key = args
+        theta, mu, tau, sigma_t, rho_t, toe_fr, toe_zeta, delta_w, key = args
         k1, k2 = jax.random.split(key, 2)
         t, am = fn(theta, mass, f_all)
         t_new, am_new = fn((mu + tau * jax.random.normal(k1, mu.shape))[None], mean_mass, f_all)
@@ -219,9 +222,10 @@ def posterior_predictive(
             t, t_new = (with_soft_tissue(x, f_all, toe, toe_fr, toe_zeta) for x in (t, t_new))
         shape = (theta.shape[0], band_idx.shape[0], t.shape[-1])
         noise = ar1_complex_noise(k2, shape, sigma_t, rho_t)
-        t_full, am_sub = t[:, :n_full], am[:, n_full:]
+        am_factor = am_discrepancy.factor(basis, delta_w) if with_delta else 1.0
+        t_full, am_sub, am_new = t[:, :n_full], am[:, n_full:] * am_factor, am_new[0, n_full:] * am_factor
         return (t_full, t_full.mean(0), t_new[0, :n_full], t_full[:, band_idx] + noise,
-                am_sub, am_sub.mean(0), am_new[0, n_full:])
+                am_sub, am_sub.mean(0), am_new)
 
     def take(name):
         return jnp.asarray(samples[name][:, draw_idx]).reshape((-1,) + samples[name].shape[2:])
@@ -230,8 +234,9 @@ def posterior_predictive(
     rho = take("rho_t") if "rho_t" in samples else jnp.zeros_like(take("sigma_t"))
     ones = jnp.ones(len(keys))
     toe_fr, toe_zeta = (take(k) if toe >= 0 else ones for k in ("toe_fr_hz", "toe_zeta"))
+    delta_w = take(am_discrepancy.SITE) if with_delta else jnp.zeros((len(keys), 1, 2))
     res = jax.jit(lambda a: jax.lax.map(one, a))(
-        (take("theta"), take("mu"), take("tau"), take("sigma_t"), rho, toe_fr, toe_zeta, keys))
+        (take("theta"), take("mu"), take("tau"), take("sigma_t"), rho, toe_fr, toe_zeta, delta_w, keys))
     arr = {k: np.asarray(v).reshape((n_chain, len(draw_idx)) + v.shape[1:]) for k, v in zip(PREDICTIVE_KEYS, res)}
     coords = {
         "chain": np.arange(n_chain), "draw": draw_idx, "subject": list(obs.subjects), "area": list(obs.areas),
@@ -286,10 +291,10 @@ def prepare_sampler(
     lsq = None
     if cfg.init == "lsq":
         log(f"least-squares start: {len(obs.subjects)} subjects ...")
-        lsq = fit_lsq(obs, cfg.model, cfg.posture, bound_factor=cfg.prior_n, use_apparent_mass=use_am,
-                      area_mask=lsq_mask)
+        lsq = fit_lsq(obs, cfg.model, cfg.posture, bound_factor=cfg.prior_n,
+                      use_apparent_mass=use_am, area_mask=lsq_mask)
     lsq_seconds = time.perf_counter() - t0
-    informed = informed_parameters(lsq, m.n_params)
+    informed = informed_parameters(lsq, m.n_params, cfg.informed_threshold)
     varying, centred = random_effect_layout(informed, cfg.random_effects)
     prior = with_uninformed_tau_scale(prior, informed, cfg)
     inputs = model_inputs(obs, cfg, centred, varying)
@@ -297,6 +302,8 @@ def prepare_sampler(
     init = None
     if lsq is not None:
         init = initial_values(lsq, prior, varying, centred, cfg.discrepancy, cfg.toe_resonance)
+        if inputs.am_basis is not None:
+            am_discrepancy.start_values(init, cfg.am_discrepancy_basis)
     inv_mass = None
     if init is not None and cfg.dense_mass and not cfg.mass_covariate:
         n_obs = 2 * obs.t.shape[0] * obs.t.shape[1]
@@ -308,7 +315,16 @@ def prepare_sampler(
 #: posterior variables written to the run file, with their dimensions after (chain, draw)
 POSTERIOR_DIMS = {"mu": ["parameter"], "tau": ["parameter"], "theta": ["subject", "parameter"], "sigma_t": ["area"],
                   "sigma_am": [], "beta_mass": ["parameter"], "gain_sd": ["area"], "gain_slope_sd": ["area"],
-                  "rho_t": ["area"], "rho_am": [], "toe_fr_hz": [], "toe_zeta": []}
+                  "rho_t": ["area"], "rho_am": [], "toe_fr_hz": [], "toe_zeta": [],
+                  am_discrepancy.SITE: ["am_basis_hz", "part"]}
+
+
+def am_discrepancy_coords(obs: Observations, cfg: RunConfig) -> dict:
+    """Coordinates of the apparent-mass discrepancy weights (none without it)."""
+    if not cfg.am_discrepancy or obs.am is None:
+        return {}
+    return {"am_basis_hz": am_discrepancy.basis_centres_hz(obs.freqs_am, cfg.am_discrepancy_basis),
+            "part": ["re", "im"]}
 
 
 def observed_group(obs: Observations, use_am: bool) -> xr.Dataset:
@@ -361,7 +377,7 @@ def run_attributes(cfg: RunConfig, ds: xr.Dataset, source: str, data_sha256: str
         "synthetic": int(is_synthetic(ds)),
         "data_title": str(ds.attrs.get("title", "")),
         **{k: round(v, 2) for k, v in timings.items()},
-        "informed_threshold": INFORMED_THRESHOLD,
+        "informed_threshold": cfg.informed_threshold,
         "predictive_storage": "thinned draws, float32 real/imag parts",
     }
 
@@ -420,6 +436,7 @@ def calibrate(
     samples, stats, t_sample = sample_posterior(setup, cfg, progress)
     names = list(m.param_names)
     coords = {"parameter": names, "subject": list(obs.subjects), "area": list(obs.areas)}
+    coords |= am_discrepancy_coords(obs, cfg)
     constant = constant_group(obs, setup, names)
     constant["thesis_log_value"] = xr.DataArray(m.default_log_params(cfg.posture), dims=["parameter"])
     if setup.lsq is not None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import arviz as az
 import numpy as np
 
+from bayesfoot.inference import am_discrepancy
 from bayesfoot.inference.sampling import Diagnostics
 from bayesfoot.models import get_model
 
@@ -76,7 +77,21 @@ def _noise_lines(idata: az.InferenceData, posture: str | None) -> list[str]:
         q = [float(v) for v in fr.quantile([0.05, 0.5, 0.95]).values]
         lines.append(f"toe soft-tissue resonance: f_r {q[1]:.1f} Hz [{q[0]:.1f}, {q[2]:.1f}], damping ratio "
                      f"{float(zeta.median()):.3f}")
+    if am_discrepancy.SITE in post and "frequency_am" in idata.observed_data.coords:
+        lines.append(_am_discrepancy_line(idata, posture))
     return lines
+
+
+def _am_discrepancy_line(idata: az.InferenceData, posture: str | None) -> str:
+    """Range of the posterior-median gain |1 + δ(f)| of the apparent-mass discrepancy."""
+    w = _at_posture(idata.posterior[am_discrepancy.SITE], posture).stack(s=("chain", "draw"))
+    w = w.transpose("s", ...).values  # (draws, K, 2)
+    f = idata.observed_data["frequency_am"].values
+    gain = np.median(np.abs(np.asarray(am_discrepancy.factor(am_discrepancy.spline_basis(f, w.shape[1]), w))),
+                     axis=0)
+    lo, hi = int(np.argmin(gain)), int(np.argmax(gain))
+    return (f"apparent-mass discrepancy: model gain |1 + delta| from {gain[lo]:.3f} ({f[lo]:g} Hz) to "
+            f"{gain[hi]:.3f} ({f[hi]:g} Hz)")
 
 
 def format_summary(idata: az.InferenceData, diag: Diagnostics) -> str:

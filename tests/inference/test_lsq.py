@@ -48,7 +48,8 @@ def test_random_effect_layout_rules():
 
 
 def test_informed_parameters_from_laplace_sd(dataset_factory):
-    from bayesfoot.inference.run import INFORMED_THRESHOLD, informed_parameters
+    from bayesfoot.inference.config import INFORMED_THRESHOLD
+    from bayesfoot.inference.run import informed_parameters
 
     ds, _ = dataset_factory(n_subjects=2, noise=0.02)
     m = get_model("fas8")
