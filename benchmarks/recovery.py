@@ -10,6 +10,8 @@ log-parameters. It differs from the population median by the luck of the draw (i
 sd is about τ/√21 ≈ 0.04 log units), and a hierarchical posterior of μ centres on
 it when the subjects' values are well determined. It is printed to tell a biased
 posterior from an unlucky cohort; the recovery criterion stays the population truth.
+"subj. rms" is the root mean square over subjects of (posterior median of θ_s − true θ_s):
+how well each subject's own value is recovered (pooled parameters share one value).
 
 Usage: python benchmarks/recovery.py RUN.nc [--data COHORT.nc]   (default data: the bundled cohort)
 """
@@ -27,10 +29,12 @@ from bayesfoot.data import default_cohort_path, load_measurements, read_truth
 
 
 def recovery_table(mu: np.ndarray, prior_sd: np.ndarray, true_mu: np.ndarray, names: list[str],
-                   cohort_mean: np.ndarray) -> None:
-    """Print truth vs posterior of μ (P, n_draws) for one posture; ``cohort_mean`` (P,) of the subjects' truths."""
+                   true_theta: np.ndarray, theta_median: np.ndarray) -> None:
+    """Print truth vs posterior of μ (P, n_draws) for one posture; subjects' true θ and posterior medians (S, P)."""
+    cohort_mean = true_theta.mean(axis=0)
+    subject_rms = np.sqrt(np.mean((theta_median - true_theta) ** 2, axis=0))
     print(f"{'param':6s} {'truth':>9s} {'median':>9s} {'90% interval (log)':>22s} {'inside':>6s} "
-          f"{'contr.':>7s} informed {'cohort':>8s} inside")
+          f"{'contr.':>7s} informed {'cohort':>8s} inside subj. rms")
     inside_informed, n_informed, inside_all = 0, 0, 0
     for j, n in enumerate(names):
         lo, med, hi = np.quantile(mu[j], [0.05, 0.5, 0.95])
@@ -43,7 +47,8 @@ def recovery_table(mu: np.ndarray, prior_sd: np.ndarray, true_mu: np.ndarray, na
             inside_informed += inside
         c_inside = "yes" if lo <= cohort_mean[j] <= hi else "NO"
         print(f"{n:6s} {true_mu[j]:9.3f} {med:9.3f} [{lo:9.3f}, {hi:9.3f}] {'yes' if inside else 'NO':>6s} "
-              f"{contraction:7.2f} {'yes' if informed else 'no':8s} {cohort_mean[j]:8.3f} {c_inside}")
+              f"{contraction:7.2f} {'yes' if informed else 'no':8s} {cohort_mean[j]:8.3f} {c_inside:6s} "
+              f"{subject_rms[j]:9.3f}")
     print(f"truth inside the 90% interval: {inside_informed}/{n_informed} informed parameters, "
           f"{inside_all}/{len(names)} overall; posterior tighter than prior for "
           f"{int(np.sum(mu.var(axis=1) < prior_sd**2))}/{len(names)}")
@@ -89,8 +94,9 @@ def main() -> int:
         prior_sd = idata.constant_data["prior_mu_scale"].sel(sel).values
         if posture == "all":
             print(f"-- posture {p} --")
-        subjects = np.asarray(truth["subject_log_params"])[:, truth["postures"].index(p)][:, order]
-        recovery_table(mu, prior_sd, true_mu, names, subjects.mean(axis=0))
+        true_theta = np.asarray(truth["subject_log_params"])[:, truth["postures"].index(p)][:, order]
+        theta = idata.posterior["theta"].sel(sel).median(("chain", "draw")).transpose("subject", "parameter")
+        recovery_table(mu, prior_sd, true_mu, names, true_theta, theta.values)
     if posture == "all":
         change_recovery(idata, truth, names, order)
     return 0

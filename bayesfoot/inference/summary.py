@@ -58,10 +58,14 @@ def change_table(idata: az.InferenceData) -> list[dict]:
 def _table_lines(idata: az.InferenceData, posture: str | None) -> list[str]:
     lines = [f"{'param':6s} {'median':>11s} {'90% interval':>25s} {'thesis V0':>11s} {'units':10s} "
              f"{'tau':>6s} {'contr.':>6s}"]
-    for r in population_table(idata, posture):
+    rows = population_table(idata, posture)
+    for r in rows:
         tau = f"{r['tau_median']:6.3f}" if r["tau_median"] > 0 else "pooled"
         lines.append(f"{r['parameter']:6s} {r['median']:11.4g} [{r['q05']:11.4g}, {r['q95']:11.4g}] "
                      f"{r['thesis']:11.4g} {r['units']:10s} {tau:>6s} {r['contraction']:6.2f}")
+    if any(r["tau_median"] == 0 for r in rows):
+        lines.append("pooled: one value for every subject; its interval ignores the subjects' real differences and "
+                     "was too narrow in the synthetic-cohort recovery (BENCHMARKS.md)")
     return lines
 
 
