@@ -43,7 +43,7 @@ from numpyro.infer.util import potential_energy
 
 from bayesfoot import __version__
 from bayesfoot.data.schema import is_synthetic
-from bayesfoot.design.population import RunPosterior, draw_indices
+from bayesfoot.design.population import RunPosterior, design_response_function, draw_indices
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference.observations import Observations, observations_from_dataset
 from bayesfoot.models import get_model
@@ -174,7 +174,7 @@ def identify_insole(
             raise BayesfootError(f"{name} must be at least 1, got {v}")
     obs = observations_from_dataset(ds, run.posture, band, m.outputs, source=source)
     thetas, mode = foot_draws(run, obs, cfg)
-    fn = m.response_function(run.posture)
+    fn = design_response_function(run)
     model = make_insole_model(fn, thetas, obs.body_mass, obs.freqs, obs.t, cfg)
     n_j = cfg.n_foot_draws
     log(f"insole identification: {len(obs.subjects)} subjects, {len(obs.freqs)} frequencies "

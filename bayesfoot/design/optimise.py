@@ -34,7 +34,12 @@ from bayesfoot.design.objective import (
     material_space,
     smooth_exceedance,
 )
-from bayesfoot.design.population import RunPosterior, load_run_posterior, new_subject_thetas
+from bayesfoot.design.population import (
+    RunPosterior,
+    design_response_function,
+    load_run_posterior,
+    new_subject_thetas,
+)
 from bayesfoot.design.weighting import WEIGHTINGS, weighting_magnitude
 from bayesfoot.errors import BayesfootError
 from bayesfoot.models import get_model
@@ -178,7 +183,7 @@ def _compiled(response_fn, to_insole, modulus_pa, target: int, with_risk: bool, 
 def _problem(run: RunPosterior, cfg: DesignConfig, space: DesignSpace, thetas, freqs) -> _Problem:
     m = get_model(run.model)
     loads = region_loads_n(run.mean_body_mass_kg, LOAD_SHARE)
-    vg, cons, jac, metrics = _compiled(m.response_function(run.posture), space.to_insole, space.modulus_pa,
+    vg, cons, jac, metrics = _compiled(design_response_function(run), space.to_insole, space.modulus_pa,
                                        m.outputs.index(cfg.target), cfg.risk_alpha is not None,
                                        space.modulus_pa is not None)
     data = {
@@ -316,7 +321,7 @@ def thickness_tradeoff(result: DesignResult, max_thickness_mm, log: Callable[[st
 def predictive_bands(result: DesignResult, freqs_hz, quantiles=(0.05, 0.5, 0.95)) -> tuple[np.ndarray, np.ndarray]:
     """Quantiles of |T| over the evaluation draws, barefoot and with the insole: each (Q, F, A)."""
     run, cfg = result.run, result.config
-    fn = jax.jit(jax.vmap(get_model(run.model).response_function(run.posture), in_axes=(0, None, None, None)))
+    fn = jax.jit(jax.vmap(design_response_function(run), in_axes=(0, None, None, None)))
     thetas = jnp.asarray(new_subject_thetas(run, cfg.n_eval, cfg.seed + 1))
     f = jnp.asarray(freqs_hz, dtype=float)
     ins = result.space.to_insole(jnp.asarray(result.x))

@@ -4,20 +4,25 @@ Reads the file only (never refits): posterior μ, τ (log scale, ``parameter`` d
 and θ (``subject``, ``parameter``), the subjects' body masses (constant_data
 ``body_mass_kg``), and model, posture and band from the attributes. Handles the
 single-posture layout and the ``--posture all`` layout (a ``posture`` dim on μ, θ,
-…), from which one posture is selected.
+…), from which one posture is selected. A ``--toe-resonance`` run's soft-tissue
+factor travels with the draws (see :class:`RunPosterior`).
 """
 
 from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable
+from functools import lru_cache
 from pathlib import Path
 from typing import NamedTuple
 
+import jax.numpy as jnp
 import numpy as np
 
 from bayesfoot.errors import BayesfootError
 from bayesfoot.models import POSTURES, get_model, list_models
+from bayesfoot.models.soft_tissue import with_soft_tissue
 
 
 class RunPosterior(NamedTuple):
@@ -25,6 +30,9 @@ class RunPosterior(NamedTuple):
 
     mu, tau: (D, P) log-scale population median and spread; theta: (D, S, P) per subject;
     body_mass_kg: (S,); band_hz: the calibration band (the model's validated range).
+    With ``toe_resonance`` (a ``--toe-resonance`` run) P is the model's parameters plus
+    log f_r and log ζ of the toes' soft-tissue factor (τ = 0 for both: population-level);
+    :func:`design_response_function` applies the factor.
     """
 
     path: str
@@ -38,6 +46,7 @@ class RunPosterior(NamedTuple):
     theta: np.ndarray
     body_mass_kg: np.ndarray
     synthetic: bool
+    toe_resonance: bool = False
 
     @property
     def n_draws(self) -> int:
@@ -97,9 +106,6 @@ def load_run_posterior(
     for var in ("tau", "theta"):
         if var not in post:
             raise BayesfootError(f"{p}: run file has no posterior {var!r}")
-    if "toe_fr_hz" in post:
-        raise BayesfootError(f"{p}: run was made with --toe-resonance, which insole design does not model yet; "
-                             "use a run without it")
     available = [str(x) for x in post["posture"].values] if "posture" in post.dims else []
     chosen = _choose_posture(str(attrs.get("posture", "")), posture, str(p), available)
     if chosen not in POSTURES:
@@ -112,13 +118,48 @@ def load_run_posterior(
         raise BayesfootError(f"{p}: run file has no constant_data body_mass_kg")
     mass = np.asarray(idata.constant_data["body_mass_kg"].values, dtype=float)
     mu, tau, theta = (_flat(post[v], chosen) for v in ("mu", "tau", "theta"))
+    toe = "toe_fr_hz" in post
+    if toe:  # population-level: the same value for every subject and for new subjects
+        extra = np.log(np.stack([_flat(post[v], chosen) for v in TOE_SITES], axis=-1))
+        mu, tau = np.concatenate([mu, extra], axis=1), np.concatenate([tau, np.zeros_like(extra)], axis=1)
+        theta = np.concatenate([theta, np.broadcast_to(extra[:, None, :], theta.shape[:2] + (2,))], axis=2)
     if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(tau)) and np.all(np.isfinite(theta))):
         raise BayesfootError(f"{p}: posterior mu, tau or theta has non-finite values")
     return RunPosterior(
         path=str(p), model=model_name, posture=chosen, band_hz=(band[0], band[1]), param_names=names,
         subjects=tuple(str(s) for s in post["subject"].values), mu=mu, tau=tau, theta=theta,
-        body_mass_kg=mass, synthetic=bool(int(attrs.get("synthetic", 0))),
+        body_mass_kg=mass, synthetic=bool(int(attrs.get("synthetic", 0))), toe_resonance=toe,
     )
+
+
+#: posterior sites of the toes' soft-tissue factor, in the order of the two extra columns
+TOE_SITES = ("toe_fr_hz", "toe_zeta")
+
+
+def design_response_function(run: RunPosterior) -> Callable:
+    """The response function fn(θ, mass, freqs, insole) the design evaluates for ``run``'s draws.
+
+    Without a toe resonance it is the model's. With one, θ carries log f_r and log ζ after
+    the model's parameters, and the toes' output is multiplied by the soft-tissue factor.
+    The factor describes tissue between the toe bone and the marker, above the sole pad,
+    so an insole under the pad leaves it unchanged (an assumption, docs/insole.md).
+    """
+    if not run.toe_resonance:
+        return get_model(run.model).response_function(run.posture)
+    return _with_toe_factor(run.model, run.posture)
+
+
+@lru_cache(maxsize=16)
+def _with_toe_factor(model_name: str, posture: str) -> Callable:
+    """Cached, so jitted design code that keys on the function is compiled once per model and posture."""
+    m = get_model(model_name)
+    base, toe, n = m.response_function(posture), m.outputs.index("toes"), m.n_params
+
+    def fn(theta, body_mass, freqs, insole=None):
+        t, am = base(theta[:n], body_mass, freqs, insole)
+        return with_soft_tissue(t, freqs, toe, jnp.exp(theta[n]), jnp.exp(theta[n + 1])), am
+
+    return fn
 
 
 def draw_indices(n_available: int, n: int) -> np.ndarray:
@@ -134,5 +175,6 @@ def new_subject_thetas(run: RunPosterior, n: int, seed: int) -> np.ndarray:
     if n < 1:
         raise BayesfootError(f"number of posterior draws must be at least 1, got {n}")
     idx = draw_indices(run.n_draws, n)
-    z = np.random.default_rng(seed).standard_normal((n, run.mu.shape[1]))
-    return run.mu[idx] + run.tau[idx] * z
+    n_model = run.mu.shape[1] - (len(TOE_SITES) if run.toe_resonance else 0)
+    z = np.random.default_rng(seed).standard_normal((n, n_model))  # the same z with or without toe columns
+    return run.mu[idx] + run.tau[idx] * np.pad(z, ((0, 0), (0, run.mu.shape[1] - n_model)))

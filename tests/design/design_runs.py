@@ -17,7 +17,8 @@ VARYING = ("k_a", "k_b", "k_e", "k_f", "k_h", "c_a", "c_b", "c_e", "c_h")  # as 
 
 
 def make_idata(model="fas8", posture="backward", n_chain=2, n_draw=20, n_sub=3, seed=0, band=(10.0, 100.0),
-               attr_model=None, spread=0.15, all_postures=False):
+               attr_model=None, spread=0.15, all_postures=False, toe_resonance=None):
+    """``toe_resonance=(f_r [Hz], ζ)`` adds a --toe-resonance run's sites (constant draws; single posture)."""
     rng = np.random.default_rng(seed)
     m = get_model(model)
     names = list(m.param_names)
@@ -34,8 +35,11 @@ def make_idata(model="fas8", posture="backward", n_chain=2, n_draw=20, n_sub=3, 
         dims = {"mu": ["parameter"], "theta": ["subject", "parameter"]}
     else:
         dims = {"mu": ["posture", "parameter"], "theta": ["posture", "subject", "parameter"]}
+    extra = {}
+    if toe_resonance is not None:
+        extra = {k: np.full((n_chain, n_draw), float(v)) for k, v in zip(("toe_fr_hz", "toe_zeta"), toe_resonance)}
     idata = az.from_dict(
-        posterior={"mu": mu, "tau": tau, "theta": theta, "sigma_t": np.full((n_chain, n_draw, 5), 0.02)},
+        posterior={"mu": mu, "tau": tau, "theta": theta, "sigma_t": np.full((n_chain, n_draw, 5), 0.02)} | extra,
         coords={"parameter": names, "subject": subjects, "posture": postures, "area": list(m.outputs)},
         dims=dims | {"tau": ["parameter"], "sigma_t": ["area"]},
     )

@@ -104,3 +104,34 @@ def test_bad_design_inputs_are_rejected(run_file, change, match):
     with pytest.raises(BayesfootError, match=match) as err:
         design_insole(run_file, DesignConfig(**FAST)._replace(**change), **QUIET)
     assert "\n" not in str(err.value)
+
+
+def test_toe_resonance_runs_carry_the_soft_tissue_factor(run_factory):
+    """A --toe-resonance run: design draws carry log f_r, log ζ; the toes get the factor, other areas do not,
+    and a resonance far above the band leaves the design's evaluation as without it."""
+    from bayesfoot.design.population import design_response_function
+    from bayesfoot.models.soft_tissue import soft_tissue_factor
+
+    plain = load_run_posterior(run_factory(seed=4))
+    toe = load_run_posterior(run_factory(seed=4, toe_resonance=(120.0, 0.2)))
+    assert toe.toe_resonance and toe.mu.shape == (40, 18) and toe.theta.shape == (40, 3, 18)
+    np.testing.assert_allclose(toe.mu[:, 16:], np.log([120.0, 0.2]) * np.ones((40, 2)))
+    assert not toe.tau[:, 16:].any()
+    th = new_subject_thetas(toe, 8, seed=1)
+    np.testing.assert_array_equal(th[:, :16], new_subject_thetas(plain, 8, seed=1))
+    f = np.linspace(20.0, 100.0, 9)
+    t_toe, _ = design_response_function(toe)(th[0], 70.0, f)
+    t_plain, _ = design_response_function(plain)(th[0, :16], 70.0, f)
+    toes = get_model("fas8").outputs.index("toes")
+    np.testing.assert_allclose(np.asarray(t_toe)[:, toes], np.asarray(t_plain)[:, toes] * soft_tissue_factor(f, 120.0, 0.2),
+                               rtol=1e-12)
+    np.testing.assert_allclose(np.delete(np.asarray(t_toe), toes, 1), np.delete(np.asarray(t_plain), toes, 1), rtol=1e-12)
+    far = load_run_posterior(run_factory(seed=4, toe_resonance=(1.0e6, 0.2)))
+    cfg = DesignConfig(target="toes", band_hz=(30.0, 40.0), **FAST)
+    res = design_insole(plain, cfg, **QUIET)
+    space = res.space
+    a = evaluate_design(plain, cfg, space, res.x, band_grid(cfg.band_hz, plain.band_hz, cfg.step_hz))
+    b = evaluate_design(far, cfg, space, res.x, band_grid(cfg.band_hz, far.band_hz, cfg.step_hz))
+    assert b.objective_insole == pytest.approx(a.objective_insole, rel=1e-6)
+    c = evaluate_design(toe, cfg, space, res.x, band_grid(cfg.band_hz, toe.band_hz, cfg.step_hz))
+    assert c.objective_barefoot > a.objective_barefoot  # the factor amplifies the toes below its resonance
