@@ -38,13 +38,13 @@ class RunConfig:
     and one for the apparent mass. ``exclude_areas``: areas left out of the
     likelihood (and the least-squares start), e.g. the toes, whose soft tissue
     resonates above 100 Hz in a way fas8 cannot represent; they are still predicted.
+    ``toe_resonance``: instead, multiply the toes' model response by a soft-tissue
+    factor (bayesfoot.models.soft_tissue) with population-level f_r and ζ and
+    priors from the thesis's toe peaks (inference.priors.toe_resonance_prior).
     ``am_discrepancy``: the apparent mass is the model's times 1 + δ(f), δ a smooth
     complex function (``am_discrepancy_basis`` cubic B-splines, weights ~
     Normal(0, ``am_discrepancy_sd``)) shared by the subjects of a posture
     (inference.am_discrepancy). The least-squares start is the default's.
-    ``toe_resonance``: instead, multiply the toes' model response by a soft-tissue
-    factor (bayesfoot.models.soft_tissue) with population-level f_r and ζ and
-    priors from the thesis's toe peaks (inference.priors.toe_resonance_prior).
     Joint model (posture "all"): posture log-changes δ ~ Normal(0, posture_effect_scale)
     relative to neutral; 0.5 makes a change beyond ×/÷2.7 a 5 % prior event, while
     thesis Table 17 changes reach 36 % (0.31 log units). Centred on no change, so
