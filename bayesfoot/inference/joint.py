@@ -88,8 +88,8 @@ def prepare_joint_sampler(
     if cfg.init == "lsq":
         for p, o in zip(postures, obs):
             log(f"least-squares start, {p}: {len(o.subjects)} subjects ...")
-            lsq.append(fit_lsq(o, cfg.model, p, bound_factor=cfg.prior_n,
-                               use_apparent_mass=use_am, area_mask=lsq_mask))
+            lsq.append(fit_lsq(o, cfg.model, p, bound_factor=cfg.prior_n, use_apparent_mass=use_am,
+                               area_mask=lsq_mask))
     lsq_seconds = time.perf_counter() - t0
     # a shared subject effect is informed when any posture's data pin it down
     informed = (np.any([informed_parameters(r, m.n_params, cfg.informed_threshold) for r in lsq], axis=0)

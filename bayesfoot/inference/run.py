@@ -291,8 +291,8 @@ def prepare_sampler(
     lsq = None
     if cfg.init == "lsq":
         log(f"least-squares start: {len(obs.subjects)} subjects ...")
-        lsq = fit_lsq(obs, cfg.model, cfg.posture, bound_factor=cfg.prior_n,
-                      use_apparent_mass=use_am, area_mask=lsq_mask)
+        lsq = fit_lsq(obs, cfg.model, cfg.posture, bound_factor=cfg.prior_n, use_apparent_mass=use_am,
+                      area_mask=lsq_mask)
     lsq_seconds = time.perf_counter() - t0
     informed = informed_parameters(lsq, m.n_params, cfg.informed_threshold)
     varying, centred = random_effect_layout(informed, cfg.random_effects)
