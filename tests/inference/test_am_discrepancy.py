@@ -112,3 +112,26 @@ def test_run_stores_the_discrepancy_and_predicts_with_it(small_dataset):
     from bayesfoot.inference.summary import format_summary
 
     assert "apparent-mass discrepancy: model gain" in format_summary(idata, diagnose(idata, cfg))
+
+
+@pytest.mark.timeout(600)
+def test_joint_run_has_a_discrepancy_per_posture(dataset_factory):
+    """--posture all with --am-discrepancy and --toe-resonance: per-posture sites, predictive and summary."""
+    from bayesfoot.inference.sampling import diagnose
+    from bayesfoot.inference.summary import format_summary
+
+    ds, _ = dataset_factory(n_subjects=2, postures=["neutral", "backward"], seed=5)
+    cfg = RunConfig(posture="all", chains=1, warmup=10, draws=8, predictive_draws=4, max_tree_depth=4,
+                    am_discrepancy=True, am_discrepancy_basis=5, toe_resonance=True)
+    idata = calibrate(ds, cfg, source="test", progress=False, log=lambda s: None)
+    post, pp = idata.posterior, idata.posterior_predictive
+    assert post["am_delta"].dims == ("chain", "draw", "posture", "am_basis_hz", "part")
+    p, d = "backward", int(pp["draw"].values[0])
+    theta = post["theta"].sel(posture=p, chain=0, draw=d).values[1]
+    fam = pp["frequency_am"].values
+    _, am = get_model("fas8").response_function(p)(theta, float(idata.constant_data["body_mass_kg"][1]), fam)
+    w = post["am_delta"].sel(posture=p, chain=0, draw=d).values
+    got = (pp["am_subject_re"] + 1j * pp["am_subject_im"]).sel(posture=p, chain=0, draw=d).values[1]
+    np.testing.assert_allclose(got, np.asarray(am) * np.asarray(amd.factor(amd.spline_basis(fam, 5), w)),
+                               rtol=2e-4, atol=2e-5)
+    assert format_summary(idata, diagnose(idata, cfg)).count("apparent-mass discrepancy: model gain") == 2
