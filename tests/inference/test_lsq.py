@@ -59,3 +59,14 @@ def test_informed_parameters_from_laplace_sd(dataset_factory):
     sd = np.median([f.laplace_sd for f in res.subjects], axis=0)
     assert mask.tolist() == (sd < INFORMED_THRESHOLD).tolist()
     assert mask[m.param_index("k_heel_pad")]  # the heel pad dominates the heel response: always informed
+    # --informed-threshold: a wider threshold gives random effects to every parameter below it
+    wide = informed_parameters(res, m.n_params, threshold=0.3)
+    assert wide.tolist() == (sd < 0.3).tolist() and wide.sum() >= mask.sum()
+
+
+def test_informed_threshold_must_be_positive():
+    from bayesfoot.errors import BayesfootError
+    from bayesfoot.inference import RunConfig
+
+    with pytest.raises(BayesfootError, match="--informed-threshold must be positive"):
+        RunConfig(informed_threshold=0.0)
