@@ -112,6 +112,11 @@ def test_run_stores_the_discrepancy_and_predicts_with_it(small_dataset):
     from bayesfoot.inference.summary import format_summary
 
     assert "apparent-mass discrepancy: model gain" in format_summary(idata, diagnose(idata, cfg))
+    from bayesfoot.reports.figures import apparent_mass_figure
+    from bayesfoot.reports.runfile import posture_view
+
+    fig = apparent_mass_figure(posture_view(idata, "backward"), "Apparent mass")
+    assert "fitted discrepancy" in fig._suptitle.get_text()
 
 
 @pytest.mark.timeout(600)
