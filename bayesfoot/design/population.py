@@ -175,6 +175,6 @@ def new_subject_thetas(run: RunPosterior, n: int, seed: int) -> np.ndarray:
     if n < 1:
         raise BayesfootError(f"number of posterior draws must be at least 1, got {n}")
     idx = draw_indices(run.n_draws, n)
-    n_model = run.mu.shape[1] - (len(TOE_SITES) if run.toe_resonance else 0)
+    n_model = len(run.param_names)  # the model's parameters; a toe resonance's columns follow, with τ = 0
     z = np.random.default_rng(seed).standard_normal((n, n_model))  # the same z with or without toe columns
     return run.mu[idx] + run.tau[idx] * np.pad(z, ((0, 0), (0, run.mu.shape[1] - n_model)))

@@ -52,11 +52,6 @@ def basis_centres_hz(freqs_hz: np.ndarray, n_basis: int) -> np.ndarray:
     return np.array([knots[i + 1 : i + DEGREE + 1].mean() for i in range(n_basis)])
 
 
-def start_values(init: dict, n_basis: int) -> None:
-    """Add δ = 0 to the chains' start ``init`` (in place; shaped like its per-posture sites)."""
-    init[SITE] = np.zeros(np.shape(init["sigma_t"])[:-1] + (n_basis, 2))
-
-
 def factor(basis, weights):
     """1 + δ(f): basis (F, K), weights (..., K, 2) -> complex (..., F)."""
     w = weights[..., 0] + 1j * weights[..., 1]

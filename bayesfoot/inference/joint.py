@@ -107,9 +107,8 @@ def prepare_joint_sampler(
         theta_ref = mu_p[0] + (theta - mu_p[:, None, :]).mean(axis=0)  # shared deviations about the reference
         eps = np.array([[f.epsilon for f in r.subjects] for r in lsq])
         am_eps = np.array([[f.epsilon_am for f in r.subjects] for r in lsq]) if use_am else np.array([np.nan])
-        init = start_from_fits(theta_ref, eps, am_eps, prior, varying, centred, cfg.discrepancy, cfg.toe_resonance)
-        if inputs[0].am_basis is not None:
-            am_discrepancy.start_values(init, cfg.am_discrepancy_basis)
+        init = start_from_fits(theta_ref, eps, am_eps, prior, varying, centred, cfg.discrepancy, cfg.toe_resonance,
+                               cfg.am_discrepancy_basis if cfg.am_discrepancy else 0)
         init["delta"] = mu_p[1:] - mu_p[0]
         if cfg.dense_mass and not cfg.mass_covariate:
             fisher = np.array([[f.fisher for f in r.subjects] for r in lsq]).sum(axis=0)

@@ -87,22 +87,23 @@ def with_uninformed_tau_scale(prior: PopulationPrior, informed: np.ndarray, cfg:
 
 def initial_values(
     lsq: LsqResult, prior: PopulationPrior, varying: np.ndarray, centred: np.ndarray, discrepancy: str = "none",
-    toe_resonance: bool = False,
+    toe_resonance: bool = False, am_basis: int = 0,
 ) -> dict:
     """Start every chain near the least-squares fits (subject values, their mean and spread)."""
     theta = np.array([f.theta for f in lsq.subjects])
     eps = np.array([f.epsilon for f in lsq.subjects])
     am_eps = np.array([f.epsilon_am for f in lsq.subjects])
-    return start_from_fits(theta, eps, am_eps, prior, varying, centred, discrepancy, toe_resonance)
+    return start_from_fits(theta, eps, am_eps, prior, varying, centred, discrepancy, toe_resonance, am_basis)
 
 
 def start_from_fits(
     theta: np.ndarray, eps: np.ndarray, am_eps: np.ndarray, prior: PopulationPrior, varying: np.ndarray,
-    centred: np.ndarray, discrepancy: str = "none", toe_resonance: bool = False,
+    centred: np.ndarray, discrepancy: str = "none", toe_resonance: bool = False, am_basis: int = 0,
 ) -> dict:
     """Initial values from per-subject fits: θ (S, P); thesis errors ε (..., S, A) and ε_am (..., S).
 
     Leading axes of ε and ε_am (postures of a joint model) give noise scales per posture.
+    ``am_basis``: basis functions of the apparent-mass discrepancy (0 without it), started at δ = 0.
     """
     mu = theta.mean(axis=0)
     tau = np.clip(theta[:, varying].std(axis=0), 0.05, 2 * prior.tau_scale[varying])
@@ -123,6 +124,8 @@ def start_from_fits(
         init["rho_t"] = np.full(sigma_t.shape, 0.5)
         if "sigma_am" in init:
             init["rho_am"] = np.full(np.shape(init["sigma_am"]), 0.5)
+    if am_basis and "sigma_am" in init:
+        init[am_discrepancy.SITE] = np.zeros(np.shape(init["sigma_am"]) + (am_basis, 2))
     return init
 
 
@@ -301,9 +304,8 @@ def prepare_sampler(
     model_fn = make_numpyro_model(m.response_function(cfg.posture), prior, inputs, cfg)
     init = None
     if lsq is not None:
-        init = initial_values(lsq, prior, varying, centred, cfg.discrepancy, cfg.toe_resonance)
-        if inputs.am_basis is not None:
-            am_discrepancy.start_values(init, cfg.am_discrepancy_basis)
+        init = initial_values(lsq, prior, varying, centred, cfg.discrepancy, cfg.toe_resonance,
+                              cfg.am_discrepancy_basis if cfg.am_discrepancy else 0)
     inv_mass = None
     if init is not None and cfg.dense_mass and not cfg.mass_covariate:
         n_obs = 2 * obs.t.shape[0] * obs.t.shape[1]
