@@ -61,6 +61,10 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                    help="multiply the model's apparent mass by a smooth complex factor 1 + delta(f) shared by the "
                         "subjects (cubic splines, prior sd 0.25), for a body model that cannot fit the measured "
                         "apparent mass")
+    p.add_argument("--shear", action="store_true",
+                   help="sample the subjects' parameters in coordinates that follow their trade-off with the pooled "
+                        "ones (slopes from the posterior mode's Hessian); same model, for layouts where a pooled "
+                        "parameter mixes slowly")
     p.add_argument("--dense-mass", action="store_true",
                    help="dense mass blocks per subject and over the population sites, started from the "
                         "least-squares information (default: diagonal, which was faster in BENCHMARKS.md)")
@@ -84,6 +88,7 @@ def run_config_from_args(args: argparse.Namespace, posture: str, band_hz: tuple[
         discrepancy=args.discrepancy, posture_effect_scale=args.posture_effect_scale,
         tau_scale_uninformed=args.tau_scale_uninformed, exclude_areas=tuple(args.exclude_areas),
         toe_resonance=args.toe_resonance, dense_mass=args.dense_mass, am_discrepancy=args.am_discrepancy,
+        shear=args.shear,
     )
 
 

@@ -49,6 +49,9 @@ class RunConfig:
     relative to neutral; 0.5 makes a change beyond ×/÷2.7 a 5 % prior event, while
     thesis Table 17 changes reach 36 % (0.31 log units). Centred on no change, so
     P(change > 0) starts at one half and is moved by the data alone.
+    ``shear``: sample each subject's site in coordinates sheared along the pooled
+    parameters, with slopes from the Hessian at the posterior mode (inference.shear);
+    the model is the same, only the sampler's coordinates change.
     Mass matrix: diagonal, adapted in warm-up (default), or ``dense_mass``: a dense
     block per subject and one over the population sites, started from the
     least-squares Gauss–Newton information. Side by side at full size the diagonal
@@ -85,6 +88,7 @@ class RunConfig:
     am_discrepancy: bool = False
     am_discrepancy_basis: int = 10
     am_discrepancy_sd: float = 0.25
+    shear: bool = False
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:

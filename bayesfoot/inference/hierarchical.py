@@ -56,6 +56,8 @@ class ModelInputs(NamedTuple):
     area_mask: jnp.ndarray  # (A,) 1.0 for the areas the likelihood fits, 0.0 for excluded ones
     toe_index: int  # index of the toes area (its soft-tissue factor with --toe-resonance), −1 if none
     am_basis: jnp.ndarray | None = None  # (F_am, K) spline basis of the apparent-mass discrepancy, if modelled
+    shear: jnp.ndarray | None = None  # (S, V, Q) slopes of the subject sites on the pooled μ (:mod:`.shear`)
+    shear_ref: jnp.ndarray | None = None  # (Q,) the pooled μ at which the shear is zero
 
 
 SUBJECT_SITE_PREFIX = "theta_tilde_"
@@ -184,17 +186,23 @@ def tilde_from_theta(theta, mu, tau, centred):
     return centred * mu + (theta - mu) / tau ** (1 - centred)
 
 
-def sample_subject_effects(mu, c, idx: np.ndarray, tau_scale, n_sub: int):
+def sample_subject_effects(mu, c, idx: np.ndarray, tau_scale, n_sub: int, shear=None, shear_ref=None):
     """Sample τ of the varying parameters and each subject's site; return θ (S, P).
 
     Pooled parameters equal μ for every subject; the deterministic full-length
-    ``tau`` records them as 0.
+    ``tau`` records them as 0. With ``shear`` (S, V, Q) each site holds
+    u_s = θ̃_s − B_s (φ − φ₀), φ the pooled μ, and its density is θ̃_s's at
+    u_s + B_s (φ − φ₀): the same model in coordinates that follow the ridge (:mod:`.shear`).
     """
     n_par = mu.shape[-1]
     tau_re = numpyro.sample("tau_re", dist.HalfNormal(jnp.asarray(tau_scale[idx])))
     numpyro.deterministic("tau", jnp.zeros(n_par).at[idx].set(tau_re))
     mu_v = mu[idx]
-    tilde = [numpyro.sample(subject_site(s), dist.Normal(c * mu_v, tau_re**c)) for s in range(n_sub)]
+    shift = jnp.zeros((n_sub, len(idx)))
+    if shear is not None:
+        shift = jnp.einsum("svq,q->sv", shear, mu[np.setdiff1d(np.arange(n_par), idx)] - shear_ref)
+    tilde = [numpyro.sample(subject_site(s), dist.Normal(c * mu_v - shift[s], tau_re**c)) + shift[s]
+             for s in range(n_sub)]
     theta_v = mu_v + tau_re ** (1 - c) * (jnp.stack(tilde) - c * mu_v)
     return jnp.broadcast_to(mu, (n_sub, n_par)).at[:, idx].set(theta_v)
 
@@ -271,7 +279,8 @@ def make_numpyro_model(response_fn, prior: PopulationPrior, inputs: ModelInputs,
 
     def model():
         mu = numpyro.sample("mu", dist.Normal(jnp.asarray(prior.loc), jnp.asarray(prior.scale)))
-        theta = sample_subject_effects(mu, inputs.centred, inputs.varying, prior.tau_scale, n_sub)
+        theta = sample_subject_effects(mu, inputs.centred, inputs.varying, prior.tau_scale, n_sub, inputs.shear,
+                                       inputs.shear_ref)
         if cfg.mass_covariate:
             beta = numpyro.sample("beta_mass", dist.Normal(jnp.zeros(n_par), 0.5))
             theta = theta + beta * inputs.log_mass_ratio[:, None]
@@ -307,7 +316,8 @@ def make_joint_model(
         delta = numpyro.sample("delta", dist.Normal(jnp.zeros((n_post - 1, n_par)), delta_scale))
         offsets = jnp.concatenate([jnp.zeros((1, n_par)), delta])
         numpyro.deterministic("mu_posture", mu + offsets)
-        theta_ref = sample_subject_effects(mu, ref.centred, ref.varying, prior.tau_scale, n_sub)
+        theta_ref = sample_subject_effects(mu, ref.centred, ref.varying, prior.tau_scale, n_sub, ref.shear,
+                                           ref.shear_ref)
         if cfg.mass_covariate:
             beta = numpyro.sample("beta_mass", dist.Normal(jnp.zeros(n_par), 0.5))
             theta_ref = theta_ref + beta * ref.log_mass_ratio[:, None]

@@ -46,6 +46,7 @@ from bayesfoot.inference.run import (
     start_from_fits,
     with_uninformed_tau_scale,
 )
+from bayesfoot.inference.shear import apply_shear, sheared_inputs
 from bayesfoot.models import POSTURES, get_model
 
 #: posterior variables that carry a posture dimension (after chain, draw) in a joint run
@@ -110,6 +111,13 @@ def prepare_joint_sampler(
         init = start_from_fits(theta_ref, eps, am_eps, prior, varying, centred, cfg.discrepancy, cfg.toe_resonance,
                                cfg.am_discrepancy_basis if cfg.am_discrepancy else 0)
         init["delta"] = mu_p[1:] - mu_p[0]
+    if cfg.shear:
+        model_fn, init = apply_shear(
+            model_fn, lambda sh: make_joint_model([m.response_function(p) for p in postures], prior,
+                                                  [sheared_inputs(i, sh) for i in inputs], cfg,
+                                                  cfg.posture_effect_scale),
+            init, varying, m.n_params, len(obs[0].subjects), log)
+    if lsq:
         if cfg.dense_mass and not cfg.mass_covariate:
             fisher = np.array([[f.fisher for f in r.subjects] for r in lsq]).sum(axis=0)
             n_obs = 2 * sum(o.t.shape[0] * o.t.shape[1] for o in obs)

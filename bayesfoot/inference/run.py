@@ -33,6 +33,7 @@ from bayesfoot.inference.lsq import LsqResult, fit_lsq
 from bayesfoot.inference.observations import Observations, fitted_area_mask, observations_from_dataset
 from bayesfoot.inference.priors import PopulationPrior, population_prior, toe_resonance_prior
 from bayesfoot.inference.sampling import OPTIONAL_POPULATION_SITES, POPULATION_BLOCK, run_nuts
+from bayesfoot.inference.shear import apply_shear, sheared_inputs
 from bayesfoot.models import get_model
 from bayesfoot.models.soft_tissue import with_soft_tissue
 
@@ -306,6 +307,11 @@ def prepare_sampler(
     if lsq is not None:
         init = initial_values(lsq, prior, varying, centred, cfg.discrepancy, cfg.toe_resonance,
                               cfg.am_discrepancy_basis if cfg.am_discrepancy else 0)
+    if cfg.shear:
+        model_fn, init = apply_shear(
+            model_fn, lambda sh: make_numpyro_model(m.response_function(cfg.posture), prior,
+                                                    sheared_inputs(inputs, sh), cfg),
+            init, varying, m.n_params, len(obs.subjects), log)
     inv_mass = None
     if init is not None and cfg.dense_mass and not cfg.mass_covariate:
         n_obs = 2 * obs.t.shape[0] * obs.t.shape[1]

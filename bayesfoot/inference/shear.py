@@ -1,0 +1,136 @@
+"""Shear of the subject sites along the pooled parameters (``--shear``).
+
+When a pooled parameter φ (one value for all subjects) trades off against the
+subjects' own parameters, every subject's θ_s moves with φ: the posterior has a
+ridge along a direction spread over all subject sites, which a diagonal (or
+per-subject block) mass matrix cannot follow, so NUTS needs long trajectories
+(BENCHMARKS.md §2: μ[c_f] against each subject's c_g, correlation −0.95).
+
+The shear samples u_s instead of θ̃_s, with θ̃_s = u_s + B_s (φ − φ₀) and the
+site's density the prior density of θ̃_s at that point, so the model is exactly
+the same (the map has unit Jacobian); only the coordinates change. B_s is the
+conditional slope of θ̃_s on φ at the posterior mode, −H_ss⁻¹ H_sφ from the
+Hessian H of the log density, so that along the ridge u_s stays put.
+
+The slopes must come from near the mode: from the least-squares start (fitted
+without the toe factor) they overshoot and make the geometry worse (BENCHMARKS.md
+§2). So :func:`shear_slopes` first maximises the log density over everything but
+τ (L-BFGS from the start; a hierarchical density has no joint mode, as τ → 0), then
+takes Hessian–vector products there. Subjects are conditionally independent given
+the population sites, so V + Q products give every subject's H_ss (V×V) and
+H_sφ (V×Q) at once. (With only a cohort-mean apparent mass the subjects are
+coupled through it, which this ignores; the shear is then less exact, the model
+still the same.)
+"""
+
+from __future__ import annotations
+
+import time
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.flatten_util import ravel_pytree
+from numpyro import handlers
+from numpyro.infer.util import potential_energy, unconstrain_fn
+from scipy.optimize import minimize
+
+from bayesfoot.inference.hierarchical import subject_site
+
+
+class Shear(NamedTuple):
+    """Slopes and reference of the shear, and how they were found."""
+
+    slopes: np.ndarray  # (S, V, Q): d θ̃_s / d φ at the mode
+    reference: np.ndarray  # (Q,) φ₀, the pooled μ at the mode
+    pooled: np.ndarray  # (Q,) indices of the pooled parameters in μ
+    mode: np.ndarray  # the flat unconstrained point (:func:`flat_potential`'s layout) where the slopes were taken
+    log_density_gain: float  # log density at the mode minus at the start
+    iterations: int  # of the optimiser
+    seconds: float
+
+
+def flat_potential(model_fn, init: dict):
+    """Potential energy (− log density) as a function of one flat unconstrained vector, its start and site indices.
+
+    Latent sites missing from ``init`` start at a prior draw. The start is found
+    inside ``jax.jit``: tracing the model eagerly evaluates the likelihood op by op.
+    """
+    z0 = jax.jit(lambda: unconstrain_fn(handlers.seed(model_fn, 0), (), {}, init))()
+    x0, unravel = ravel_pytree(z0)
+    index = {k: np.asarray(v).astype(int) for k, v in unravel(jnp.arange(x0.size, dtype=x0.dtype)).items()}
+    return (lambda x: potential_energy(model_fn, (), {}, unravel(x))), np.asarray(x0), index
+
+
+def shear_slopes(model_fn, init: dict, varying: np.ndarray, n_par: int, n_sub: int, max_iter: int = 2000,
+                 step: float = 1e-5) -> Shear:
+    """The subject sites' slopes on the pooled μ at the posterior mode given τ (τ stays at its start).
+
+    A hierarchical log density has no joint mode (it grows without bound as τ → 0
+    with every θ_s → μ), so τ is held at its start value (the least-squares spread).
+    Hessian–vector products are central differences of the gradient (``step`` in
+    unconstrained units), which reuse the optimiser's compiled gradient.
+    """
+    t0 = time.perf_counter()
+    pooled = np.setdiff1d(np.arange(n_par), varying)
+    potential, x0, index = flat_potential(model_fn, init)
+    free = np.setdiff1d(np.arange(x0.size), index["tau_re"])
+    value_and_grad = jax.jit(jax.value_and_grad(potential))
+
+    def fun(y):
+        v, g = value_and_grad(jnp.asarray(x0).at[free].set(y))
+        return float(v), np.asarray(g, dtype=float)[free]
+
+    sol = minimize(fun, x0[free], jac=True, method="L-BFGS-B", options={"maxiter": max_iter})
+    x = jnp.asarray(x0).at[free].set(sol.x)
+
+    def hvp(v):
+        return (np.asarray(value_and_grad(x + step * v)[1]) - np.asarray(value_and_grad(x - step * v)[1])) / (2 * step)
+
+    sites = np.stack([index[subject_site(s)] for s in range(n_sub)])  # (S, V)
+    n_v = len(varying)
+    h_ss = np.empty((n_sub, n_v, n_v))
+    h_sq = np.empty((n_sub, n_v, len(pooled)))
+    for j in range(n_v):  # column j of every subject's block at once
+        h_ss[:, :, j] = hvp(jnp.zeros(x.size).at[sites[:, j]].set(1.0))[sites]
+    for k, q in enumerate(pooled):
+        h_sq[:, :, k] = hvp(jnp.zeros(x.size).at[index["mu"][q]].set(1.0))[sites]
+    slopes = np.zeros_like(h_sq)
+    for s in range(n_sub):
+        block = 0.5 * (h_ss[s] + h_ss[s].T)
+        if np.all(np.linalg.eigvalsh(block) > 0):  # a subject off its mode keeps the plain coordinates
+            slopes[s] = -np.linalg.solve(block, h_sq[s])
+    reference = np.asarray(x)[index["mu"][pooled]]
+    gain = float(fun(x0[free])[0] - sol.fun)
+    return Shear(slopes, reference, pooled, np.asarray(x), gain, int(sol.nit), time.perf_counter() - t0)
+
+
+def sheared_init(init: dict, shear: Shear, n_sub: int) -> dict:
+    """The start ``init`` (plain coordinates θ̃_s) in sheared coordinates u_s = θ̃_s − B_s (φ − φ₀)."""
+    out = dict(init)
+    dphi = np.asarray(init["mu"])[shear.pooled] - shear.reference
+    for s in range(n_sub):
+        out[subject_site(s)] = np.asarray(init[subject_site(s)]) - shear.slopes[s] @ dphi
+    return out
+
+
+def apply_shear(model_fn, rebuild, init: dict | None, varying: np.ndarray, n_par: int, n_sub: int,
+                log) -> tuple:
+    """(model, start) in sheared coordinates; ``rebuild(shear)`` makes the model with the slopes.
+
+    Nothing to shear without a start or without pooled parameters: the inputs come back unchanged.
+    """
+    if init is None or len(varying) == n_par:
+        log("shear: nothing to shear (no least-squares start or no pooled parameter)")
+        return model_fn, init
+    log("shear: finding the posterior mode for the subject sites' slopes on the pooled parameters ...")
+    shear = shear_slopes(model_fn, init, varying, n_par, n_sub)
+    log(f"shear: done in {shear.seconds:.1f} s ({shear.iterations} optimiser iterations; log density at the mode "
+        f"{shear.log_density_gain:+.0f} above the start), largest slope {np.abs(shear.slopes).max():.3f}")
+    return rebuild(shear), sheared_init(init, shear, n_sub)
+
+
+def sheared_inputs(inputs, shear: Shear):
+    """``ModelInputs`` carrying the shear's slopes and reference."""
+    return inputs._replace(shear=jnp.asarray(shear.slopes), shear_ref=jnp.asarray(shear.reference))
