@@ -9,8 +9,8 @@ Clopper–Pearson interval, for the informed parameters (contraction > 0.5, as i
 ``recovery.py``) split into those with subject random effects and pooled ones, and
 against the realised cohort mean as well as the population median.
 
-Each run file names its data file (attribute ``data_source``), so the truth is read
-from there.
+Each run file names its data file (attribute ``data_source``; a relative path is looked
+up from the current directory, then beside the run file), so the truth is read from there.
 
 Usage: python benchmarks/recovery_replicates.py RUN.nc [RUN.nc ...]
 """
@@ -19,9 +19,10 @@ from __future__ import annotations
 
 import argparse
 import ast
-import json
+import dataclasses
 import sys
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import arviz as az
 import numpy as np
@@ -29,6 +30,7 @@ from scipy.stats import binomtest
 
 import bayesfoot  # noqa: F401
 from bayesfoot.data import load_measurements, read_truth
+from bayesfoot.inference import RunConfig
 
 
 @dataclass
@@ -54,6 +56,14 @@ class Tally:
                 f"[{ci.low:.0%}, {ci.high:.0%}]  missed: {missed}")
 
 
+def run_data_path(run_path: str, source: str) -> Path:
+    """The data file a run names (``data_source``), relative paths taken from where the run was made, else beside
+    the run file."""
+    p = Path(source)
+    beside = Path(run_path).parent / p
+    return p if p.is_absolute() or p.exists() or not beside.exists() else beside
+
+
 def run_rows(path: str) -> tuple[str, list[tuple[str, bool, bool, bool, bool]]]:
     """(header line, per parameter (name, informed, random effect, truth inside, cohort mean inside))."""
     idata = az.from_netcdf(path)
@@ -61,7 +71,7 @@ def run_rows(path: str) -> tuple[str, list[tuple[str, bool, bool, bool, bool]]]:
     posture = post.attrs["posture"]
     if posture == "all":
         raise SystemExit(f"{path}: joint runs are not supported here; use recovery.py")
-    ds = load_measurements(post.attrs["data_source"])
+    ds = load_measurements(run_data_path(path, post.attrs["data_source"]))
     truth = read_truth(ds)
     names = [str(n) for n in post["parameter"].values]
     order = [truth["param_names"].index(n) for n in names]
@@ -90,7 +100,8 @@ def main() -> int:
     ap.add_argument("runs", nargs="+", help="run files of single-posture runs on SYNTHETIC cohorts")
     args = ap.parse_args()
     groups = {k: Tally() for k in ("re", "pooled", "re_cohort", "pooled_cohort", "all")}
-    configs = {path: json.loads(az.from_netcdf(path).posterior.attrs["run_config"]) for path in args.runs}
+    configs = {path: dataclasses.asdict(RunConfig.from_json(az.from_netcdf(path).posterior.attrs["run_config"]))
+               for path in args.runs}  # options a run file predates take their defaults
     first = configs[args.runs[0]]
     for path, c in configs.items():
         differ = sorted(k for k in set(c) | set(first) if c.get(k) != first.get(k))

@@ -24,6 +24,7 @@ import sys
 
 import arviz as az
 import numpy as np
+from recovery_replicates import run_data_path
 
 import bayesfoot  # noqa: F401
 from bayesfoot.data import load_measurements
@@ -71,7 +72,8 @@ def main() -> int:
     cfg = RunConfig.from_json(post.attrs["run_config"])
     if cfg.posture == "all":
         raise SystemExit(f"{args.run}: a joint run; this benchmark takes single-posture runs")
-    setup = prepare_sampler(load_measurements(post.attrs["data_source"]), dataclasses.replace(cfg, shear=False),
+    data = load_measurements(run_data_path(args.run, post.attrs["data_source"]))
+    setup = prepare_sampler(data, dataclasses.replace(cfg, shear=False),
                             log=lambda _: None)
     varying = setup.varying
     if len(varying) == len(setup.informed) or not setup.informed[varying].all():

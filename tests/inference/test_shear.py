@@ -6,10 +6,12 @@ import numpy as np
 import pytest
 from numpyro.infer.util import log_density
 
-from bayesfoot.inference import RunConfig, calibrate
+from bayesfoot.inference import RunConfig
 from bayesfoot.inference.hierarchical import make_numpyro_model, model_inputs, subject_site
+from bayesfoot.inference.joint import prepare_joint_sampler
 from bayesfoot.inference.observations import observations_from_dataset
 from bayesfoot.inference.priors import population_prior
+from bayesfoot.inference.run import prepare_sampler
 from bayesfoot.inference.shear import apply_shear, flat_potential, shear_slopes, sheared_init, sheared_inputs
 from bayesfoot.models import get_model
 
@@ -18,7 +20,8 @@ VARYING = np.array([0, 1, 4, 5, 8, 9, 12])  # the other nine are pooled
 CENTRED = np.array([1, 1, 1, 0, 1, 0, 1], dtype=float)  # both centrings, to test the shear with each
 
 
-def _models(ds, cfg=RunConfig()):
+def _models(ds, cfg: RunConfig | None = None):
+    cfg = cfg or RunConfig()
     obs = observations_from_dataset(ds, "backward", (10.0, 100.0), FAS8.outputs)
     prior = population_prior("fas8", "backward", cfg.prior_n, cfg.tau_scale)
     inputs = model_inputs(obs, cfg, CENTRED, VARYING)
@@ -51,32 +54,37 @@ def test_sheared_model_is_the_same_density(dataset_factory):
     shear.pooled = np.setdiff1d(np.arange(16), VARYING)
     sheared_values = sheared_init(plain_values, shear, 3)
     assert not np.allclose(sheared_values[subject_site(0)], plain_values[subject_site(0)])
-    lp_plain, tr_plain = log_density(build(), (), {}, plain_values)
-    lp_shear, tr_shear = log_density(build(shear), (), {}, sheared_values)
+
+    def density_and_theta(model, values):  # jitted: an eager trace evaluates the likelihood op by op
+        lp, trace = log_density(model, (), {}, values)
+        return lp, trace["theta"]["value"]
+
+    lp_plain, theta_plain = jax.jit(lambda: density_and_theta(build(), plain_values))()
+    lp_shear, theta_shear = jax.jit(lambda: density_and_theta(build(shear), sheared_values))()
     np.testing.assert_allclose(float(lp_shear), float(lp_plain), rtol=1e-12)
-    np.testing.assert_allclose(np.asarray(tr_shear["theta"]["value"]), np.asarray(tr_plain["theta"]["value"]),
-                               rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(theta_shear), np.asarray(theta_plain), rtol=1e-12)
 
 
 def test_slopes_are_the_conditional_slopes_at_the_mode(dataset_factory):
     """Blockwise finite-difference slopes = −H_ss⁻¹H_sφ from the full autodiff Hessian at the mode given τ."""
-    ds, _ = dataset_factory(n_subjects=3, noise=0.02)
-    _, build = _models(ds)
-    init = _start(3, np.random.default_rng(1))
+    ds, _ = dataset_factory(n_subjects=2, noise=0.02)
+    _, build = _models(ds, RunConfig(use_apparent_mass=False))  # a smaller graph for the full Hessian
+    init = _start(2, np.random.default_rng(1))
+    del init["sigma_am"]
     model = build()
-    shear = shear_slopes(model, init, VARYING, 16, 3)
-    potential, _, index = flat_potential(model, init)
-    grad = np.asarray(jax.grad(potential)(jnp.asarray(shear.mode)))
-    free = np.setdiff1d(np.arange(grad.size), index["tau_re"])
-    assert np.abs(grad[free]).max() < 1e-3 * np.abs(np.asarray(jax.grad(potential)(jnp.asarray(
-        np.asarray(flat_potential(model, init)[1]))))[free]).max()  # the optimiser reached the mode
-    hess = np.asarray(jax.hessian(potential)(jnp.asarray(shear.mode)))
+    shear = shear_slopes(model, init, VARYING, 16, 2)
+    potential, x0, index = flat_potential(model, init)
+    grad = jax.jit(jax.grad(potential))
+    free = np.setdiff1d(np.arange(x0.size), index["tau_re"])
+    at_mode, at_start = (np.abs(np.asarray(grad(jnp.asarray(x)))[free]).max() for x in (shear.mode, x0))
+    assert at_mode < 1e-3 * at_start  # the optimiser reached the mode (given τ)
+    hess = np.asarray(jax.jit(jax.hessian(potential))(jnp.asarray(shear.mode)))
     phi = index["mu"][shear.pooled]
-    for s in range(3):
+    for s in range(2):
         site = index[subject_site(s)]
         want = -np.linalg.solve(hess[np.ix_(site, site)], hess[np.ix_(site, phi)])
         np.testing.assert_allclose(shear.slopes[s], want, atol=1e-5 * max(1.0, np.abs(want).max()))
-        for other in range(3):  # subjects are conditionally independent: the block method's premise
+        for other in range(2):  # subjects are conditionally independent: the block method's premise
             if other != s:
                 assert np.abs(hess[np.ix_(site, index[subject_site(other)])]).max() == 0.0
     np.testing.assert_allclose(shear.reference, shear.mode[phi])
@@ -90,13 +98,31 @@ def test_nothing_to_shear_without_pooled_parameters():
 
 
 @pytest.mark.parametrize("postures", [["backward"], ["neutral", "backward"]])
-def test_sheared_run_end_to_end(dataset_factory, postures):
+def test_prepared_sampler_starts_at_the_same_point(dataset_factory, postures):
+    """``shear=True`` wires the slopes in (single-posture and joint): same log density at the transformed start."""
     ds, _ = dataset_factory(n_subjects=3, noise=0.02, postures=postures)
     posture = postures[0] if len(postures) == 1 else "all"
-    cfg = RunConfig(posture=posture, shear=True, chains=1, warmup=10, draws=10, predictive_draws=4, max_tree_depth=4)
-    log = []
-    idata = calibrate(ds, cfg, progress=False, log=log.append)
+
+    def prepare(shear):
+        log = []
+        if posture == "all":
+            setup = prepare_joint_sampler(ds, RunConfig(posture=posture, shear=shear), log=log.append)[0]
+        else:
+            setup = prepare_sampler(ds, RunConfig(posture=posture, shear=shear), log=log.append)
+        lp = jax.jit(lambda: log_density(setup.model_fn, (), {}, setup.init)[0])()
+        return setup, float(lp), log
+
+    plain, lp_plain, _ = prepare(False)
+    sheared, lp_shear, log = prepare(True)
     assert any(m.startswith("shear: done") for m in log)
-    assert idata.posterior["theta"].shape[-2:] == (3, 16)
-    assert RunConfig.from_json(idata.posterior.attrs["run_config"]).shear
-    assert np.isfinite(idata.posterior["mu"].values).all()
+    assert not np.allclose(sheared.init[subject_site(0)], plain.init[subject_site(0)])
+    np.testing.assert_allclose(lp_shear, lp_plain, rtol=1e-10)
+
+
+def test_cli_option():
+    from bayesfoot.cli import build_parser
+    from bayesfoot.cli.sample_cmd import run_config_from_args
+
+    args = build_parser().parse_args(["sample", "--shear"])
+    assert run_config_from_args(args, "backward", (10.0, 100.0)).shear
+    assert not run_config_from_args(build_parser().parse_args(["sample"]), "backward", (10.0, 100.0)).shear
