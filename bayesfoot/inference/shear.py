@@ -48,6 +48,7 @@ class Shear(NamedTuple):
     mode: np.ndarray  # the flat unconstrained point (:func:`flat_potential`'s layout) where the slopes were taken
     log_density_gain: float  # log density at the mode minus at the start
     iterations: int  # of the optimiser
+    converged: bool  # whether the optimiser met its tolerance (else it stopped at ``max_iter``)
     seconds: float
 
 
@@ -103,7 +104,8 @@ def shear_slopes(model_fn, init: dict, varying: np.ndarray, n_par: int, n_sub: i
             slopes[s] = -np.linalg.solve(block, h_sq[s])
     reference = np.asarray(x)[index["mu"][pooled]]
     gain = float(fun(x0[free])[0] - sol.fun)
-    return Shear(slopes, reference, pooled, np.asarray(x), gain, int(sol.nit), time.perf_counter() - t0)
+    return Shear(slopes, reference, pooled, np.asarray(x), gain, int(sol.nit), bool(sol.success),
+                 time.perf_counter() - t0)
 
 
 def sheared_init(init: dict, shear: Shear, n_sub: int) -> dict:
@@ -128,6 +130,9 @@ def apply_shear(model_fn, rebuild, init: dict | None, varying: np.ndarray, n_par
     shear = shear_slopes(model_fn, init, varying, n_par, n_sub)
     log(f"shear: done in {shear.seconds:.1f} s ({shear.iterations} optimiser iterations; log density at the mode "
         f"{shear.log_density_gain:+.0f} above the start), largest slope {np.abs(shear.slopes).max():.3f}")
+    if not shear.converged:
+        log("shear: the optimiser stopped at its iteration limit short of the mode; the slopes are approximate "
+            "(the model is still exact, only the sampler's coordinates are less well aligned)")
     return rebuild(shear), sheared_init(init, shear, n_sub)
 
 

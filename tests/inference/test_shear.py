@@ -77,7 +77,7 @@ def test_slopes_are_the_conditional_slopes_at_the_mode(dataset_factory):
     grad = jax.jit(jax.grad(potential))
     free = np.setdiff1d(np.arange(x0.size), index["tau_re"])
     at_mode, at_start = (np.abs(np.asarray(grad(jnp.asarray(x)))[free]).max() for x in (shear.mode, x0))
-    assert at_mode < 1e-3 * at_start  # the optimiser reached the mode (given τ)
+    assert shear.converged and at_mode < 1e-3 * at_start  # the optimiser reached the mode (given τ)
     hess = np.asarray(jax.jit(jax.hessian(potential))(jnp.asarray(shear.mode)))
     phi = index["mu"][shear.pooled]
     for s in range(2):
@@ -89,6 +89,18 @@ def test_slopes_are_the_conditional_slopes_at_the_mode(dataset_factory):
                 assert np.abs(hess[np.ix_(site, index[subject_site(other)])]).max() == 0.0
     np.testing.assert_allclose(shear.reference, shear.mode[phi])
     assert np.abs(shear.slopes).max() > 1e-4  # the pooled parameters do pull the subjects' ones
+
+
+def test_an_unfinished_optimisation_is_reported(monkeypatch):
+    from bayesfoot.inference import shear as shear_module
+
+    stopped = shear_module.Shear(np.zeros((3, 2, 1)), np.zeros(1), np.array([2]), np.zeros(4), 1.0, 2000, False, 1.0)
+    monkeypatch.setattr(shear_module, "shear_slopes", lambda *a, **k: stopped)
+    messages = []
+    init = {"mu": np.zeros(3)} | {subject_site(s): np.zeros(2) for s in range(3)}
+    model, start = apply_shear("model", lambda sh: ("sheared", sh), init, np.array([0, 1]), 3, 3, messages.append)
+    assert model == ("sheared", stopped) and any("iteration limit" in m for m in messages)
+    np.testing.assert_array_equal(start[subject_site(0)], np.zeros(2))
 
 
 def test_nothing_to_shear_without_pooled_parameters():
