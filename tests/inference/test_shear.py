@@ -12,7 +12,14 @@ from bayesfoot.inference.joint import prepare_joint_sampler
 from bayesfoot.inference.observations import observations_from_dataset
 from bayesfoot.inference.priors import population_prior
 from bayesfoot.inference.run import prepare_sampler
-from bayesfoot.inference.shear import apply_shear, flat_potential, shear_slopes, sheared_init, sheared_inputs
+from bayesfoot.inference.shear import (
+    Shear,
+    apply_shear,
+    flat_potential,
+    shear_slopes,
+    sheared_init,
+    sheared_inputs,
+)
 from bayesfoot.models import get_model
 
 FAS8 = get_model("fas8")
@@ -44,14 +51,14 @@ def _start(n_sub, rng):
 def test_sheared_model_is_the_same_density(dataset_factory):
     """log p_sheared(u, φ, …) = log p_plain(θ̃ = u + B(φ − φ₀), φ, …) and θ is the same, for arbitrary slopes."""
     ds, _ = dataset_factory(n_subjects=3, noise=0.02)
-    obs, build = _models(ds)
+    _, build = _models(ds)
     rng = np.random.default_rng(4)
     plain_values = _start(3, rng)
-    n_pooled = 16 - len(VARYING)
-    shear = type("S", (), {})()  # any slopes and reference: the identity must hold for all of them
-    shear.slopes = rng.normal(size=(3, len(VARYING), n_pooled))
-    shear.reference = plain_values["mu"][np.setdiff1d(np.arange(16), VARYING)] + rng.normal(size=n_pooled)
-    shear.pooled = np.setdiff1d(np.arange(16), VARYING)
+    pooled = np.setdiff1d(np.arange(16), VARYING)
+    # any slopes and reference, not the mode's: the identity must hold for all of them
+    shear = Shear(slopes=rng.normal(size=(3, len(VARYING), len(pooled))),
+                  reference=plain_values["mu"][pooled] + rng.normal(size=len(pooled)), pooled=pooled,
+                  mode=np.zeros(0), log_density_gain=0.0, iterations=0, converged=True, seconds=0.0)
     sheared_values = sheared_init(plain_values, shear, 3)
     assert not np.allclose(sheared_values[subject_site(0)], plain_values[subject_site(0)])
 
@@ -94,7 +101,7 @@ def test_slopes_are_the_conditional_slopes_at_the_mode(dataset_factory):
 def test_an_unfinished_optimisation_is_reported(monkeypatch):
     from bayesfoot.inference import shear as shear_module
 
-    stopped = shear_module.Shear(np.zeros((3, 2, 1)), np.zeros(1), np.array([2]), np.zeros(4), 1.0, 2000, False, 1.0)
+    stopped = Shear(np.zeros((3, 2, 1)), np.zeros(1), np.array([2]), np.zeros(4), 1.0, 2000, False, 1.0)
     monkeypatch.setattr(shear_module, "shear_slopes", lambda *a, **k: stopped)
     messages = []
     init = {"mu": np.zeros(3)} | {subject_site(s): np.zeros(2) for s in range(3)}
