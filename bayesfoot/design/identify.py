@@ -46,6 +46,7 @@ from bayesfoot.data.schema import is_synthetic
 from bayesfoot.design.population import RunPosterior, design_response_function, draw_indices
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference.observations import Observations, observations_from_dataset
+from bayesfoot.inference.potential import hessian_vector_product, minimise
 from bayesfoot.models import get_model
 from bayesfoot.models.insole import REGIONS, Insole
 
@@ -133,18 +134,8 @@ def posterior_mode(potential: Callable, flat0: np.ndarray) -> tuple[np.ndarray, 
     prior to a posterior thousands of times narrower. The inverse mass is
     1 / diag(Hessian) of the potential, by central differences of its gradient.
     """
-    from scipy.optimize import minimize
-
-    vg = jax.jit(jax.value_and_grad(potential))
-
-    def fun(f):
-        v, g = vg(jnp.asarray(f))
-        return float(v), np.asarray(g, dtype=float)
-
-    res = minimize(fun, np.asarray(flat0, dtype=float), jac=True, method="L-BFGS-B", options={"maxiter": 1000})
-    x, h = np.asarray(res.x), 1e-5
-    hess_diag = np.array([(fun(x + h * e)[1][i] - fun(x - h * e)[1][i]) / (2 * h)
-                          for i, e in enumerate(np.eye(len(x)))])
+    x, _, vg = minimise(potential, np.asarray(flat0, dtype=float), max_iter=1000)
+    hess_diag = np.array([hessian_vector_product(vg, x, e)[i] for i, e in enumerate(np.eye(len(x)))])
     return x, 1.0 / np.clip(hess_diag, 1e-8, None)
 
 

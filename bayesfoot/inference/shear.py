@@ -28,15 +28,11 @@ from __future__ import annotations
 import time
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.flatten_util import ravel_pytree
-from numpyro import handlers
-from numpyro.infer.util import potential_energy, unconstrain_fn
-from scipy.optimize import minimize
 
 from bayesfoot.inference.hierarchical import subject_site
+from bayesfoot.inference.potential import flat_potential, hessian_vector_product, minimise
 
 
 class Shear(NamedTuple):
@@ -45,23 +41,11 @@ class Shear(NamedTuple):
     slopes: np.ndarray  # (S, V, Q): d θ̃_s / d φ at the mode
     reference: np.ndarray  # (Q,) φ₀, the pooled μ at the mode
     pooled: np.ndarray  # (Q,) indices of the pooled parameters in μ
-    mode: np.ndarray  # the flat unconstrained point (:func:`flat_potential`'s layout) where the slopes were taken
+    mode: np.ndarray  # the flat unconstrained point (``potential.flat_potential``'s layout) of the slopes
     log_density_gain: float  # log density at the mode minus at the start
     iterations: int  # of the optimiser
     converged: bool  # whether the optimiser met its tolerance (else it stopped at ``max_iter``)
     seconds: float
-
-
-def flat_potential(model_fn, init: dict):
-    """Potential energy (− log density) as a function of one flat unconstrained vector, its start and site indices.
-
-    Latent sites missing from ``init`` start at a prior draw. The start is found
-    inside ``jax.jit``: tracing the model eagerly evaluates the likelihood op by op.
-    """
-    z0 = jax.jit(lambda: unconstrain_fn(handlers.seed(model_fn, 0), (), {}, init))()
-    x0, unravel = ravel_pytree(z0)
-    index = {k: np.asarray(v).astype(int) for k, v in unravel(jnp.arange(x0.size, dtype=x0.dtype)).items()}
-    return (lambda x: potential_energy(model_fn, (), {}, unravel(x))), np.asarray(x0), index
 
 
 def shear_slopes(model_fn, init: dict, varying: np.ndarray, n_par: int, n_sub: int, max_iter: int = 2000,
@@ -77,34 +61,28 @@ def shear_slopes(model_fn, init: dict, varying: np.ndarray, n_par: int, n_sub: i
     pooled = np.setdiff1d(np.arange(n_par), varying)
     potential, x0, index = flat_potential(model_fn, init)
     free = np.setdiff1d(np.arange(x0.size), index["tau_re"])
-    value_and_grad = jax.jit(jax.value_and_grad(potential))
+    x, sol, value_and_grad = minimise(potential, x0, free, max_iter)
 
-    def fun(y):
-        v, g = value_and_grad(jnp.asarray(x0).at[free].set(y))
-        return float(v), np.asarray(g, dtype=float)[free]
-
-    sol = minimize(fun, x0[free], jac=True, method="L-BFGS-B", options={"maxiter": max_iter})
-    x = jnp.asarray(x0).at[free].set(sol.x)
-
-    def hvp(v):
-        return (np.asarray(value_and_grad(x + step * v)[1]) - np.asarray(value_and_grad(x - step * v)[1])) / (2 * step)
+    def hvp_ones(idx):  # H·v with v = 1 at the coordinates idx
+        v = np.zeros(x.size)
+        v[idx] = 1.0
+        return hessian_vector_product(value_and_grad, x, v, step)
 
     sites = np.stack([index[subject_site(s)] for s in range(n_sub)])  # (S, V)
     n_v = len(varying)
     h_ss = np.empty((n_sub, n_v, n_v))
     h_sq = np.empty((n_sub, n_v, len(pooled)))
     for j in range(n_v):  # column j of every subject's block at once
-        h_ss[:, :, j] = hvp(jnp.zeros(x.size).at[sites[:, j]].set(1.0))[sites]
+        h_ss[:, :, j] = hvp_ones(sites[:, j])[sites]
     for k, q in enumerate(pooled):
-        h_sq[:, :, k] = hvp(jnp.zeros(x.size).at[index["mu"][q]].set(1.0))[sites]
+        h_sq[:, :, k] = hvp_ones(index["mu"][q])[sites]
     slopes = np.zeros_like(h_sq)
     for s in range(n_sub):
         block = 0.5 * (h_ss[s] + h_ss[s].T)
         if np.all(np.linalg.eigvalsh(block) > 0):  # a subject off its mode keeps the plain coordinates
             slopes[s] = -np.linalg.solve(block, h_sq[s])
-    reference = np.asarray(x)[index["mu"][pooled]]
-    gain = float(fun(x0[free])[0] - sol.fun)
-    return Shear(slopes, reference, pooled, np.asarray(x), gain, int(sol.nit), bool(sol.success),
+    gain = float(value_and_grad(jnp.asarray(x0))[0]) - float(sol.fun)
+    return Shear(slopes, x[index["mu"][pooled]], pooled, x, gain, int(sol.nit), bool(sol.success),
                  time.perf_counter() - t0)
 
 

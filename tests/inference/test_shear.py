@@ -10,12 +10,12 @@ from bayesfoot.inference import RunConfig
 from bayesfoot.inference.hierarchical import make_numpyro_model, model_inputs, subject_site
 from bayesfoot.inference.joint import prepare_joint_sampler
 from bayesfoot.inference.observations import observations_from_dataset
+from bayesfoot.inference.potential import flat_potential
 from bayesfoot.inference.priors import population_prior
 from bayesfoot.inference.run import prepare_sampler
 from bayesfoot.inference.shear import (
     Shear,
     apply_shear,
-    flat_potential,
     shear_slopes,
     sheared_init,
     sheared_inputs,
