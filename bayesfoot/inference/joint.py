@@ -111,17 +111,16 @@ def prepare_joint_sampler(
         init = start_from_fits(theta_ref, eps, am_eps, prior, varying, centred, cfg.discrepancy, cfg.toe_resonance,
                                cfg.am_discrepancy_basis if cfg.am_discrepancy else 0)
         init["delta"] = mu_p[1:] - mu_p[0]
-    if cfg.shear:
+        if cfg.dense_mass and not cfg.mass_covariate:
+            fisher = np.array([[f.fisher for f in r.subjects] for r in lsq]).sum(axis=0)
+            n_obs = 2 * sum(o.t.shape[0] * o.t.shape[1] for o in obs)
+            inv_mass = initial_inverse_mass(fisher, init, varying, centred, prior, n_obs=n_obs)
+    if cfg.shear:  # after the dense-mass start, which uses only τ's start (the shear leaves it as it is)
         model_fn, init = apply_shear(
             model_fn, lambda sh: make_joint_model([m.response_function(p) for p in postures], prior,
                                                   [sheared_inputs(i, sh) for i in inputs], cfg,
                                                   cfg.posture_effect_scale),
             init, varying, m.n_params, len(obs[0].subjects), log)
-    if lsq:
-        if cfg.dense_mass and not cfg.mass_covariate:
-            fisher = np.array([[f.fisher for f in r.subjects] for r in lsq]).sum(axis=0)
-            n_obs = 2 * sum(o.t.shape[0] * o.t.shape[1] for o in obs)
-            inv_mass = initial_inverse_mass(fisher, init, varying, centred, prior, n_obs=n_obs)
     setup = SamplerSetup(obs[0], prior, model_fn, init, inv_mass, lsq[0] if lsq else None, informed, varying,
                          use_am, lsq_seconds, area_mask)
     return setup, postures, obs
