@@ -4,7 +4,8 @@ For a single-posture run with pooled parameters, this rebuilds the run's model
 (from its stored configuration and data file), computes the shear's slopes
 (``bayesfoot.inference.shear``) at the posterior mode given τ and, for contrast,
 at the least-squares start without optimising, and maps the run's draws of the
-subject parameters into each set of coordinates u_s = θ_s − B_s (φ − φ₀). It
+subject parameters into each set of coordinates u_s = θ_s − h_s(φ): the shear's
+h_s(φ) = B_s (e^(φ − φ₀) − 1) and, for contrast, the linear B_s (φ − φ₀). It
 prints, per coordinate system:
 - the largest |correlation| between a pooled μ and any subject's coordinate;
 - the condition number of the posterior correlation matrix of all sampled
@@ -29,20 +30,26 @@ from recovery_replicates import run_data_path
 import bayesfoot  # noqa: F401
 from bayesfoot.data import load_measurements
 from bayesfoot.inference import RunConfig
+from bayesfoot.inference.hierarchical import shear_shift
 from bayesfoot.inference.run import prepare_sampler
 from bayesfoot.inference.shear import shear_slopes
 
 LOG_SCALE = ("tau", "sigma_t", "sigma_am", "toe_fr_hz", "toe_zeta")
 
 
+def linear_shift(slopes: np.ndarray, pooled_mu: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """B_s (φ − φ₀): the shear's first-order part, for contrast with its exponential form."""
+    return np.einsum("svq,q->sv", slopes, pooled_mu - reference)
+
+
 def sampled_coordinates(post, varying: np.ndarray, slopes: np.ndarray | None, reference: np.ndarray | None,
-                        pooled: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                        pooled: np.ndarray, shift=shear_shift) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(all sampled coordinates (N, D), μ of the pooled parameters (N, Q), subject coordinates (N, S, V))."""
     n = post.sizes["chain"] * post.sizes["draw"]
     mu = post["mu"].values.reshape(n, -1)
     u = post["theta"].values.reshape(n, post.sizes["subject"], -1)[:, :, varying]
     if slopes is not None:
-        u = u - np.einsum("svq,nq->nsv", slopes, mu[:, pooled] - reference)
+        u = u - np.stack([np.asarray(shift(slopes, m, reference)) for m in mu[:, pooled]])
     cols = [mu, u.reshape(n, -1)]
     for name in LOG_SCALE + ("am_delta",):
         if name in post:
@@ -82,13 +89,16 @@ def main() -> int:
     pooled = np.setdiff1d(np.arange(n_par), varying)
     print(f"run {args.run}: {len(varying)} random-effect parameters, pooled: "
           f"{', '.join(str(p) for p in post['parameter'].values[pooled])}")
-    rows = [("plain (no shear)", None, None)]
-    for label, iters in (("shear, slopes at the mode given tau", 2000), ("shear, slopes at the start", 0)):
-        sh = shear_slopes(setup.model_fn, setup.init, varying, n_par, n_sub, max_iter=iters)
-        rows.append((label, sh.slopes, sh.reference))
+    at_mode, at_start = (shear_slopes(setup.model_fn, setup.init, varying, n_par, n_sub, max_iter=iters)
+                         for iters in (5000, 0))
+    rows = [("plain (no shear)", None, shear_shift),
+            ("shear, slopes at the mode given tau", at_mode, shear_shift),
+            ("  the same, linear in phi", at_mode, linear_shift),
+            ("shear, slopes at the start", at_start, shear_shift)]
     print(f"{'coordinates':40s} {'max |corr(pooled mu, subject)|':>31s} {'condition number':>17s}")
-    for label, slopes, ref in rows:
-        x, phi, u = sampled_coordinates(post, varying, slopes, ref, pooled)
+    for label, sh, shift in rows:
+        x, phi, u = sampled_coordinates(post, varying, None if sh is None else sh.slopes,
+                                        None if sh is None else sh.reference, pooled, shift)
         worst, cond = geometry(x, phi, u)
         print(f"{label:40s} {worst:31.2f} {cond:17.0f}")
     return 0

@@ -186,13 +186,23 @@ def tilde_from_theta(theta, mu, tau, centred):
     return centred * mu + (theta - mu) / tau ** (1 - centred)
 
 
+def shear_shift(slopes, pooled_mu, reference):
+    """Each subject's shift h_s(φ) = B_s (e^(φ − φ₀) − 1) (S, V), for slopes B (S, V, Q) and pooled μ φ, φ₀ (Q,).
+
+    Zero at φ₀ with slope B_s there. Exponential rather than linear in φ because
+    elements add in natural units (K = Σ k_j g_j g_jᵀ, MODEL.md §3): a pooled element
+    that trades off against a subject's keeps e^θ + a·e^φ fixed, so dθ/dφ grows as e^φ (:mod:`.shear`).
+    """
+    return jnp.einsum("svq,q->sv", slopes, jnp.expm1(pooled_mu - reference))
+
+
 def sample_subject_effects(mu, c, idx: np.ndarray, tau_scale, n_sub: int, shear=None, shear_ref=None):
     """Sample τ of the varying parameters and each subject's site; return θ (S, P).
 
     Pooled parameters equal μ for every subject; the deterministic full-length
     ``tau`` records them as 0. With ``shear`` (S, V, Q) each site holds
-    u_s = θ̃_s − B_s (φ − φ₀), φ the pooled μ, and its density is θ̃_s's at
-    u_s + B_s (φ − φ₀): the same model in coordinates that follow the ridge (:mod:`.shear`).
+    u_s = θ̃_s − h_s(φ), φ the pooled μ (:func:`shear_shift`), and its density is
+    θ̃_s's at u_s + h_s(φ): the same model in coordinates that follow the ridge (:mod:`.shear`).
     """
     n_par = mu.shape[-1]
     tau_re = numpyro.sample("tau_re", dist.HalfNormal(jnp.asarray(tau_scale[idx])))
@@ -200,7 +210,7 @@ def sample_subject_effects(mu, c, idx: np.ndarray, tau_scale, n_sub: int, shear=
     mu_v = mu[idx]
     shift = jnp.zeros((n_sub, len(idx)))
     if shear is not None:
-        shift = jnp.einsum("svq,q->sv", shear, mu[np.setdiff1d(np.arange(n_par), idx)] - shear_ref)
+        shift = shear_shift(shear, mu[np.setdiff1d(np.arange(n_par), idx)], shear_ref)
     tilde = [numpyro.sample(subject_site(s), dist.Normal(c * mu_v - shift[s], tau_re**c)) + shift[s]
              for s in range(n_sub)]
     theta_v = mu_v + tau_re ** (1 - c) * (jnp.stack(tilde) - c * mu_v)

@@ -6,11 +6,20 @@ ridge along a direction spread over all subject sites, which a diagonal (or
 per-subject block) mass matrix cannot follow, so NUTS needs long trajectories
 (BENCHMARKS.md §2: μ[c_f] against each subject's c_g, correlation −0.95).
 
-The shear samples u_s instead of θ̃_s, with θ̃_s = u_s + B_s (φ − φ₀) and the
-site's density the prior density of θ̃_s at that point, so the model is exactly
-the same (the map has unit Jacobian); only the coordinates change. B_s is the
-conditional slope of θ̃_s on φ at the posterior mode, −H_ss⁻¹ H_sφ from the
+The shear samples u_s instead of θ̃_s, with θ̃_s = u_s + h_s(φ) and the site's
+density the prior density of θ̃_s at that point, so the model is exactly the same
+(the map is triangular with unit Jacobian); only the coordinates change. B_s is
+the conditional slope of θ̃_s on φ at the posterior mode, −H_ss⁻¹ H_sφ from the
 Hessian H of the log density, so that along the ridge u_s stays put.
+
+The ridge is curved, and h_s(φ) = B_s (e^(φ − φ₀) − 1) follows it
+(:func:`~bayesfoot.inference.hierarchical.shear_shift`). Elements add in natural
+units (K = Σ k_j g_j g_jᵀ), so a pooled element that acts on the same motion as a
+subject's trades off against it along e^θ + a·e^φ = const: in log units
+dθ/dφ = −a·e^(φ − θ), which grows as e^φ. Measured on the default run of SYNTHETIC cohort 2021 (BENCHMARKS.md
+§2): each subject's log k_f moves with the pooled log k_g at a slope that grows
+from −0.0033 at log k_g = 5.4 to −0.0135 at 6.9, 4.1-fold against e^1.55 = 4.7.
+There the linear shear left 21 divergences and the exponential one none.
 
 The slopes must come from near the mode: from the least-squares start (fitted
 without the toe factor) they overshoot and make the geometry worse (BENCHMARKS.md
@@ -31,7 +40,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from bayesfoot.inference.hierarchical import subject_site
+from bayesfoot.inference.hierarchical import shear_shift, subject_site
 from bayesfoot.inference.potential import flat_potential, hessian_vector_product, minimise
 
 
@@ -48,7 +57,7 @@ class Shear(NamedTuple):
     seconds: float
 
 
-def shear_slopes(model_fn, init: dict, varying: np.ndarray, n_par: int, n_sub: int, max_iter: int = 2000,
+def shear_slopes(model_fn, init: dict, varying: np.ndarray, n_par: int, n_sub: int, max_iter: int = 5000,
                  step: float = 1e-5) -> Shear:
     """The subject sites' slopes on the pooled μ at the posterior mode given τ (τ stays at its start).
 
@@ -87,11 +96,11 @@ def shear_slopes(model_fn, init: dict, varying: np.ndarray, n_par: int, n_sub: i
 
 
 def sheared_init(init: dict, shear: Shear, n_sub: int) -> dict:
-    """The start ``init`` (plain coordinates θ̃_s) in sheared coordinates u_s = θ̃_s − B_s (φ − φ₀)."""
+    """The start ``init`` (plain coordinates θ̃_s) in sheared coordinates u_s = θ̃_s − h_s(φ)."""
     out = dict(init)
-    dphi = np.asarray(init["mu"])[shear.pooled] - shear.reference
+    shift = np.asarray(shear_shift(shear.slopes, np.asarray(init["mu"])[shear.pooled], shear.reference))
     for s in range(n_sub):
-        out[subject_site(s)] = np.asarray(init[subject_site(s)]) - shear.slopes[s] @ dphi
+        out[subject_site(s)] = np.asarray(init[subject_site(s)]) - shift[s]
     return out
 
 
