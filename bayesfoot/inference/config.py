@@ -38,20 +38,26 @@ class RunConfig:
     and one for the apparent mass. ``exclude_areas``: areas left out of the
     likelihood (and the least-squares start), e.g. the toes, whose soft tissue
     resonates above 100 Hz in a way fas8 cannot represent; they are still predicted.
-    ``toe_resonance``: instead, multiply the toes' model response by a soft-tissue
-    factor (bayesfoot.models.soft_tissue) with population-level f_r and ζ and
-    priors from the thesis's toe peaks (inference.priors.toe_resonance_prior).
-    ``am_discrepancy``: the apparent mass is the model's times 1 + δ(f), δ a smooth
+    ``toe_resonance`` (default: on unless the toes are excluded): multiply the toes'
+    model response by a soft-tissue factor (bayesfoot.models.soft_tissue) with
+    population-level f_r and ζ and priors from the thesis's toe peaks
+    (inference.priors.toe_resonance_prior). ``am_discrepancy`` (default: on when the
+    apparent mass is fitted): the apparent mass is the model's times 1 + δ(f), δ a smooth
     complex function (``am_discrepancy_basis`` cubic B-splines, weights ~
     Normal(0, ``am_discrepancy_sd``)) shared by the subjects of a posture
-    (inference.am_discrepancy). The least-squares start is the default's.
+    (inference.am_discrepancy). The least-squares start is the default's. Both are on by
+    default because the thesis's likelihood without them is biased: over four SYNTHETIC
+    cohorts its random-effect parameters' 90 % intervals held the population median 58 %
+    of the time, against 81 % with them (BENCHMARKS.md §2); both False is the thesis's.
     Joint model (posture "all"): posture log-changes δ ~ Normal(0, posture_effect_scale)
     relative to neutral; 0.5 makes a change beyond ×/÷2.7 a 5 % prior event, while
     thesis Table 17 changes reach 36 % (0.31 log units). Centred on no change, so
     P(change > 0) starts at one half and is moved by the data alone.
-    ``shear``: sample each subject's site in coordinates sheared along the pooled
-    parameters, with slopes from the Hessian at the posterior mode (inference.shear);
-    the model is the same, only the sampler's coordinates change.
+    ``shear`` (default on): sample each subject's site in coordinates sheared along the
+    pooled parameters, with slopes from the Hessian at the posterior mode (inference.shear);
+    the model is the same, only the sampler's coordinates change. Without it the default
+    layout failed a convergence check on three of four SYNTHETIC cohorts, at the pooled
+    μ[k_g]; with it every one passed (BENCHMARKS.md §2).
     Mass matrix: diagonal, adapted in warm-up (default), or ``dense_mass``: a dense
     block per subject and one over the population sites, started from the
     least-squares Gauss–Newton information. Side by side at full size the diagonal
@@ -84,14 +90,18 @@ class RunConfig:
     discrepancy: str = "none"
     posture_effect_scale: float = 0.5
     exclude_areas: tuple[str, ...] = ()
-    toe_resonance: bool = False
-    am_discrepancy: bool = False
+    toe_resonance: bool | None = None  # None: on unless the toes are excluded
+    am_discrepancy: bool | None = None  # None: on when the apparent mass is fitted
     am_discrepancy_basis: int = 10
     am_discrepancy_sd: float = 0.25
-    shear: bool = False
+    shear: bool = True
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        if self.toe_resonance is None:
+            object.__setattr__(self, "toe_resonance", "toes" not in self.exclude_areas)
+        if self.am_discrepancy is None:
+            object.__setattr__(self, "am_discrepancy", self.use_apparent_mass)
         lo, hi = self.band_hz
         if not (0 < lo < hi):
             raise BayesfootError(f"band must satisfy 0 < low < high Hz, got {self.band_hz}")

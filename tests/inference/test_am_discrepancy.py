@@ -46,9 +46,10 @@ def test_loglik_multiplies_the_model_apparent_mass(dataset_factory, per_subject)
     """posture_loglik = independent Gaussian sums, the apparent mass times 1 + Bw (w = 0: the plain model)."""
     ds, _ = dataset_factory(n_subjects=3, noise=0.02, per_subject_am=per_subject)
     obs = observations_from_dataset(ds, "backward", (10.0, 100.0), AREAS)
-    cfg = RunConfig(am_discrepancy=True, am_discrepancy_basis=5)
+    cfg = RunConfig(am_discrepancy=True, am_discrepancy_basis=5, toe_resonance=False)
+    plain_cfg = RunConfig(am_discrepancy=False, toe_resonance=False)
     inputs = model_inputs(obs, cfg, np.ones(16), np.arange(16))
-    plain = model_inputs(obs, RunConfig(), np.ones(16), np.arange(16))
+    plain = model_inputs(obs, plain_cfg, np.ones(16), np.arange(16))
     rng = np.random.default_rng(2)
     n_f, n_am = obs.freqs.size, obs.freqs_am.size
     t_pred = obs.t * (1 + 0.05 * rng.normal(size=obs.t.shape))
@@ -68,7 +69,7 @@ def test_loglik_multiplies_the_model_apparent_mass(dataset_factory, per_subject)
         r = obs.am - (am_pred * f if per_subject else (am_pred * f).mean(axis=0))
         return norm.logpdf(r.real, scale=sig_am).sum(-1) + norm.logpdf(r.imag, scale=sig_am).sum(-1)
 
-    cases = [(inputs, cfg, w, fac), (inputs, cfg, np.zeros((5, 2)), 1.0), (plain, RunConfig(), None, 1.0)]
+    cases = [(inputs, cfg, w, fac), (inputs, cfg, np.zeros((5, 2)), 1.0), (plain, plain_cfg, None, 1.0)]
     for inp, c, weights, f in cases:
         noise = {"sigma_t": sig, "sigma_am": sig_am} | ({} if weights is None else {"am_delta": weights})
         ll_s, total = posture_loglik(batched, None, inp, c, noise)

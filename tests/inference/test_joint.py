@@ -64,7 +64,8 @@ def test_subject_deviation_shared_across_postures(joint_run):
 def test_joint_likelihood_is_sum_over_postures(joint_data):
     """log_lik_subject equals an independent per-posture Gaussian log-likelihood of the same θ."""
     ds, _ = joint_data
-    cfg = RunConfig(posture="all", init="prior", **TINY)  # no least squares: any parameter values will do
+    # no least squares: any parameter values will do; the thesis's likelihood, which the sum below writes out
+    cfg = RunConfig(posture="all", init="prior", toe_resonance=False, am_discrepancy=False, **TINY)
     setup, postures, obs = prepare_joint_sampler(ds, cfg, source="test", log=lambda s: None)
     tr = handlers.trace(handlers.seed(setup.model_fn, 1)).get_trace()
     theta = np.asarray(tr["theta"]["value"])

@@ -69,15 +69,21 @@ def test_predictive_is_thinned_float32(tiny_run):
 
 
 def test_predictive_matches_physics(tiny_run, small_dataset):
-    """The stored subject curves equal the model response at the stored θ draws."""
-    idata, _ = tiny_run
+    """The stored subject curves equal the model response at the stored θ draws (toes times their factor)."""
+    idata, cfg = tiny_run
+    assert cfg.toe_resonance  # the default
     ds, _ = small_dataset
     pp = idata.posterior_predictive
     d = int(pp["draw"].values[0])
-    theta = idata.posterior["theta"].sel(chain=0, draw=d).values[1]
+    draw = idata.posterior.sel(chain=0, draw=d)
+    theta = draw["theta"].values[1]
     mass = float(idata.constant_data["body_mass_kg"].values[1])
     f = pp["frequency_full"].values
     t, _ = get_model("fas8").response_function("backward")(theta, mass, f)
+    r, zeta = f / float(draw["toe_fr_hz"]), float(draw["toe_zeta"])  # base-excited SDOF, written out here
+    toes = list(idata.observed_data["area"].values).index("toes")
+    t = np.asarray(t).copy()
+    t[:, toes] *= (1 + 2j * zeta * r) / (1 - r**2 + 2j * zeta * r)
     stored = pp["t_subject_re"].sel(chain=0, draw=d).values[1] + 1j * pp["t_subject_im"].sel(chain=0, draw=d).values[1]
     np.testing.assert_allclose(stored, np.asarray(t), rtol=1e-5, atol=1e-6)
 

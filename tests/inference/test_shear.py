@@ -7,7 +7,7 @@ import pytest
 from numpyro.infer.util import log_density
 
 from bayesfoot.inference import RunConfig
-from bayesfoot.inference.hierarchical import make_numpyro_model, model_inputs, subject_site
+from bayesfoot.inference.hierarchical import make_numpyro_model, model_inputs, shear_shift, subject_site
 from bayesfoot.inference.joint import prepare_joint_sampler
 from bayesfoot.inference.observations import observations_from_dataset
 from bayesfoot.inference.potential import flat_potential
@@ -28,7 +28,7 @@ CENTRED = np.array([1, 1, 1, 0, 1, 0, 1], dtype=float)  # both centrings, to tes
 
 
 def _models(ds, cfg: RunConfig | None = None):
-    cfg = cfg or RunConfig()
+    cfg = cfg or RunConfig(toe_resonance=False, am_discrepancy=False)  # _start has only these sites
     obs = observations_from_dataset(ds, "backward", (10.0, 100.0), FAS8.outputs)
     prior = population_prior("fas8", "backward", cfg.prior_n, cfg.tau_scale)
     inputs = model_inputs(obs, cfg, CENTRED, VARYING)
@@ -72,10 +72,32 @@ def test_sheared_model_is_the_same_density(dataset_factory):
     np.testing.assert_allclose(np.asarray(theta_shear), np.asarray(theta_plain), rtol=1e-12)
 
 
+def test_shift_follows_a_ridge_of_elements_that_add():
+    """h(φ₀) = 0 with slope B there, and along e^θ + a·e^φ = C it tracks θ(φ) far better than B (φ − φ₀).
+
+    The ridge is the one two elements acting on the same motion make (stiffnesses add in natural units):
+    a subject's forefoot pad k_f against a pooled toes pad k_g, with the numbers of the cohort-2021 run
+    (log k_f ≈ 11.3, log k_g ≈ 6, a ≈ 1.2; BENCHMARKS.md §2).
+    """
+    log_c, a, phi0 = np.log(np.exp(11.3) + 1.2 * np.exp(6.0)), 1.2, 6.0
+
+    def theta(phi):
+        return np.log(np.exp(log_c) - a * np.exp(phi))
+
+    slope = -a * np.exp(phi0) / np.exp(theta(phi0))  # dθ/dφ at φ₀
+    slopes, ref = np.array([[[slope]]]), np.array([phi0])
+    shift = jax.jit(lambda phi: shear_shift(slopes, jnp.array([phi]), ref)[0, 0])
+    assert float(shift(phi0)) == 0.0
+    np.testing.assert_allclose(float(jax.grad(shift)(phi0)), slope, rtol=1e-12)
+    for dphi in (-2.0, -1.0, 1.0, 1.5):
+        exact = theta(phi0 + dphi) - theta(phi0)
+        assert abs(float(shift(phi0 + dphi)) - exact) < 0.05 * abs(exact - slope * dphi)
+
+
 def test_slopes_are_the_conditional_slopes_at_the_mode(dataset_factory):
     """Blockwise finite-difference slopes = −H_ss⁻¹H_sφ from the full autodiff Hessian at the mode given τ."""
     ds, _ = dataset_factory(n_subjects=2, noise=0.02)
-    _, build = _models(ds, RunConfig(use_apparent_mass=False))  # a smaller graph for the full Hessian
+    _, build = _models(ds, RunConfig(use_apparent_mass=False, toe_resonance=False))  # a small graph
     init = _start(2, np.random.default_rng(1))
     del init["sigma_am"]
     model = build()
@@ -142,6 +164,8 @@ def test_cli_option():
     from bayesfoot.cli import build_parser
     from bayesfoot.cli.sample_cmd import run_config_from_args
 
-    args = build_parser().parse_args(["sample", "--shear"])
-    assert run_config_from_args(args, "backward", (10.0, 100.0)).shear
-    assert not run_config_from_args(build_parser().parse_args(["sample"]), "backward", (10.0, 100.0)).shear
+    def shear(*flags):
+        return run_config_from_args(build_parser().parse_args(["sample", *flags]), "backward", (10.0, 100.0)).shear
+
+    assert shear() and shear("--shear") and RunConfig().shear  # on by default
+    assert not shear("--no-shear")
