@@ -43,6 +43,23 @@ def test_option_errors():
         RunConfig(toe_resonance=True, exclude_areas=("toes",))
 
 
+def test_on_by_default_unless_the_toes_are_excluded():
+    from bayesfoot.cli import build_parser
+    from bayesfoot.cli.sample_cmd import run_config_from_args
+
+    assert RunConfig().toe_resonance and not RunConfig(toe_resonance=False).toe_resonance
+    assert not RunConfig(exclude_areas=("toes",)).toe_resonance
+    assert RunConfig(exclude_areas=("heel",)).toe_resonance
+
+    def cfg(*flags):
+        return run_config_from_args(build_parser().parse_args(["sample", *flags]), "backward", (10.0, 100.0))
+
+    assert cfg().toe_resonance and cfg().am_discrepancy
+    assert not cfg("--no-toe-resonance").toe_resonance and not cfg("--exclude-areas", "toes").toe_resonance
+    assert not cfg("--no-am-discrepancy").am_discrepancy and not cfg("--no-apparent-mass").am_discrepancy
+    assert RunConfig.from_json(cfg().to_json()) == cfg()  # stored resolved, read back the same
+
+
 def test_joint_model_has_a_resonance_per_posture(dataset_factory):
     from bayesfoot.inference.joint import prepare_joint_sampler
 
