@@ -48,7 +48,7 @@ class RunConfig:
     (inference.am_discrepancy). The least-squares start is the default's. Both are on by
     default because the thesis's likelihood without them is biased: over four SYNTHETIC
     cohorts its random-effect parameters' 90 % intervals held the population median 58 %
-    of the time, against 81 % with them (BENCHMARKS.md §2); both False is the thesis's.
+    of the time, against 78 % with them (BENCHMARKS.md §2); both False is the thesis's.
     Joint model (posture "all"): posture log-changes δ ~ Normal(0, posture_effect_scale)
     relative to neutral; 0.5 makes a change beyond ×/÷2.7 a 5 % prior event, while
     thesis Table 17 changes reach 36 % (0.31 log units). Centred on no change, so
@@ -56,8 +56,9 @@ class RunConfig:
     ``shear`` (default on): sample each subject's site in coordinates sheared along the
     pooled parameters, with slopes from the Hessian at the posterior mode (inference.shear);
     the model is the same, only the sampler's coordinates change. Without it the default
-    layout failed a convergence check on three of four SYNTHETIC cohorts, at the pooled
-    μ[k_g]; with it every one passed (BENCHMARKS.md §2).
+    of that time (the thesis's likelihood) failed a convergence check on three of
+    four SYNTHETIC cohorts, at the pooled μ[k_g]; with it every one passed, with and
+    without the toe factor and the apparent-mass discrepancy (BENCHMARKS.md §2).
     Mass matrix: diagonal, adapted in warm-up (default), or ``dense_mass``: a dense
     block per subject and one over the population sites, started from the
     least-squares Gauss–Newton information. Side by side at full size the diagonal

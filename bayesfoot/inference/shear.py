@@ -16,10 +16,11 @@ The ridge is curved, and h_s(φ) = B_s (e^(φ − φ₀) − 1) follows it
 (:func:`~bayesfoot.inference.hierarchical.shear_shift`). Elements add in natural
 units (K = Σ k_j g_j g_jᵀ), so a pooled element that acts on the same motion as a
 subject's trades off against it along e^θ + a·e^φ = const: in log units
-dθ/dφ = −a·e^(φ − θ), which grows as e^φ. Measured on the default run of SYNTHETIC cohort 2021 (BENCHMARKS.md
-§2): each subject's log k_f moves with the pooled log k_g at a slope that grows
-from −0.0033 at log k_g = 5.4 to −0.0135 at 6.9, 4.1-fold against e^1.55 = 4.7.
-There the linear shear left 21 divergences and the exponential one none.
+dθ/dφ = −a·e^(φ − θ), which grows as e^φ. Measured on an unsheared run of SYNTHETIC
+cohort 2021 with the thesis's likelihood (BENCHMARKS.md §2): each subject's log k_f
+moves with the pooled log k_g at a slope that grows from −0.0033 at log k_g = 5.4 to
+−0.0135 at 6.9, 4.1-fold against e^1.55 = 4.7. There the linear shear left 21
+divergences and the exponential one none.
 
 The slopes must come from near the mode: from the least-squares start (fitted
 without the toe factor) they overshoot and make the geometry worse (BENCHMARKS.md
