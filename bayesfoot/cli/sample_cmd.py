@@ -56,16 +56,17 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                         "resonance is not in fas8)")
     p.add_argument("--toe-resonance", action=argparse.BooleanOptionalAction, default=None,
                    help="multiply the toes' response by a soft-tissue resonance (population f_r and damping, "
-                        "prior from the thesis's 93-147 Hz toe peaks). Default on, unless --exclude-areas toes")
+                        "prior from the thesis's 93-147 Hz toe peaks). Default on, unless --exclude-areas toes or "
+                        "--posture all")
     p.add_argument("--am-discrepancy", action=argparse.BooleanOptionalAction, default=None,
                    help="multiply the model's apparent mass by a smooth complex factor 1 + delta(f) shared by the "
                         "subjects (cubic splines, prior sd 0.25), for a body model that cannot fit the measured "
-                        "apparent mass. Default on, unless --no-apparent-mass. --no-toe-resonance "
+                        "apparent mass. Default on, unless --no-apparent-mass or --posture all. --no-toe-resonance "
                         "--no-am-discrepancy is the thesis's likelihood")
-    p.add_argument("--shear", action=argparse.BooleanOptionalAction, default=True,
+    p.add_argument("--shear", action=argparse.BooleanOptionalAction, default=None,
                    help="sample the subjects' parameters in coordinates that follow their trade-off with the pooled "
-                        "ones (slopes from the posterior mode's Hessian; the same model). Default on: without it "
-                        "a pooled parameter can mix slowly or diverge")
+                        "ones (slopes from the posterior mode's Hessian; the same model). Default on, unless "
+                        "--posture all: without it a pooled parameter can mix slowly or diverge")
     p.add_argument("--dense-mass", action="store_true",
                    help="dense mass blocks per subject and over the population sites, started from the "
                         "least-squares information (default: diagonal, which was faster in BENCHMARKS.md)")

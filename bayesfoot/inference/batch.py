@@ -61,9 +61,11 @@ class FitJob:
         lo, hi = self.band_hz
         return f"{Path(self.data).stem}_{self.posture}_{lo:g}-{hi:g}Hz.nc"
 
-    def run_config(self, base: RunConfig) -> RunConfig:
-        """The shared settings with this job's posture and band."""
-        return dataclasses.replace(base, posture=self.posture, band_hz=tuple(self.band_hz))
+    def run_config(self, base: RunConfig, joint_base: RunConfig | None = None) -> RunConfig:
+        """The shared settings with this job's posture and band (``joint_base``'s for posture "all", if given:
+        some defaults differ for the joint model, ``RunConfig``)."""
+        chosen = joint_base if self.posture == "all" and joint_base is not None else base
+        return dataclasses.replace(chosen, posture=self.posture, band_hz=tuple(self.band_hz))
 
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), sort_keys=True)
@@ -82,6 +84,10 @@ class BatchPlan:
     base: RunConfig
     out: Path
     done: frozenset[str]  # names of jobs whose output exists with the same configuration and data
+    joint_base: RunConfig | None = None  # the shared settings as resolved for posture "all", if they differ
+
+    def config(self, job: FitJob) -> RunConfig:
+        return job.run_config(self.base, self.joint_base)
 
     @property
     def todo(self) -> tuple[FitJob, ...]:
@@ -147,7 +153,7 @@ def _check_unique(jobs: list[FitJob]) -> None:
 
 def plan_batch(
     data_files: Sequence[str | os.PathLike], postures: Sequence[str], bands: Sequence[tuple[float, float]],
-    base: RunConfig, out: str | os.PathLike, overwrite: bool = False,
+    base: RunConfig, out: str | os.PathLike, overwrite: bool = False, joint_base: RunConfig | None = None,
 ) -> BatchPlan:
     """Validate the batch (files, postures, bands, names, existing outputs); writes nothing."""
     from bayesfoot.data import is_synthetic, load_measurements
@@ -186,12 +192,12 @@ def plan_batch(
         target = out / job.name
         if not target.exists():
             continue
-        if existing_run_matches(target, job.run_config(base), job.data_sha256):
+        if existing_run_matches(target, job.run_config(base, joint_base), job.data_sha256):
             done.add(job.name)
         elif not overwrite:
             raise BayesfootError(f"{target}: exists from another configuration or data file; "
                                  "use --overwrite to refit it, or another --out")
-    return BatchPlan(tuple(jobs), base, out, frozenset(done))
+    return BatchPlan(tuple(jobs), base, out, frozenset(done), joint_base)
 
 
 # --------------------------------------------------------------------------- one fit (a Dask task)
@@ -260,7 +266,7 @@ def resumed_entry(job: FitJob, plan: BatchPlan) -> dict:
     from bayesfoot.inference.sampling import diagnose
 
     idata = read_run(plan.out / job.name)
-    diag = diagnose(idata, job.run_config(plan.base))
+    diag = diagnose(idata, plan.config(job))
     seconds = idata.posterior.attrs.get("total_seconds")
     return manifest_entry(job, plan) | {"status": "ok", "diagnostics": diagnostics_dict(diag), "resumed": True,
                                         "seconds": None if seconds is None else float(seconds)}
@@ -320,7 +326,7 @@ def run_batch(
         log(f"Dask: {describe_client(client)}")
         futures, job_of = [], {}
         for job in todo:
-            cfg_json = job.run_config(plan.base).to_json()
+            cfg_json = plan.config(job).to_json()
             tag = hashlib.sha256((cfg_json + job.to_json()).encode()).hexdigest()[:10]
             fut = client.submit(run_fit_task, job.to_json(), cfg_json, str(plan.out / job.name),
                                 key=f"batch-{job.name}-{tag}", retries=retries, pure=False)

@@ -46,7 +46,7 @@ class RunConfig:
     complex function (``am_discrepancy_basis`` cubic B-splines, weights ~
     Normal(0, ``am_discrepancy_sd``)) shared by the subjects of a posture
     (inference.am_discrepancy). The least-squares start is the default's. Both are on by
-    default because the thesis's likelihood without them is biased: over four SYNTHETIC
+    default for one posture because the thesis's likelihood without them is biased: over four SYNTHETIC
     cohorts its random-effect parameters' 90 % intervals held the population median 58 %
     of the time, against 78 % with them (BENCHMARKS.md §2); both False is the thesis's.
     Joint model (posture "all"): posture log-changes δ ~ Normal(0, posture_effect_scale)
@@ -59,6 +59,9 @@ class RunConfig:
     of that time (the thesis's likelihood) failed a convergence check on three of
     four SYNTHETIC cohorts, at the pooled μ[k_g]; with it every one passed, with and
     without the toe factor and the apparent-mass discrepancy (BENCHMARKS.md §2).
+    The joint model (posture "all") keeps all three off by default: with them on it did
+    not converge at full size (R-hat 1.07, 98 % of draws at the maximum tree depth,
+    BENCHMARKS.md §2b), and without them it did.
     Mass matrix: diagonal, adapted in warm-up (default), or ``dense_mass``: a dense
     block per subject and one over the population sites, started from the
     least-squares Gauss–Newton information. Side by side at full size the diagonal
@@ -91,18 +94,19 @@ class RunConfig:
     discrepancy: str = "none"
     posture_effect_scale: float = 0.5
     exclude_areas: tuple[str, ...] = ()
-    toe_resonance: bool | None = None  # None: on unless the toes are excluded
-    am_discrepancy: bool | None = None  # None: on when the apparent mass is fitted
+    toe_resonance: bool | None = None  # None: on unless the toes are excluded or posture is "all"
+    am_discrepancy: bool | None = None  # None: on when the apparent mass is fitted, unless posture is "all"
     am_discrepancy_basis: int = 10
     am_discrepancy_sd: float = 0.25
-    shear: bool = True
+    shear: bool | None = None  # None: on unless posture is "all"
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.toe_resonance is None:
-            object.__setattr__(self, "toe_resonance", "toes" not in self.exclude_areas)
-        if self.am_discrepancy is None:
-            object.__setattr__(self, "am_discrepancy", self.use_apparent_mass)
+        single = self.posture != "all"  # the joint model keeps the earlier defaults (docstring)
+        for name, default in (("toe_resonance", single and "toes" not in self.exclude_areas),
+                              ("am_discrepancy", single and self.use_apparent_mass), ("shear", single)):
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, default)
         lo, hi = self.band_hz
         if not (0 < lo < hi):
             raise BayesfootError(f"band must satisfy 0 < low < high Hz, got {self.band_hz}")

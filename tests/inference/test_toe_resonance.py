@@ -60,6 +60,19 @@ def test_on_by_default_unless_the_toes_are_excluded():
     assert RunConfig.from_json(cfg().to_json()) == cfg()  # stored resolved, read back the same
 
 
+def test_the_joint_model_keeps_the_earlier_defaults():
+    """Posture "all": toe factor, apparent-mass discrepancy and shear off unless asked for (BENCHMARKS.md §2b)."""
+    from bayesfoot.inference.batch import FitJob
+
+    joint = RunConfig(posture="all")
+    assert not (joint.toe_resonance or joint.am_discrepancy or joint.shear)
+    assert RunConfig(posture="all", toe_resonance=True, shear=True).toe_resonance
+    single = RunConfig()
+    job = FitJob("data.nc", "0" * 64, "all", (10.0, 100.0))
+    assert job.run_config(single, joint) == joint  # a batch resolves a joint fit's defaults as posture "all"
+    assert job.run_config(single).toe_resonance  # without a joint base: the shared settings as they are
+
+
 def test_joint_model_has_a_resonance_per_posture(dataset_factory):
     from bayesfoot.inference.joint import prepare_joint_sampler
 
