@@ -38,14 +38,14 @@ class RunConfig:
     and one for the apparent mass. ``exclude_areas``: areas left out of the
     likelihood (and the least-squares start), e.g. the toes, whose soft tissue
     resonates above 100 Hz in a way fas8 cannot represent; they are still predicted.
-    ``toe_resonance`` (default: on unless the toes are excluded): multiply the toes'
+    ``toe_resonance`` (default: on for one posture unless the toes are excluded): multiply the toes'
     model response by a soft-tissue factor (bayesfoot.models.soft_tissue) with
     population-level f_r and ζ and priors from the thesis's toe peaks
-    (inference.priors.toe_resonance_prior). ``am_discrepancy`` (default: on when the
-    apparent mass is fitted): the apparent mass is the model's times 1 + δ(f), δ a smooth
+    (inference.priors.toe_resonance_prior). ``am_discrepancy`` (default: on for one
+    posture when the apparent mass is fitted): the apparent mass is the model's times 1 + δ(f), δ a smooth
     complex function (``am_discrepancy_basis`` cubic B-splines, weights ~
     Normal(0, ``am_discrepancy_sd``)) shared by the subjects of a posture
-    (inference.am_discrepancy). The least-squares start is the default's. Both are on by
+    (inference.am_discrepancy). The least-squares start is fitted without it. Both are on by
     default for one posture because the thesis's likelihood without them is biased: over four SYNTHETIC
     cohorts its random-effect parameters' 90 % intervals held the population median 58 %
     of the time, against 78 % with them (BENCHMARKS.md §2); both False is the thesis's.
@@ -53,7 +53,7 @@ class RunConfig:
     relative to neutral; 0.5 makes a change beyond ×/÷2.7 a 5 % prior event, while
     thesis Table 17 changes reach 36 % (0.31 log units). Centred on no change, so
     P(change > 0) starts at one half and is moved by the data alone.
-    ``shear`` (default on): sample each subject's site in coordinates sheared along the
+    ``shear`` (default: on for one posture): sample each subject's site in coordinates sheared along the
     pooled parameters, with slopes from the Hessian at the posterior mode (inference.shear);
     the model is the same, only the sampler's coordinates change. Without it the default
     of that time (the thesis's likelihood) failed a convergence check on three of
