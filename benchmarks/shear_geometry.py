@@ -24,6 +24,8 @@ import dataclasses
 import sys
 
 import arviz as az
+import jax
+import jax.numpy as jnp
 import numpy as np
 from recovery_replicates import run_data_path
 
@@ -39,7 +41,7 @@ LOG_SCALE = ("tau", "sigma_t", "sigma_am", "toe_fr_hz", "toe_zeta")
 
 def linear_shift(slopes: np.ndarray, pooled_mu: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """B_s (φ − φ₀): the shear's first-order part, for contrast with its exponential form."""
-    return np.einsum("svq,q->sv", slopes, pooled_mu - reference)
+    return jnp.einsum("svq,q->sv", slopes, pooled_mu - reference)
 
 
 def sampled_coordinates(post, varying: np.ndarray, slopes: np.ndarray | None, reference: np.ndarray | None,
@@ -49,7 +51,7 @@ def sampled_coordinates(post, varying: np.ndarray, slopes: np.ndarray | None, re
     mu = post["mu"].values.reshape(n, -1)
     u = post["theta"].values.reshape(n, post.sizes["subject"], -1)[:, :, varying]
     if slopes is not None:
-        u = u - np.stack([np.asarray(shift(slopes, m, reference)) for m in mu[:, pooled]])
+        u = u - np.asarray(jax.vmap(lambda m: shift(slopes, m, reference))(mu[:, pooled]))
     cols = [mu, u.reshape(n, -1)]
     for name in LOG_SCALE + ("am_delta",):
         if name in post:
