@@ -208,11 +208,12 @@ def sample_subject_effects(mu, c, idx: np.ndarray, tau_scale, n_sub: int, shear=
     tau_re = numpyro.sample("tau_re", dist.HalfNormal(jnp.asarray(tau_scale[idx])))
     numpyro.deterministic("tau", jnp.zeros(n_par).at[idx].set(tau_re))
     mu_v = mu[idx]
-    shift = jnp.zeros((n_sub, len(idx)))
-    if shear is not None:
+    if shear is None:
+        tilde = [numpyro.sample(subject_site(s), dist.Normal(c * mu_v, tau_re**c)) for s in range(n_sub)]
+    else:
         shift = shear_shift(shear, mu[np.setdiff1d(np.arange(n_par), idx)], shear_ref)
-    tilde = [numpyro.sample(subject_site(s), dist.Normal(c * mu_v - shift[s], tau_re**c)) + shift[s]
-             for s in range(n_sub)]
+        tilde = [numpyro.sample(subject_site(s), dist.Normal(c * mu_v - shift[s], tau_re**c)) + shift[s]
+                 for s in range(n_sub)]
     theta_v = mu_v + tau_re ** (1 - c) * (jnp.stack(tilde) - c * mu_v)
     return jnp.broadcast_to(mu, (n_sub, n_par)).at[:, idx].set(theta_v)
 
