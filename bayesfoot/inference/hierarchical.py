@@ -57,7 +57,9 @@ class ModelInputs(NamedTuple):
     toe_index: int  # index of the toes area (its soft-tissue factor with --toe-resonance), −1 if none
     am_basis: jnp.ndarray | None = None  # (F_am, K) spline basis of the apparent-mass discrepancy, if modelled
     shear: jnp.ndarray | None = None  # (S, V, Q) slopes of the subject sites on the pooled μ (:mod:`.shear`)
-    shear_ref: jnp.ndarray | None = None  # (Q,) the pooled μ at which the shear is zero
+    shear_ref: jnp.ndarray | None = None  # (Q,) or (S, Q): the φ at which the shear is zero
+    shear_own: np.ndarray | None = None  # indices (into the varying parameters) of the non-centred ones the shear
+    #                                      follows, when it follows each subject's own θ_s instead of the pooled μ
 
 
 SUBJECT_SITE_PREFIX = "theta_tilde_"
@@ -186,35 +188,54 @@ def tilde_from_theta(theta, mu, tau, centred):
     return centred * mu + (theta - mu) / tau ** (1 - centred)
 
 
-def shear_shift(slopes, pooled_mu, reference):
-    """Each subject's shift h_s(φ) = B_s (e^(φ − φ₀) − 1) (S, V), for slopes B (S, V, Q) and pooled μ φ, φ₀ (Q,).
+def shear_shift(slopes, along, reference):
+    """Each subject's shift h_s = B_s (e^(φ_s − φ₀) − 1) (S, V), for slopes B (S, V, Q).
 
+    ``along`` and ``reference`` are (Q,) when the shear follows the pooled μ (the same
+    φ for every subject) or (S, Q) when it follows each subject's own non-centred θ_s.
     Zero at φ₀ with slope B_s there. Exponential rather than linear in φ because
-    elements add in natural units (K = Σ k_j g_j g_jᵀ, MODEL.md §3): a pooled element
-    that trades off against a subject's keeps e^θ + a·e^φ fixed, so dθ/dφ grows as e^φ (:mod:`.shear`).
+    elements add in natural units (K = Σ k_j g_j g_jᵀ, MODEL.md §3): an element that
+    trades off against a subject's keeps e^θ + a·e^φ fixed, so dθ/dφ grows as e^φ (:mod:`.shear`).
     """
-    return jnp.einsum("svq,q->sv", slopes, jnp.expm1(pooled_mu - reference))
+    x = jnp.broadcast_to(jnp.expm1(along - reference), (slopes.shape[0], slopes.shape[-1]))
+    return jnp.einsum("svq,sq->sv", slopes, x)
 
 
-def sample_subject_effects(mu, c, idx: np.ndarray, tau_scale, n_sub: int, shear=None, shear_ref=None):
+def own_shear_coordinates(mu_v, tau_re, tilde, own: np.ndarray):
+    """θ_s of the non-centred components ``own`` (S, Q): μ + τ·θ̃_s there."""
+    return mu_v[own] + tau_re[own] * tilde[:, own]
+
+
+def sample_subject_effects(mu, c, idx: np.ndarray, tau_scale, n_sub: int, shear=None, shear_ref=None,
+                           shear_own: np.ndarray | None = None):
     """Sample τ of the varying parameters and each subject's site; return θ (S, P).
 
     Pooled parameters equal μ for every subject; the deterministic full-length
     ``tau`` records them as 0. With ``shear`` (S, V, Q) each site holds
-    u_s = θ̃_s − h_s(φ), φ the pooled μ (:func:`shear_shift`), and its density is
-    θ̃_s's at u_s + h_s(φ): the same model in coordinates that follow the ridge (:mod:`.shear`).
+    u_s = θ̃_s − h_s (:func:`shear_shift`) and its density is θ̃_s's at u_s + h_s:
+    the same model in coordinates that follow the ridge (:mod:`.shear`). h_s follows
+    the pooled μ, or, with ``shear_own`` (indices of non-centred components of the
+    site), the subject's own θ_s there; those components are not shifted (their rows
+    of B are ignored), so the map is triangular with unit Jacobian.
     """
     n_par = mu.shape[-1]
     tau_re = numpyro.sample("tau_re", dist.HalfNormal(jnp.asarray(tau_scale[idx])))
     numpyro.deterministic("tau", jnp.zeros(n_par).at[idx].set(tau_re))
     mu_v = mu[idx]
+    prior_v = dist.Normal(c * mu_v, tau_re**c)
     if shear is None:
-        tilde = [numpyro.sample(subject_site(s), dist.Normal(c * mu_v, tau_re**c)) for s in range(n_sub)]
-    else:
+        tilde = jnp.stack([numpyro.sample(subject_site(s), prior_v) for s in range(n_sub)])
+    elif shear_own is None:
         shift = shear_shift(shear, mu[np.setdiff1d(np.arange(n_par), idx)], shear_ref)
-        tilde = [numpyro.sample(subject_site(s), dist.Normal(c * mu_v - shift[s], tau_re**c)) + shift[s]
-                 for s in range(n_sub)]
-    theta_v = mu_v + tau_re ** (1 - c) * (jnp.stack(tilde) - c * mu_v)
+        tilde = jnp.stack([numpyro.sample(subject_site(s), dist.Normal(c * mu_v - shift[s], tau_re**c)) + shift[s]
+                           for s in range(n_sub)])
+    else:  # the shift depends on the site's own (unshifted) components: the prior density enters as a factor
+        flat = dist.ImproperUniform(dist.constraints.real, (), (len(idx),))
+        u = jnp.stack([numpyro.sample(subject_site(s), flat) for s in range(n_sub)])
+        slopes = shear.at[:, shear_own, :].set(0.0)
+        tilde = u + shear_shift(slopes, own_shear_coordinates(mu_v, tau_re, u, shear_own), shear_ref)
+        numpyro.factor("subject_effects", prior_v.log_prob(tilde).sum())
+    theta_v = mu_v + tau_re ** (1 - c) * (tilde - c * mu_v)
     return jnp.broadcast_to(mu, (n_sub, n_par)).at[:, idx].set(theta_v)
 
 
@@ -291,7 +312,7 @@ def make_numpyro_model(response_fn, prior: PopulationPrior, inputs: ModelInputs,
     def model():
         mu = numpyro.sample("mu", dist.Normal(jnp.asarray(prior.loc), jnp.asarray(prior.scale)))
         theta = sample_subject_effects(mu, inputs.centred, inputs.varying, prior.tau_scale, n_sub, inputs.shear,
-                                       inputs.shear_ref)
+                                       inputs.shear_ref, inputs.shear_own)
         if cfg.mass_covariate:
             beta = numpyro.sample("beta_mass", dist.Normal(jnp.zeros(n_par), 0.5))
             theta = theta + beta * inputs.log_mass_ratio[:, None]
@@ -328,7 +349,7 @@ def make_joint_model(
         offsets = jnp.concatenate([jnp.zeros((1, n_par)), delta])
         numpyro.deterministic("mu_posture", mu + offsets)
         theta_ref = sample_subject_effects(mu, ref.centred, ref.varying, prior.tau_scale, n_sub, ref.shear,
-                                           ref.shear_ref)
+                                           ref.shear_ref, ref.shear_own)
         if cfg.mass_covariate:
             beta = numpyro.sample("beta_mass", dist.Normal(jnp.zeros(n_par), 0.5))
             theta_ref = theta_ref + beta * ref.log_mass_ratio[:, None]

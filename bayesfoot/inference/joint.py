@@ -120,7 +120,7 @@ def prepare_joint_sampler(
             model_fn, lambda sh: make_joint_model([m.response_function(p) for p in postures], prior,
                                                   [sheared_inputs(i, sh) for i in inputs], cfg,
                                                   cfg.posture_effect_scale),
-            init, varying, m.n_params, len(obs[0].subjects), log)
+            init, varying, m.n_params, len(obs[0].subjects), log, centred)
     setup = SamplerSetup(obs[0], prior, model_fn, init, inv_mass, lsq[0] if lsq else None, informed, varying,
                          use_am, lsq_seconds, area_mask)
     return setup, postures, obs

@@ -311,7 +311,7 @@ def prepare_sampler(
         model_fn, init = apply_shear(
             model_fn, lambda sh: make_numpyro_model(m.response_function(cfg.posture), prior,
                                                     sheared_inputs(inputs, sh), cfg),
-            init, varying, m.n_params, len(obs.subjects), log)
+            init, varying, m.n_params, len(obs.subjects), log, centred)
     inv_mass = None
     if init is not None and cfg.dense_mass and not cfg.mass_covariate:
         n_obs = 2 * obs.t.shape[0] * obs.t.shape[1]

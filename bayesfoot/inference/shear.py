@@ -31,6 +31,13 @@ the population sites, so V + Q products give every subject's H_ss (V×V) and
 H_sφ (V×Q) at once. (With only a cohort-mean apparent mass the subjects are
 coupled through it, which this ignores; the shear is then less exact, the model
 still the same.)
+
+With every parameter varying (``--random-effects all``) nothing is pooled, and the
+same trade-offs run inside each subject: an informed element (centred, θ̃_s = θ_s)
+against an uninformed one (non-centred, θ_s = μ + τ z_s). The centred components
+then follow the subject's own θ_s of the non-centred ones, h_s = B_s (e^(θ_s − θ_s⁰) − 1)
+with B_s = −H_cc⁻¹ H_cz / τ; the followed components are not shifted, so the map is
+still triangular with unit Jacobian (:func:`own_coordinates`).
 """
 
 from __future__ import annotations
@@ -41,7 +48,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from bayesfoot.inference.hierarchical import shear_shift, subject_site
+from bayesfoot.inference.hierarchical import own_shear_coordinates, shear_shift, subject_site
 from bayesfoot.inference.potential import flat_potential, hessian_vector_product, minimise
 
 
@@ -49,18 +56,35 @@ class Shear(NamedTuple):
     """Slopes and reference of the shear, and how they were found."""
 
     slopes: np.ndarray  # (S, V, Q): d θ̃_s / d φ at the mode
-    reference: np.ndarray  # (Q,) φ₀, the pooled μ at the mode
-    pooled: np.ndarray  # (Q,) indices of the pooled parameters in μ
+    reference: np.ndarray  # φ₀ at the mode: (Q,) the pooled μ, or (S, Q) each subject's own θ_s[own]
+    pooled: np.ndarray  # (Q,) indices of the pooled parameters in μ (empty when the shear follows ``own``)
     mode: np.ndarray  # the flat unconstrained point (``potential.flat_potential``'s layout) of the slopes
     log_density_gain: float  # log density at the mode minus at the start
     iterations: int  # of the optimiser
     converged: bool  # whether the optimiser met its tolerance (else it stopped at ``max_iter``)
     seconds: float
+    own: np.ndarray | None = None  # (Q,) indices into the varying parameters: the non-centred ones it follows
+
+
+def own_coordinates(centred: np.ndarray | None, n_pooled: int) -> np.ndarray | None:
+    """The non-centred components a shear follows within each subject, or None when it follows the pooled μ.
+
+    Without pooled parameters (``--random-effects all``) the ridges run inside each
+    subject: an informed (centred) element against an uninformed (non-centred) one.
+    """
+    if n_pooled or centred is None:
+        return None
+    own = np.flatnonzero(np.asarray(centred) == 0)
+    return own if 0 < len(own) < len(centred) else None
 
 
 def shear_slopes(model_fn, init: dict, varying: np.ndarray, n_par: int, n_sub: int, max_iter: int = 5000,
-                 step: float = 1e-5) -> Shear:
+                 step: float = 1e-5, centred: np.ndarray | None = None) -> Shear:
     """The subject sites' slopes on the pooled μ at the posterior mode given τ (τ stays at its start).
+
+    Without pooled parameters but with both centrings (``centred``), the slopes of the
+    centred components on the subject's own non-centred θ_s instead (:func:`own_coordinates`):
+    with θ_s = μ + τ z_s there, d/dθ = (1/τ) d/dz.
 
     A hierarchical log density has no joint mode (it grows without bound as τ → 0
     with every θ_s → μ), so τ is held at its start value (the least-squares spread).
@@ -86,44 +110,76 @@ def shear_slopes(model_fn, init: dict, varying: np.ndarray, n_par: int, n_sub: i
         h_ss[:, :, j] = hvp_ones(sites[:, j])[sites]
     for k, q in enumerate(pooled):
         h_sq[:, :, k] = hvp_ones(index["mu"][q])[sites]
+    own = own_coordinates(centred, len(pooled))
+    if own is None:
+        slopes, reference = _conditional_slopes(h_ss, h_sq), x[index["mu"][pooled]]
+    else:
+        tau = np.exp(x[index["tau_re"]])  # HalfNormal's unconstrained coordinate is log τ
+        cen = np.setdiff1d(np.arange(n_v), own)
+        slopes = np.zeros((n_sub, n_v, len(own)))
+        slopes[:, cen] = _conditional_slopes(h_ss[:, cen][:, :, cen], h_ss[:, cen][:, :, own]) / tau[own]
+        reference = x[index["mu"][varying[own]]] + tau[own] * x[sites][:, own]
+    gain = float(value_and_grad(jnp.asarray(x0))[0]) - float(sol.fun)
+    return Shear(slopes, reference, pooled, x, gain, int(sol.nit), bool(sol.success), time.perf_counter() - t0,
+                 own)
+
+
+def _conditional_slopes(h_ss: np.ndarray, h_sq: np.ndarray) -> np.ndarray:
+    """−H_ss⁻¹ H_sφ per subject (S, V, Q); zero for a subject whose block is not positive definite."""
     slopes = np.zeros_like(h_sq)
-    for s in range(n_sub):
+    for s in range(h_ss.shape[0]):
         block = 0.5 * (h_ss[s] + h_ss[s].T)
         if np.all(np.linalg.eigvalsh(block) > 0):  # a subject off its mode keeps the plain coordinates
             slopes[s] = -np.linalg.solve(block, h_sq[s])
-    gain = float(value_and_grad(jnp.asarray(x0))[0]) - float(sol.fun)
-    return Shear(slopes, x[index["mu"][pooled]], pooled, x, gain, int(sol.nit), bool(sol.success),
-                 time.perf_counter() - t0)
+    return slopes
 
 
-def sheared_init(init: dict, shear: Shear, n_sub: int) -> dict:
-    """The start ``init`` (plain coordinates θ̃_s) in sheared coordinates u_s = θ̃_s − h_s(φ)."""
+def sheared_init(init: dict, shear: Shear, n_sub: int, varying: np.ndarray | None = None) -> dict:
+    """The start ``init`` (plain coordinates θ̃_s) in sheared coordinates u_s = θ̃_s − h_s(φ).
+
+    ``varying`` (the subject-varying parameters) is needed when the shear follows the subjects' own θ_s.
+    """
     out = dict(init)
-    shift = np.asarray(shear_shift(shear.slopes, np.asarray(init["mu"])[shear.pooled], shear.reference))
+    mu = np.asarray(init["mu"])
+    if shear.own is None:
+        along, slopes = mu[shear.pooled], shear.slopes
+    else:
+        tilde = np.stack([np.asarray(init[subject_site(s)]) for s in range(n_sub)])
+        along = np.asarray(own_shear_coordinates(mu[varying], np.asarray(init["tau_re"]), tilde, shear.own))
+        slopes = np.asarray(shear.slopes).copy()
+        slopes[:, shear.own] = 0.0  # as the model does: the followed components are not shifted
+    shift = np.asarray(shear_shift(slopes, along, shear.reference))
     for s in range(n_sub):
         out[subject_site(s)] = np.asarray(init[subject_site(s)]) - shift[s]
     return out
 
 
 def apply_shear(model_fn, rebuild, init: dict | None, varying: np.ndarray, n_par: int, n_sub: int,
-                log) -> tuple:
+                log, centred: np.ndarray | None = None) -> tuple:
     """(model, start) in sheared coordinates; ``rebuild(shear)`` makes the model with the slopes.
 
-    Nothing to shear without a start or without pooled parameters: the inputs come back unchanged.
+    With pooled parameters the subject sites follow them; without (every parameter
+    varies), the centred components follow the subject's own non-centred ones.
+    Nothing to shear without a start, or when every parameter varies with one
+    centring: the inputs come back unchanged.
     """
-    if init is None or len(varying) == n_par:
-        log("shear: nothing to shear (no least-squares start or no pooled parameter)")
+    n_pooled = n_par - len(varying)
+    own = own_coordinates(centred, n_pooled)
+    if init is None or (n_pooled == 0 and own is None):
+        log("shear: nothing to shear (no least-squares start, or no pooled parameter and no uninformed one)")
         return model_fn, init
-    log("shear: finding the posterior mode for the subject sites' slopes on the pooled parameters ...")
-    shear = shear_slopes(model_fn, init, varying, n_par, n_sub)
+    along = "the pooled parameters" if own is None else "their own uninformed parameters"
+    log(f"shear: finding the posterior mode for the subject sites' slopes on {along} ...")
+    shear = shear_slopes(model_fn, init, varying, n_par, n_sub, centred=centred)
     log(f"shear: done in {shear.seconds:.1f} s ({shear.iterations} optimiser iterations; log density at the mode "
         f"{shear.log_density_gain:+.0f} above the start), largest slope {np.abs(shear.slopes).max():.3f}")
     if not shear.converged:
         log("shear: the optimiser stopped at its iteration limit short of the mode; the slopes are approximate "
             "(the model is still exact, only the sampler's coordinates are less well aligned)")
-    return rebuild(shear), sheared_init(init, shear, n_sub)
+    return rebuild(shear), sheared_init(init, shear, n_sub, varying)
 
 
 def sheared_inputs(inputs, shear: Shear):
-    """``ModelInputs`` carrying the shear's slopes and reference."""
-    return inputs._replace(shear=jnp.asarray(shear.slopes), shear_ref=jnp.asarray(shear.reference))
+    """``ModelInputs`` carrying the shear's slopes, reference and (when it follows the subjects' own θ_s) which."""
+    return inputs._replace(shear=jnp.asarray(shear.slopes), shear_ref=jnp.asarray(shear.reference),
+                           shear_own=shear.own)

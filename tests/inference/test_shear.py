@@ -169,3 +169,92 @@ def test_cli_option():
 
     assert shear() and shear("--shear") and RunConfig().shear  # on by default
     assert not shear("--no-shear")
+
+
+def _all_varying_models(ds):
+    """``--random-effects all`` layout: every parameter varies, VARYING's centred, the rest non-centred."""
+    cfg = RunConfig(toe_resonance=False, am_discrepancy=False, random_effects="all")
+    obs = observations_from_dataset(ds, "backward", (10.0, 100.0), FAS8.outputs)
+    prior = population_prior("fas8", "backward", cfg.prior_n, cfg.tau_scale)
+    centred = np.isin(np.arange(16), VARYING).astype(float)
+    inputs = model_inputs(obs, cfg, centred, np.arange(16))
+
+    def build(shear=None):
+        inp = inputs if shear is None else sheared_inputs(inputs, shear)
+        return make_numpyro_model(FAS8.response_function("backward"), prior, inp, cfg)
+
+    return build, centred
+
+
+def _all_varying_start(n_sub, centred, rng):
+    mu = FAS8.default_log_params("backward") + 0.1 * rng.normal(size=16)
+    init = {"mu": mu, "tau_re": np.full(16, 0.2) + 0.1 * rng.uniform(size=16), "sigma_t": np.full(5, 0.05),
+            "sigma_am": 0.05}
+    for s in range(n_sub):
+        init[subject_site(s)] = np.where(centred > 0, mu, 0.0) + 0.3 * rng.normal(size=16)
+    return init
+
+
+def test_own_shear_is_the_same_density(dataset_factory):
+    """Without pooled parameters the centred components follow the subject's own non-centred θ_s:
+    log p_sheared(u, …) = log p_plain(θ̃ = u + h(θ_own), …) and θ is the same, for arbitrary slopes."""
+    ds, _ = dataset_factory(n_subjects=3, noise=0.02)
+    build, centred = _all_varying_models(ds)
+    rng = np.random.default_rng(7)
+    plain_values = _all_varying_start(3, centred, rng)
+    own = np.flatnonzero(centred == 0)
+    shear = Shear(slopes=rng.normal(size=(3, 16, len(own))), reference=rng.normal(size=(3, len(own))),
+                  pooled=np.zeros(0, dtype=int), mode=np.zeros(0), log_density_gain=0.0, iterations=0,
+                  converged=True, seconds=0.0, own=own)
+    sheared_values = sheared_init(plain_values, shear, 3, np.arange(16))
+    moved = ~np.isclose(sheared_values[subject_site(0)], plain_values[subject_site(0)])
+    np.testing.assert_array_equal(moved, centred > 0)  # the centred components move, the followed ones stay
+
+    def density_and_theta(model, values):
+        lp, trace = log_density(model, (), {}, values)
+        return lp, trace["theta"]["value"]
+
+    lp_plain, theta_plain = jax.jit(lambda: density_and_theta(build(), plain_values))()
+    lp_shear, theta_shear = jax.jit(lambda: density_and_theta(build(shear), sheared_values))()
+    np.testing.assert_allclose(float(lp_shear), float(lp_plain), rtol=1e-10)  # e^(φ−φ₀) up to e^3: rounding
+    np.testing.assert_allclose(np.asarray(theta_shear), np.asarray(theta_plain), rtol=1e-10)
+
+
+def test_own_slopes_are_the_conditional_slopes_on_theta(dataset_factory):
+    """Own-shear slopes = −H_cc⁻¹H_cz / τ (z: the non-centred coordinate, θ = μ + τ z) from the autodiff
+    Hessian at the mode given τ, and the reference is each subject's θ there."""
+    ds, _ = dataset_factory(n_subjects=2, noise=0.02)
+    build, centred = _all_varying_models(ds)
+    init = _all_varying_start(2, centred, np.random.default_rng(2))
+    model = build()
+    shear = shear_slopes(model, init, np.arange(16), 16, 2, centred=centred)
+    own, cen = np.flatnonzero(centred == 0), np.flatnonzero(centred > 0)
+    np.testing.assert_array_equal(shear.own, own)
+    potential, _, index = flat_potential(model, init)
+    hess = np.asarray(jax.jit(jax.hessian(potential))(jnp.asarray(shear.mode)))
+    tau = np.exp(shear.mode[index["tau_re"]])
+    np.testing.assert_allclose(tau, init["tau_re"], rtol=1e-12)  # τ held at its start
+    for s in range(2):
+        site = index[subject_site(s)]
+        want = -np.linalg.solve(hess[np.ix_(site[cen], site[cen])], hess[np.ix_(site[cen], site[own])]) / tau[own]
+        np.testing.assert_allclose(shear.slopes[s][cen], want, atol=1e-5 * max(1.0, np.abs(want).max()))
+        assert np.all(shear.slopes[s][own] == 0.0)
+        np.testing.assert_allclose(shear.reference[s],
+                                   shear.mode[index["mu"][own]] + tau[own] * shear.mode[site[own]])
+    assert np.abs(shear.slopes).max() > 1e-4
+
+
+def test_prepared_sampler_with_every_parameter_varying_shears_along_their_own(dataset_factory):
+    ds, _ = dataset_factory(n_subjects=3, noise=0.02)
+
+    def prepare(shear):
+        log = []
+        cfg = RunConfig(posture="backward", shear=shear, random_effects="all", toe_resonance=False)
+        setup = prepare_sampler(ds, cfg, log=log.append)
+        return setup, float(jax.jit(lambda: log_density(setup.model_fn, (), {}, setup.init)[0])()), log
+
+    plain, lp_plain, _ = prepare(False)
+    sheared, lp_shear, log = prepare(True)
+    assert any("their own uninformed parameters" in m for m in log) and any(m.startswith("shear: done") for m in log)
+    assert not np.allclose(sheared.init[subject_site(0)], plain.init[subject_site(0)])
+    np.testing.assert_allclose(lp_shear, lp_plain, rtol=1e-10)
