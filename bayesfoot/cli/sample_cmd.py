@@ -65,8 +65,9 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                         "--no-am-discrepancy is the thesis's likelihood")
     p.add_argument("--shear", action=argparse.BooleanOptionalAction, default=None,
                    help="sample the subjects' parameters in coordinates that follow their trade-off with the pooled "
-                        "ones (slopes from the posterior mode's Hessian; the same model). Default on, unless "
-                        "--posture all: without it a pooled parameter can mix slowly or diverge")
+                        "ones (with --random-effects all: with their own uninformed ones; slopes from the posterior "
+                        "mode's Hessian; the same model). Default on, unless --posture all: without it a pooled "
+                        "parameter can mix slowly or diverge")
     p.add_argument("--dense-mass", action="store_true",
                    help="dense mass blocks per subject and over the population sites, started from the "
                         "least-squares information (default: diagonal, which was faster in BENCHMARKS.md)")
