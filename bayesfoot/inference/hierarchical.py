@@ -58,8 +58,7 @@ class ModelInputs(NamedTuple):
     am_basis: jnp.ndarray | None = None  # (F_am, K) spline basis of the apparent-mass discrepancy, if modelled
     shear: jnp.ndarray | None = None  # (S, V, Q) slopes of the subject sites on the pooled μ (:mod:`.shear`)
     shear_ref: jnp.ndarray | None = None  # (Q,) or (S, Q): the φ at which the shear is zero
-    shear_own: np.ndarray | None = None  # indices (into the varying parameters) of the non-centred ones the shear
-    #                                      follows, when it follows each subject's own θ_s instead of the pooled μ
+    shear_own: np.ndarray | None = None  # (Q,) varying-parameter indices: the non-centred θ_s the shear follows
 
 
 SUBJECT_SITE_PREFIX = "theta_tilde_"
