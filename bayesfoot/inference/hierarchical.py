@@ -56,7 +56,7 @@ class ModelInputs(NamedTuple):
     area_mask: jnp.ndarray  # (A,) 1.0 for the areas the likelihood fits, 0.0 for excluded ones
     toe_index: int  # index of the toes area (its soft-tissue factor with --toe-resonance), −1 if none
     am_basis: jnp.ndarray | None = None  # (F_am, K) spline basis of the apparent-mass discrepancy, if modelled
-    shear: jnp.ndarray | None = None  # (S, V, Q) slopes of the subject sites on the pooled μ (:mod:`.shear`)
+    shear: jnp.ndarray | None = None  # (S, V, Q) slopes of the subject sites on φ (pooled μ or own θ_s)
     shear_ref: jnp.ndarray | None = None  # (Q,) or (S, Q): the φ at which the shear is zero
     shear_own: np.ndarray | None = None  # (Q,) varying-parameter indices: the non-centred θ_s the shear follows
 
