@@ -200,9 +200,15 @@ def shear_shift(slopes, along, reference):
     return jnp.einsum("svq,sq->sv", slopes, x)
 
 
-def own_shear_coordinates(mu_v, tau_re, tilde, own: np.ndarray):
-    """θ_s of the non-centred components ``own`` (S, Q): μ + τ·θ̃_s there."""
-    return mu_v[own] + tau_re[own] * tilde[:, own]
+def own_shear_shift(slopes, reference, mu_v, tau_re, u, own: np.ndarray):
+    """The shift h_s (S, V) of a shear that follows each subject's own non-centred θ_s (components ``own``).
+
+    h_s = B_s (e^(θ_s[own] − θ_s⁰) − 1) with θ_s[own] = μ + τ·u_s there; the rows of B for
+    ``own`` are ignored, so those components are not shifted and u_s there is θ̃_s itself:
+    the map u → θ̃ = u + h is triangular with unit Jacobian.
+    """
+    along = mu_v[own] + tau_re[own] * u[:, own]
+    return shear_shift(slopes.at[:, own, :].set(0.0), along, reference)
 
 
 def sample_subject_effects(mu, c, idx: np.ndarray, tau_scale, n_sub: int, shear=None, shear_ref=None,
@@ -226,13 +232,12 @@ def sample_subject_effects(mu, c, idx: np.ndarray, tau_scale, n_sub: int, shear=
         tilde = jnp.stack([numpyro.sample(subject_site(s), prior_v) for s in range(n_sub)])
     elif shear_own is None:
         shift = shear_shift(shear, mu[np.setdiff1d(np.arange(n_par), idx)], shear_ref)
-        tilde = jnp.stack([numpyro.sample(subject_site(s), dist.Normal(c * mu_v - shift[s], tau_re**c)) + shift[s]
-                           for s in range(n_sub)])
+        tilde = jnp.stack([numpyro.sample(subject_site(s), dist.Normal(prior_v.loc - shift[s], prior_v.scale))
+                           + shift[s] for s in range(n_sub)])
     else:  # the shift depends on the site's own (unshifted) components: the prior density enters as a factor
         flat = dist.ImproperUniform(dist.constraints.real, (), (len(idx),))
         u = jnp.stack([numpyro.sample(subject_site(s), flat) for s in range(n_sub)])
-        slopes = shear.at[:, shear_own, :].set(0.0)
-        tilde = u + shear_shift(slopes, own_shear_coordinates(mu_v, tau_re, u, shear_own), shear_ref)
+        tilde = u + own_shear_shift(shear, shear_ref, mu_v, tau_re, u, shear_own)
         numpyro.factor("subject_effects", prior_v.log_prob(tilde).sum())
     theta_v = mu_v + tau_re ** (1 - c) * (tilde - c * mu_v)
     return jnp.broadcast_to(mu, (n_sub, n_par)).at[:, idx].set(theta_v)

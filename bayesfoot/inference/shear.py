@@ -48,7 +48,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from bayesfoot.inference.hierarchical import own_shear_coordinates, shear_shift, subject_site
+from bayesfoot.inference.hierarchical import own_shear_shift, shear_shift, subject_site
 from bayesfoot.inference.potential import flat_potential, hessian_vector_product, minimise
 
 
@@ -141,14 +141,13 @@ def sheared_init(init: dict, shear: Shear, n_sub: int, varying: np.ndarray | Non
     """
     out = dict(init)
     mu = np.asarray(init["mu"])
+    slopes = jnp.asarray(shear.slopes)
     if shear.own is None:
-        along, slopes = mu[shear.pooled], shear.slopes
-    else:
-        tilde = np.stack([np.asarray(init[subject_site(s)]) for s in range(n_sub)])
-        along = np.asarray(own_shear_coordinates(mu[varying], np.asarray(init["tau_re"]), tilde, shear.own))
-        slopes = np.asarray(shear.slopes).copy()
-        slopes[:, shear.own] = 0.0  # as the model does: the followed components are not shifted
-    shift = np.asarray(shear_shift(slopes, along, shear.reference))
+        shift = shear_shift(slopes, mu[shear.pooled], shear.reference)
+    else:  # the followed components are not shifted, so their θ̃_s is their u_s
+        tilde = jnp.stack([jnp.asarray(init[subject_site(s)]) for s in range(n_sub)])
+        shift = own_shear_shift(slopes, shear.reference, mu[varying], jnp.asarray(init["tau_re"]), tilde, shear.own)
+    shift = np.asarray(shift)
     for s in range(n_sub):
         out[subject_site(s)] = np.asarray(init[subject_site(s)]) - shift[s]
     return out

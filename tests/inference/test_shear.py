@@ -27,11 +27,12 @@ VARYING = np.array([0, 1, 4, 5, 8, 9, 12])  # the other nine are pooled
 CENTRED = np.array([1, 1, 1, 0, 1, 0, 1], dtype=float)  # both centrings, to test the shear with each
 
 
-def _models(ds, cfg: RunConfig | None = None):
+def _models(ds, cfg: RunConfig | None = None, centred: np.ndarray = CENTRED, varying: np.ndarray = VARYING):
+    """(observations, build(shear=None) -> model) for a layout of subject effects (default: VARYING, CENTRED)."""
     cfg = cfg or RunConfig(toe_resonance=False, am_discrepancy=False)  # _start has only these sites
     obs = observations_from_dataset(ds, "backward", (10.0, 100.0), FAS8.outputs)
     prior = population_prior("fas8", "backward", cfg.prior_n, cfg.tau_scale)
-    inputs = model_inputs(obs, cfg, CENTRED, VARYING)
+    inputs = model_inputs(obs, cfg, centred, varying)
 
     def build(shear=None):
         inp = inputs if shear is None else sheared_inputs(inputs, shear)
@@ -174,16 +175,8 @@ def test_cli_option():
 def _all_varying_models(ds):
     """``--random-effects all`` layout: every parameter varies, VARYING's centred, the rest non-centred."""
     cfg = RunConfig(toe_resonance=False, am_discrepancy=False, random_effects="all")
-    obs = observations_from_dataset(ds, "backward", (10.0, 100.0), FAS8.outputs)
-    prior = population_prior("fas8", "backward", cfg.prior_n, cfg.tau_scale)
     centred = np.isin(np.arange(16), VARYING).astype(float)
-    inputs = model_inputs(obs, cfg, centred, np.arange(16))
-
-    def build(shear=None):
-        inp = inputs if shear is None else sheared_inputs(inputs, shear)
-        return make_numpyro_model(FAS8.response_function("backward"), prior, inp, cfg)
-
-    return build, centred
+    return _models(ds, cfg, centred, np.arange(16))[1], centred
 
 
 def _all_varying_start(n_sub, centred, rng):
@@ -244,13 +237,19 @@ def test_own_slopes_are_the_conditional_slopes_on_theta(dataset_factory):
     assert np.abs(shear.slopes).max() > 1e-4
 
 
-def test_prepared_sampler_with_every_parameter_varying_shears_along_their_own(dataset_factory):
-    ds, _ = dataset_factory(n_subjects=3, noise=0.02)
+@pytest.mark.parametrize("postures", [["backward"], ["neutral", "backward"]])
+def test_prepared_sampler_with_every_parameter_varying_shears_along_their_own(dataset_factory, postures):
+    """``--random-effects all --shear`` (single-posture and joint): same log density at the transformed start."""
+    ds, _ = dataset_factory(n_subjects=3, noise=0.02, postures=postures)
 
     def prepare(shear):
         log = []
-        cfg = RunConfig(posture="backward", shear=shear, random_effects="all", toe_resonance=False)
-        setup = prepare_sampler(ds, cfg, log=log.append)
+        if len(postures) > 1:
+            cfg = RunConfig(posture="all", shear=shear, random_effects="all")
+            setup = prepare_joint_sampler(ds, cfg, log=log.append)[0]
+        else:
+            cfg = RunConfig(posture="backward", shear=shear, random_effects="all", toe_resonance=False)
+            setup = prepare_sampler(ds, cfg, log=log.append)
         return setup, float(jax.jit(lambda: log_density(setup.model_fn, (), {}, setup.init)[0])()), log
 
     plain, lp_plain, _ = prepare(False)
