@@ -58,10 +58,8 @@ def run_batch_cmd(args: argparse.Namespace) -> int:
     from bayesfoot.models import POSTURES
 
     base = run_config_from_args(args, "backward", (10.0, 100.0))  # posture and band are set per fit
-    joint_base = run_config_from_args(args, "all", (10.0, 100.0))  # the joint model's defaults differ
     plan = plan_batch(args.data or [default_cohort_path()], args.posture or list(POSTURES),
-                      [tuple(b) for b in (args.band or [(10.0, 100.0)])], base, args.out, overwrite=args.overwrite,
-                      joint_base=joint_base)
+                      [tuple(b) for b in (args.band or [(10.0, 100.0)])], base, args.out, overwrite=args.overwrite)
     synthetic = sorted({j.data for j in plan.jobs if j.synthetic})
     if synthetic:
         print(f"*** SYNTHETIC DATA: {', '.join(synthetic)} ***")

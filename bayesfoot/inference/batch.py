@@ -61,11 +61,9 @@ class FitJob:
         lo, hi = self.band_hz
         return f"{Path(self.data).stem}_{self.posture}_{lo:g}-{hi:g}Hz.nc"
 
-    def run_config(self, base: RunConfig, joint_base: RunConfig | None = None) -> RunConfig:
-        """The shared settings with this job's posture and band (``joint_base``'s for posture "all", if given:
-        some defaults differ for the joint model, ``RunConfig``)."""
-        chosen = joint_base if self.posture == "all" and joint_base is not None else base
-        return dataclasses.replace(chosen, posture=self.posture, band_hz=tuple(self.band_hz))
+    def run_config(self, base: RunConfig) -> RunConfig:
+        """The shared settings with this job's posture and band, unset options resolved for that posture."""
+        return base.for_job(self.posture, self.band_hz)
 
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), sort_keys=True)
@@ -84,10 +82,9 @@ class BatchPlan:
     base: RunConfig
     out: Path
     done: frozenset[str]  # names of jobs whose output exists with the same configuration and data
-    joint_base: RunConfig | None = None  # the shared settings as resolved for posture "all", if they differ
 
     def config(self, job: FitJob) -> RunConfig:
-        return job.run_config(self.base, self.joint_base)
+        return job.run_config(self.base)
 
     @property
     def todo(self) -> tuple[FitJob, ...]:
@@ -131,8 +128,12 @@ def existing_run_matches(path: Path, cfg: RunConfig, data_sha256: str) -> bool:
         msg = f"{type(err).__name__}: {err}".splitlines()[0][:200]
         raise BayesfootError(f"{path}: exists but cannot be read as a run file ({msg}); "
                              "remove it, use --overwrite or another --out") from None
+    def settings(text: str):  # which options were left to their defaults does not change the fit
+        d = json.loads(text)
+        return {k: v for k, v in d.items() if k != "defaulted"} if isinstance(d, dict) else d
+
     try:
-        same_cfg = json.loads(attrs.get("run_config", "null")) == json.loads(cfg.to_json())
+        same_cfg = settings(attrs.get("run_config", "null")) == settings(cfg.to_json())
     except json.JSONDecodeError:
         same_cfg = False
     return same_cfg and attrs.get("data_sha256") == data_sha256
@@ -153,7 +154,7 @@ def _check_unique(jobs: list[FitJob]) -> None:
 
 def plan_batch(
     data_files: Sequence[str | os.PathLike], postures: Sequence[str], bands: Sequence[tuple[float, float]],
-    base: RunConfig, out: str | os.PathLike, overwrite: bool = False, joint_base: RunConfig | None = None,
+    base: RunConfig, out: str | os.PathLike, overwrite: bool = False,
 ) -> BatchPlan:
     """Validate the batch (files, postures, bands, names, existing outputs); writes nothing."""
     from bayesfoot.data import is_synthetic, load_measurements
@@ -192,12 +193,12 @@ def plan_batch(
         target = out / job.name
         if not target.exists():
             continue
-        if existing_run_matches(target, job.run_config(base, joint_base), job.data_sha256):
+        if existing_run_matches(target, job.run_config(base), job.data_sha256):
             done.add(job.name)
         elif not overwrite:
             raise BayesfootError(f"{target}: exists from another configuration or data file; "
                                  "use --overwrite to refit it, or another --out")
-    return BatchPlan(tuple(jobs), base, out, frozenset(done), joint_base)
+    return BatchPlan(tuple(jobs), base, out, frozenset(done))
 
 
 # --------------------------------------------------------------------------- one fit (a Dask task)

@@ -100,13 +100,18 @@ class RunConfig:
     am_discrepancy_sd: float = 0.25
     shear: bool | None = None  # None: on unless posture is "all"
     extra: dict = field(default_factory=dict)
+    #: the options above that were left unset (None) and resolved for this posture; :meth:`for_job` redoes them
+    defaulted: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         single = self.posture != "all"  # the joint model keeps the earlier defaults (docstring)
+        defaulted = set(self.defaulted)
         for name, default in (("toe_resonance", single and "toes" not in self.exclude_areas),
                               ("am_discrepancy", single and self.use_apparent_mass), ("shear", single)):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, default)
+                defaulted.add(name)
+        object.__setattr__(self, "defaulted", tuple(sorted(defaulted)))
         lo, hi = self.band_hz
         if not (0 < lo < hi):
             raise BayesfootError(f"band must satisfy 0 < low < high Hz, got {self.band_hz}")
@@ -146,6 +151,15 @@ class RunConfig:
             raise BayesfootError(f"--informed-threshold must be positive, got {self.informed_threshold}")
         if self.init not in ("lsq", "prior"):
             raise BayesfootError(f"init must be 'lsq' or 'prior', got {self.init!r}")
+
+    def for_job(self, posture: str, band_hz: tuple[float, float]) -> RunConfig:
+        """These settings for another posture and band, with the options left unset resolved for that posture.
+
+        ``dataclasses.replace`` alone would keep them as resolved for this posture, although
+        some defaults differ for the joint model (posture "all").
+        """
+        unset = {name: None for name in self.defaulted}
+        return dataclasses.replace(self, posture=posture, band_hz=tuple(band_hz), defaulted=(), **unset)
 
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), sort_keys=True)

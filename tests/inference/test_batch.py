@@ -119,6 +119,10 @@ def test_resume_skips_finished_fits(finished, data_dir):
     assert {p.name: p.stat().st_mtime_ns for p in plan.out.glob("*.nc")} == before
     assert all(e["status"] == "ok" and e["resumed"] and e["diagnostics"]["min_ess_bulk"] > 0 for e in entries)
     assert json.loads((plan.out / MANIFEST_NAME).read_text())["fits"] == entries
+    # the same settings chosen explicitly rather than left to their defaults: still the same fit
+    explicit = RunConfig(**(json.loads(BASE.to_json()) | {"defaulted": ()}))
+    assert explicit.defaulted == () and BASE.defaulted
+    assert plan_batch([data_dir / "two.nc"], ["neutral", "backward"], BAND, explicit, plan.out).todo == ()
 
 
 def test_another_configuration_is_refused_unless_overwrite(finished, data_dir):

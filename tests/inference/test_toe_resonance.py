@@ -67,10 +67,12 @@ def test_the_joint_model_keeps_the_earlier_defaults():
     joint = RunConfig(posture="all")
     assert not (joint.toe_resonance or joint.am_discrepancy or joint.shear)
     assert RunConfig(posture="all", toe_resonance=True, shear=True).toe_resonance
-    single = RunConfig()
     job = FitJob("data.nc", "0" * 64, "all", (10.0, 100.0))
-    assert job.run_config(single, joint) == joint  # a batch resolves a joint fit's defaults as posture "all"
-    assert job.run_config(single).toe_resonance  # without a joint base: the shared settings as they are
+    assert job.run_config(RunConfig()) == joint  # a batch resolves a joint fit's unset options as posture "all"
+    chosen = job.run_config(RunConfig(toe_resonance=True, shear=False))  # the user's own choices are kept
+    assert chosen.toe_resonance and not chosen.shear and not chosen.am_discrepancy
+    back = FitJob("data.nc", "0" * 64, "backward", (10.0, 100.0)).run_config(joint)
+    assert back == RunConfig() and back.toe_resonance and back.shear  # and back again
 
 
 def test_joint_model_has_a_resonance_per_posture(dataset_factory):
