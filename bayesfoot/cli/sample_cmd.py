@@ -58,6 +58,9 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                    help="multiply the toes' response by a soft-tissue resonance (population f_r and damping, "
                         "prior from the thesis's 93-147 Hz toe peaks). Default on, unless --exclude-areas toes or "
                         "--posture all")
+    p.add_argument("--toe-resonance-per-subject", action="store_true",
+                   help="give each subject its own toe f_r and damping, log-normal about the population's (one "
+                        "posture only; experimental: see BENCHMARKS.md section 2)")
     p.add_argument("--am-discrepancy", action=argparse.BooleanOptionalAction, default=None,
                    help="multiply the model's apparent mass by a smooth complex factor 1 + delta(f) shared by the "
                         "subjects (cubic splines, prior sd 0.25), for a body model that cannot fit the measured "
@@ -90,7 +93,8 @@ def run_config_from_args(args: argparse.Namespace, posture: str, band_hz: tuple[
         informed_threshold=args.informed_threshold,
         discrepancy=args.discrepancy, posture_effect_scale=args.posture_effect_scale,
         tau_scale_uninformed=args.tau_scale_uninformed, exclude_areas=tuple(args.exclude_areas),
-        toe_resonance=args.toe_resonance, dense_mass=args.dense_mass, am_discrepancy=args.am_discrepancy,
+        toe_resonance=args.toe_resonance, toe_resonance_per_subject=args.toe_resonance_per_subject,
+        dense_mass=args.dense_mass, am_discrepancy=args.am_discrepancy,
         shear=args.shear,
     )
 

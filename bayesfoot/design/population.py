@@ -31,8 +31,9 @@ class RunPosterior(NamedTuple):
     mu, tau: (D, P) log-scale population median and spread; theta: (D, S, P) per subject;
     body_mass_kg: (S,); band_hz: the calibration band (the model's validated range).
     With ``toe_resonance`` (a ``--toe-resonance`` run) P is the model's parameters plus
-    log f_r and log ζ of the toes' soft-tissue factor (τ = 0 for both: population-level);
-    :func:`design_response_function` applies the factor.
+    log f_r and log ζ of the toes' soft-tissue factor (τ = 0 for both when population-level;
+    with ``--toe-resonance-per-subject`` τ is their spread over subjects and θ each subject's
+    own); :func:`design_response_function` applies the factor.
     """
 
     path: str
@@ -119,10 +120,14 @@ def load_run_posterior(
     mass = np.asarray(idata.constant_data["body_mass_kg"].values, dtype=float)
     mu, tau, theta = (_flat(post[v], chosen) for v in ("mu", "tau", "theta"))
     toe = "toe_fr_hz" in post
-    if toe:  # population-level: the same value for every subject and for new subjects
+    if toe:  # two more log-parameters: the population's, with each subject's own and their spread if fitted
         extra = np.log(np.stack([_flat(post[v], chosen) for v in TOE_SITES], axis=-1))
-        mu, tau = np.concatenate([mu, extra], axis=1), np.concatenate([tau, np.zeros_like(extra)], axis=1)
-        theta = np.concatenate([theta, np.broadcast_to(extra[:, None, :], theta.shape[:2] + (2,))], axis=2)
+        spread = (np.stack([_flat(post[v], chosen) for v in TOE_SPREAD_SITES], axis=-1)
+                  if TOE_SPREAD_SITES[0] in post else np.zeros_like(extra))
+        own = (np.log(np.stack([_flat(post[v], chosen) for v in TOE_SUBJECT_SITES], axis=-1))
+               if TOE_SUBJECT_SITES[0] in post else np.broadcast_to(extra[:, None, :], theta.shape[:2] + (2,)))
+        mu, tau = np.concatenate([mu, extra], axis=1), np.concatenate([tau, spread], axis=1)
+        theta = np.concatenate([theta, own], axis=2)
     if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(tau)) and np.all(np.isfinite(theta))):
         raise BayesfootError(f"{p}: posterior mu, tau or theta has non-finite values")
     return RunPosterior(
@@ -132,8 +137,11 @@ def load_run_posterior(
     )
 
 
-#: posterior sites of the toes' soft-tissue factor, in the order of the two extra columns
+#: posterior sites of the toes' soft-tissue factor, in the order of the two extra columns: the population's,
+#: their spread over subjects and each subject's own (the last two with ``--toe-resonance-per-subject``)
 TOE_SITES = ("toe_fr_hz", "toe_zeta")
+TOE_SPREAD_SITES = ("toe_fr_sd", "toe_zeta_sd")
+TOE_SUBJECT_SITES = ("toe_fr_subject_hz", "toe_zeta_subject")
 
 
 def design_response_function(run: RunPosterior) -> Callable:

@@ -41,7 +41,11 @@ class RunConfig:
     ``toe_resonance`` (default: on for one posture unless the toes are excluded): multiply the toes'
     model response by a soft-tissue factor (bayesfoot.models.soft_tissue) with
     population-level f_r and ζ and priors from the thesis's toe peaks
-    (inference.priors.toe_resonance_prior). ``am_discrepancy`` (default: on for one
+    (inference.priors.toe_resonance_prior). ``toe_resonance_per_subject``: each subject has its own f_r and ζ,
+    log-normal about the population's (centred: each subject's toes pin them down), with spread priors from
+    the thesis's toe peak band (inference.priors.toe_spread_prior); one posture only. Off by default: on the
+    bundled SYNTHETIC cohort it brings the toes' noise scale down to the measurement noise, but the layouts
+    tried with it do not all converge (BENCHMARKS.md §2). ``am_discrepancy`` (default: on for one
     posture when the apparent mass is fitted): the apparent mass is the model's times 1 + δ(f), δ a smooth
     complex function (``am_discrepancy_basis`` cubic B-splines, weights ~
     Normal(0, ``am_discrepancy_sd``)) shared by the subjects of a posture
@@ -95,6 +99,7 @@ class RunConfig:
     posture_effect_scale: float = 0.5
     exclude_areas: tuple[str, ...] = ()
     toe_resonance: bool | None = None  # None: on unless the toes are excluded or posture is "all"
+    toe_resonance_per_subject: bool = False
     am_discrepancy: bool | None = None  # None: on when the apparent mass is fitted, unless posture is "all"
     am_discrepancy_basis: int = 10
     am_discrepancy_sd: float = 0.25
@@ -139,6 +144,11 @@ class RunConfig:
             raise BayesfootError(f"--exclude-areas names an area twice: {', '.join(self.exclude_areas)}")
         if self.toe_resonance and "toes" in self.exclude_areas:
             raise BayesfootError("--toe-resonance models the toes: it cannot be combined with --exclude-areas toes")
+        if self.toe_resonance_per_subject and not single:
+            raise BayesfootError("--toe-resonance-per-subject is available for one posture, not --posture all")
+        if self.toe_resonance_per_subject and not self.toe_resonance:
+            raise BayesfootError("--toe-resonance-per-subject needs the toe resonance: drop --no-toe-resonance "
+                                 "(and --exclude-areas toes)")
         if self.am_discrepancy and not self.use_apparent_mass:
             raise BayesfootError("--am-discrepancy models the apparent mass: it cannot be combined with "
                                  "--no-apparent-mass")

@@ -16,7 +16,8 @@ area (with ``discrepancy="ar1"`` also a lag-one correlation over frequency); the
 apparent mass is compared per subject when measured per subject, otherwise the
 cohort-mean curve is compared with the mean of the subjects' predicted curves.
 With ``toe_resonance`` the toes' model response is multiplied by a soft-tissue
-factor whose f_r and ζ are population-level sites. With ``am_discrepancy`` the
+factor whose f_r and ζ are population-level sites (with ``toe_resonance_per_subject``,
+each subject's own, log-normal about them). With ``am_discrepancy`` the
 apparent mass is the model's times a smooth shared factor 1 + δ(f)
 (:mod:`.am_discrepancy`). The per-subject
 log-likelihood is recorded for PSIS-LOO.
@@ -36,7 +37,7 @@ from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import am_discrepancy
 from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.observations import Observations, fitted_area_mask
-from bayesfoot.inference.priors import PopulationPrior, toe_resonance_prior
+from bayesfoot.inference.priors import PopulationPrior, toe_resonance_prior, toe_spread_prior
 from bayesfoot.models.soft_tissue import with_soft_tissue
 
 
@@ -264,6 +265,25 @@ def sample_noise_scales(cfg: RunConfig, shape: tuple[int, ...], n_area: int, wit
     return out
 
 
+#: per toe-resonance site: (its subjects' spread site, their centred log-value site, their values, deterministic)
+TOE_SUBJECT_SITES = {"toe_fr_hz": ("toe_fr_sd", "toe_log_fr_subject", "toe_fr_subject_hz"),
+                     "toe_zeta": ("toe_zeta_sd", "toe_log_zeta_subject", "toe_zeta_subject")}
+
+
+def sample_subject_toe_resonance(noise: dict, n_sub: int) -> dict:
+    """``noise`` with each subject's toe f_r and ζ (S, 1) in place of the population's.
+
+    log f_r,s ~ Normal(log f_r, s_f), s_f ~ HalfNormal (priors.toe_spread_prior), ζ likewise;
+    centred, because each subject's toes pin their own values down.
+    """
+    out, scales = dict(noise), toe_spread_prior()
+    for pop_site, (sd_site, log_site, value_site) in TOE_SUBJECT_SITES.items():
+        sd = numpyro.sample(sd_site, dist.HalfNormal(scales[sd_site]))
+        logs = numpyro.sample(log_site, dist.Normal(jnp.log(noise[pop_site]) * jnp.ones(n_sub), sd))
+        out[pop_site] = numpyro.deterministic(value_site, jnp.exp(logs))[:, None]
+    return out
+
+
 def posture_loglik(batched, theta, inputs: ModelInputs, cfg: RunConfig, noise: dict):
     """(per-subject log-likelihood (S,), total) of one posture's data; ``noise`` from :func:`sample_noise_scales`."""
     t_pred, am_pred = batched(theta, inputs.body_mass, inputs.freqs_all)
@@ -322,6 +342,8 @@ def make_numpyro_model(response_fn, prior: PopulationPrior, inputs: ModelInputs,
             theta = theta + beta * inputs.log_mass_ratio[:, None]
         numpyro.deterministic("theta", theta)
         noise = sample_noise_scales(cfg, (), n_area, inputs.am_obs is not None)
+        if cfg.toe_resonance_per_subject:
+            noise = sample_subject_toe_resonance(noise, n_sub)
         ll_subject, total = posture_loglik(batched, theta, inputs, cfg, noise)
         numpyro.deterministic("log_lik_subject", ll_subject)
         numpyro.factor("likelihood", total)

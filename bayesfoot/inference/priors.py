@@ -37,3 +37,13 @@ def toe_resonance_prior() -> dict[str, tuple[float, float]]:
     lo, hi = thesis()["published_features"]["toes_peak_hz"]
     return {"toe_fr_hz": (float(np.log(np.sqrt(lo * hi))), float(np.log(hi / lo) / (2 * 1.959963984540054))),
             "toe_zeta": (float(np.log(0.25)), 0.6)}
+
+
+def toe_spread_prior() -> dict[str, float]:
+    """HalfNormal scales of the subjects' log-spread of the toe f_r and ζ (``--toe-resonance-per-subject``).
+
+    f_r: the thesis's toe peaks span 93–147 Hz over its subjects (thesis §2.4.3), a log-range of
+    0.46, which is about ±2 sd of 0.12; HalfNormal(0.1) puts that spread near its 75th percentile.
+    ζ: HalfNormal(0.3) allows subjects' damping ratios to differ by a factor of 2 at ±2 sd.
+    """
+    return {"toe_fr_sd": 0.1, "toe_zeta_sd": 0.3}

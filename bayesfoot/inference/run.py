@@ -23,6 +23,7 @@ from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import am_discrepancy
 from bayesfoot.inference.config import INFORMED_THRESHOLD, RunConfig
 from bayesfoot.inference.hierarchical import (
+    TOE_SUBJECT_SITES,
     ar1_complex_noise,
     make_numpyro_model,
     model_inputs,
@@ -31,7 +32,7 @@ from bayesfoot.inference.hierarchical import (
 )
 from bayesfoot.inference.lsq import LsqResult, fit_lsq
 from bayesfoot.inference.observations import Observations, fitted_area_mask, observations_from_dataset
-from bayesfoot.inference.priors import PopulationPrior, population_prior, toe_resonance_prior
+from bayesfoot.inference.priors import PopulationPrior, population_prior, toe_resonance_prior, toe_spread_prior
 from bayesfoot.inference.sampling import OPTIONAL_POPULATION_SITES, POPULATION_BLOCK, run_nuts
 from bayesfoot.inference.shear import apply_shear, sheared_inputs
 from bayesfoot.models import get_model
@@ -95,6 +96,15 @@ def initial_values(
     eps = np.array([f.epsilon for f in lsq.subjects])
     am_eps = np.array([f.epsilon_am for f in lsq.subjects])
     return start_from_fits(theta, eps, am_eps, prior, varying, centred, discrepancy, toe_resonance, am_basis)
+
+
+def with_subject_toe_start(init: dict, n_sub: int) -> dict:
+    """``init`` plus the start of ``--toe-resonance-per-subject``: every subject at the population's f_r and ζ."""
+    out = dict(init)
+    for pop_site, (sd_site, log_site, _) in TOE_SUBJECT_SITES.items():
+        out[sd_site] = 0.5 * toe_spread_prior()[sd_site]
+        out[log_site] = np.full(n_sub, np.log(init[pop_site]))
+    return out
 
 
 def start_from_fits(
@@ -187,6 +197,21 @@ PREDICTIVE_KEYS = ("t_subject", "t_cohort_mean", "t_new_subject", "t_rep", "am_s
                    "am_new_subject")
 
 
+def toe_predictive_values(samples: dict, take, n: int, n_sub: int):
+    """Per kept draw: the subjects' toe f_r and ζ (n, S) each, and (f_r, ζ, their log-spreads) (n, 4).
+
+    Without per-subject values every subject has the population's and the spreads are 0;
+    without a toe resonance all are ones and zeros (unused).
+    """
+    if "toe_fr_hz" not in samples:
+        return jnp.ones((n, n_sub)), jnp.ones((n, n_sub)), jnp.concatenate([jnp.ones((n, 2)), jnp.zeros((n, 2))], 1)
+    pop = [take(k) for k in TOE_SUBJECT_SITES]
+    per_subject = [take(v) if v in samples else jnp.broadcast_to(p[:, None], (n, n_sub))
+                   for p, (_, _, v) in zip(pop, TOE_SUBJECT_SITES.values())]
+    spread = [take(sd) if sd in samples else jnp.zeros(n) for sd, _, _ in TOE_SUBJECT_SITES.values()]
+    return per_subject[0], per_subject[1], jnp.stack(pop + spread, axis=1)
+
+
 def posterior_predictive(
     model: str, posture: str, samples: dict, obs: Observations, freqs_full: np.ndarray,
     n_keep: int, seed: int, use_am: bool,
@@ -198,7 +223,8 @@ def posterior_predictive(
     model curves per subject, their cohort mean, and a new subject drawn from the
     population (cohort-mean body mass) on the data's full frequency grid and on
     the apparent-mass grid. With ``toe_fr_hz`` in the draws (``--toe-resonance``) the
-    toes' curves include the soft-tissue factor; with ``am_delta`` (``--am-discrepancy``)
+    toes' curves include the soft-tissue factor (``--toe-resonance-per-subject``: each
+    subject's own; a new subject's drawn from the subjects' spread); with ``am_delta`` (``--am-discrepancy``)
     the apparent-mass curves include the fitted discrepancy factor 1 + δ(f).
     """
     fn = jax.vmap(get_model(model).response_function(posture), in_axes=(0, 0, None))
@@ -218,12 +244,14 @@ def posterior_predictive(
                         if with_delta else np.zeros((len(freqs_am), 1)))
 
     def one(args):
-        theta, mu, tau, sigma_t, rho_t, toe_fr, toe_zeta, delta_w, key = args
-        k1, k2 = jax.random.split(key, 2)
+        theta, mu, tau, sigma_t, rho_t, toe_fr, toe_zeta, toe_new, delta_w, key = args
+        k1, k2, k3 = jax.random.split(key, 3)
         t, am = fn(theta, mass, f_all)
         t_new, am_new = fn((mu + tau * jax.random.normal(k1, mu.shape))[None], mean_mass, f_all)
-        if toe >= 0:
-            t, t_new = (with_soft_tissue(x, f_all, toe, toe_fr, toe_zeta) for x in (t, t_new))
+        if toe >= 0:  # the subjects' own f_r and ζ (S,); a new subject's drawn about the population's
+            fr_new, zeta_new = toe_new[:2] * jnp.exp(toe_new[2:] * jax.random.normal(k3, (2,)))
+            t = with_soft_tissue(t, f_all, toe, toe_fr[:, None], toe_zeta[:, None])
+            t_new = with_soft_tissue(t_new, f_all, toe, fr_new, zeta_new)
         shape = (theta.shape[0], band_idx.shape[0], t.shape[-1])
         noise = ar1_complex_noise(k2, shape, sigma_t, rho_t)
         am_factor = am_discrepancy.factor(basis, delta_w) if with_delta else 1.0
@@ -236,11 +264,10 @@ def posterior_predictive(
 
     keys = jax.random.split(jax.random.PRNGKey(seed + 1), n_chain * len(draw_idx))
     rho = take("rho_t") if "rho_t" in samples else jnp.zeros_like(take("sigma_t"))
-    ones = jnp.ones(len(keys))
-    toe_fr, toe_zeta = (take(k) if toe >= 0 else ones for k in ("toe_fr_hz", "toe_zeta"))
+    toe_fr, toe_zeta, toe_new = toe_predictive_values(samples, take, len(keys), len(obs.subjects))
     delta_w = take(am_discrepancy.SITE) if with_delta else jnp.zeros((len(keys), 1, 2))
     res = jax.jit(lambda a: jax.lax.map(one, a))(
-        (take("theta"), take("mu"), take("tau"), take("sigma_t"), rho, toe_fr, toe_zeta, delta_w, keys))
+        (take("theta"), take("mu"), take("tau"), take("sigma_t"), rho, toe_fr, toe_zeta, toe_new, delta_w, keys))
     arr = {k: np.asarray(v).reshape((n_chain, len(draw_idx)) + v.shape[1:]) for k, v in zip(PREDICTIVE_KEYS, res)}
     coords = {
         "chain": np.arange(n_chain), "draw": draw_idx, "subject": list(obs.subjects), "area": list(obs.areas),
@@ -307,6 +334,8 @@ def prepare_sampler(
     if lsq is not None:
         init = initial_values(lsq, prior, varying, centred, cfg.discrepancy, cfg.toe_resonance,
                               cfg.am_discrepancy_basis if cfg.am_discrepancy else 0)
+        if cfg.toe_resonance_per_subject:
+            init = with_subject_toe_start(init, len(obs.subjects))
     if cfg.shear:
         model_fn, init = apply_shear(
             model_fn, lambda sh: make_numpyro_model(m.response_function(cfg.posture), prior,
@@ -323,7 +352,8 @@ def prepare_sampler(
 #: posterior variables written to the run file, with their dimensions after (chain, draw)
 POSTERIOR_DIMS = {"mu": ["parameter"], "tau": ["parameter"], "theta": ["subject", "parameter"], "sigma_t": ["area"],
                   "sigma_am": [], "beta_mass": ["parameter"], "gain_sd": ["area"], "gain_slope_sd": ["area"],
-                  "rho_t": ["area"], "rho_am": [], "toe_fr_hz": [], "toe_zeta": [],
+                  "rho_t": ["area"], "rho_am": [], "toe_fr_hz": [], "toe_zeta": [], "toe_fr_sd": [], "toe_zeta_sd": [],
+                  "toe_fr_subject_hz": ["subject"], "toe_zeta_subject": ["subject"],
                   am_discrepancy.SITE: ["am_basis_hz", "part"]}
 
 

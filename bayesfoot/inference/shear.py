@@ -51,6 +51,9 @@ import numpy as np
 from bayesfoot.inference.hierarchical import own_shear_shift, shear_shift, subject_site
 from bayesfoot.inference.potential import flat_potential, hessian_vector_product, minimise
 
+#: scales of a hierarchy (τ, and the toe resonance's spread over subjects), held at their start in the mode search
+HIERARCHY_SCALES = ("tau_re", "toe_fr_sd", "toe_zeta_sd")
+
 
 class Shear(NamedTuple):
     """Slopes and reference of the shear, and how they were found."""
@@ -87,14 +90,16 @@ def shear_slopes(model_fn, init: dict, varying: np.ndarray, n_par: int, n_sub: i
     with θ_s = μ + τ z_s there, d/dθ = (1/τ) d/dz.
 
     A hierarchical log density has no joint mode (it grows without bound as τ → 0
-    with every θ_s → μ), so τ is held at its start value (the least-squares spread).
+    with every θ_s → μ), so τ is held at its start value (the least-squares spread),
+    and so are the other scales of a hierarchy (:data:`HIERARCHY_SCALES`).
     Hessian–vector products are central differences of the gradient (``step`` in
     unconstrained units), which reuse the optimiser's compiled gradient.
     """
     t0 = time.perf_counter()
     pooled = np.setdiff1d(np.arange(n_par), varying)
     potential, x0, index = flat_potential(model_fn, init)
-    free = np.setdiff1d(np.arange(x0.size), index["tau_re"])
+    held = np.concatenate([np.atleast_1d(index[k]) for k in HIERARCHY_SCALES if k in index])
+    free = np.setdiff1d(np.arange(x0.size), held)
     x, sol, value_and_grad = minimise(potential, x0, free, max_iter)
 
     def hvp_ones(idx):  # H·v with v = 1 at the coordinates idx

@@ -79,8 +79,12 @@ def _noise_lines(idata: az.InferenceData, posture: str | None) -> list[str]:
     if "toe_fr_hz" in post:
         fr, zeta = (_at_posture(post[k], posture) for k in ("toe_fr_hz", "toe_zeta"))
         q = [float(v) for v in fr.quantile([0.05, 0.5, 0.95]).values]
-        lines.append(f"toe soft-tissue resonance: f_r {q[1]:.1f} Hz [{q[0]:.1f}, {q[2]:.1f}], damping ratio "
-                     f"{float(zeta.median()):.3f}")
+        line = (f"toe soft-tissue resonance: f_r {q[1]:.1f} Hz [{q[0]:.1f}, {q[2]:.1f}], damping ratio "
+                f"{float(zeta.median()):.3f}")
+        if "toe_fr_sd" in post:
+            sd_fr, sd_z = (float(post[k].median()) for k in ("toe_fr_sd", "toe_zeta_sd"))
+            line += f"; spread over subjects (sd of log) f_r {sd_fr:.3f}, damping ratio {sd_z:.3f}"
+        lines.append(line)
     if am_discrepancy.SITE in post and "frequency_am" in idata.observed_data.coords:
         lines.append(_am_discrepancy_line(idata, posture))
     return lines

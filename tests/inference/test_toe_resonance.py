@@ -110,3 +110,87 @@ def test_run_stores_the_resonance_and_predicts_with_it(small_dataset):
     assert rows.loc["toe_fr_hz", "median"] == pytest.approx(float(post["toe_fr_hz"].median()))
     assert "toe_zeta" in rows.index
     assert "toe_fr_hz" in set(diagnostics_table(idata)["quantity"])
+
+
+def test_per_subject_loglik_uses_each_subjects_resonance(dataset_factory):
+    """With (S, 1) values of f_r and ζ each subject's toes get their own factor."""
+    ds, _ = dataset_factory(n_subjects=2, noise=0.02)
+    obs = observations_from_dataset(ds, "backward", (10.0, 100.0), AREAS)
+    cfg = RunConfig(toe_resonance_per_subject=True, use_apparent_mass=False)
+    inputs = model_inputs(obs, cfg, np.ones(16), np.arange(16))
+    t_pred = obs.t * (1 + 0.05 * np.random.default_rng(2).normal(size=obs.t.shape))
+
+    def batched(theta, mass, freqs):
+        return t_pred, np.zeros(t_pred.shape[:2])
+
+    sigma = np.array([0.03, 0.04, 0.05, 0.06, 0.2])
+    fr, zeta = np.array([112.0, 131.0]), np.array([0.12, 0.2])
+    ll_subject, _ = posture_loglik(batched, None, inputs, cfg, {"sigma_t": sigma, "toe_fr_hz": fr[:, None],
+                                                                 "toe_zeta": zeta[:, None]})
+    for s in range(2):
+        pred = t_pred[s].copy()
+        pred[:, TOES] *= _sdof(obs.freqs, fr[s], zeta[s])
+        r = obs.t[s] - pred
+        want = sum(norm.logpdf(part, scale=sigma).sum() for part in (r.real, r.imag))
+        np.testing.assert_allclose(float(ll_subject[s]), want, rtol=1e-10)
+
+
+def test_per_subject_option_errors():
+    with pytest.raises(BayesfootError, match="one posture, not --posture all"):
+        RunConfig(posture="all", toe_resonance_per_subject=True)
+    with pytest.raises(BayesfootError, match="needs the toe resonance"):
+        RunConfig(toe_resonance=False, toe_resonance_per_subject=True)
+    from bayesfoot.cli import build_parser
+    from bayesfoot.cli.sample_cmd import run_config_from_args
+
+    args = build_parser().parse_args(["sample", "--toe-resonance-per-subject"])
+    assert run_config_from_args(args, "backward", (10.0, 100.0)).toe_resonance_per_subject
+    assert not RunConfig().toe_resonance_per_subject  # off by default
+
+
+def test_mode_search_holds_the_toe_spread(dataset_factory):
+    """The shear's mode search holds the subjects' spread of f_r and ζ at its start, as it holds τ
+    (a centred hierarchy has no joint mode: its density grows without bound as the spread shrinks)."""
+    from bayesfoot.inference.run import prepare_sampler
+    from bayesfoot.inference.potential import flat_potential
+    from bayesfoot.inference.shear import shear_slopes
+
+    ds, _ = dataset_factory(n_subjects=2, noise=0.02)
+    cfg = RunConfig(toe_resonance_per_subject=True, use_apparent_mass=False, shear=False)
+    setup = prepare_sampler(ds, cfg, source="test", log=lambda s: None)
+    assert setup.init["toe_log_fr_subject"].shape == (2,)
+    shear = shear_slopes(setup.model_fn, setup.init, setup.varying, 16, 2, max_iter=200)
+    _, x0, index = flat_potential(setup.model_fn, setup.init)
+    for site in ("tau_re", "toe_fr_sd", "toe_zeta_sd"):
+        np.testing.assert_array_equal(shear.mode[index[site]], x0[index[site]])
+    assert not np.allclose(shear.mode[index["toe_log_fr_subject"]], x0[index["toe_log_fr_subject"]])
+
+
+@pytest.mark.timeout(600)
+def test_run_with_per_subject_resonance_stores_and_predicts_with_it(small_dataset, tmp_path):
+    from bayesfoot.design.population import load_run_posterior
+    from bayesfoot.inference.run import write_run
+    from bayesfoot.inference.sampling import diagnose
+    from bayesfoot.inference.summary import format_summary
+
+    ds, _ = small_dataset
+    cfg = RunConfig(chains=1, warmup=15, draws=10, predictive_draws=4, max_tree_depth=5,
+                    toe_resonance_per_subject=True)
+    idata = calibrate(ds, cfg, source="test", progress=False, log=lambda s: None)
+    post, pp = idata.posterior, idata.posterior_predictive
+    n_sub = post.sizes["subject"]
+    assert post["toe_fr_subject_hz"].dims == ("chain", "draw", "subject") and float(post["toe_fr_sd"].min()) > 0
+    d = int(pp["draw"].values[0])
+    s = n_sub - 1
+    theta = post["theta"].sel(chain=0, draw=d).values[s]
+    fr, zeta = (float(post[k].sel(chain=0, draw=d)[s]) for k in ("toe_fr_subject_hz", "toe_zeta_subject"))
+    assert fr != float(post["toe_fr_hz"].sel(chain=0, draw=d))
+    f = pp["frequency_full"].values
+    t, _ = get_model("fas8").response_function("backward")(theta, float(idata.constant_data["body_mass_kg"][s]), f)
+    got = (pp["t_subject_re"] + 1j * pp["t_subject_im"]).sel(chain=0, draw=d).values[s]
+    np.testing.assert_allclose(got[:, TOES], np.asarray(t)[:, TOES] * _sdof(f, fr, zeta), rtol=2e-4, atol=2e-5)
+    assert "spread over subjects" in format_summary(idata, diagnose(idata, cfg))
+    # the insole design reads each subject's own values and their spread as two more log-parameters
+    run = load_run_posterior(write_run(idata, tmp_path / "run.nc"))
+    np.testing.assert_allclose(run.theta[:, :, 16], np.log(post["toe_fr_subject_hz"].values.reshape(-1, n_sub)))
+    np.testing.assert_allclose(run.tau[:, 17], post["toe_zeta_sd"].values.reshape(-1))
