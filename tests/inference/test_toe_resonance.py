@@ -151,8 +151,8 @@ def test_per_subject_option_errors():
 def test_mode_search_holds_the_toe_spread(dataset_factory):
     """The shear's mode search holds the subjects' spread of f_r and ζ at its start, as it holds τ
     (a centred hierarchy has no joint mode: its density grows without bound as the spread shrinks)."""
-    from bayesfoot.inference.run import prepare_sampler
     from bayesfoot.inference.potential import flat_potential
+    from bayesfoot.inference.run import prepare_sampler
     from bayesfoot.inference.shear import shear_slopes
 
     ds, _ = dataset_factory(n_subjects=2, noise=0.02)
