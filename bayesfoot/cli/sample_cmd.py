@@ -45,6 +45,9 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--informed-threshold", type=float, default=INFORMED_THRESHOLD,
                    help="a parameter gets subject random effects when the median least-squares Laplace sd of a "
                         f"subject's log-value is below this (default: {INFORMED_THRESHOLD:g})")
+    p.add_argument("--pool-threshold", type=float, default=None,
+                   help="with --random-effects all: pool the parameters whose median least-squares Laplace sd is "
+                        "at or above this (those no subject's data resolve; default: none pooled)")
     p.add_argument("--tau-scale-uninformed", type=float, default=None,
                    help="with --random-effects all: HalfNormal scale of tau for the parameters the data do not "
                         "inform (default: the same 0.5 as the others)")
@@ -90,7 +93,7 @@ def run_config_from_args(args: argparse.Namespace, posture: str, band_hz: tuple[
         chains=args.chains, warmup=args.warmup, draws=args.draws, seed=args.seed,
         target_accept=args.target_accept, max_tree_depth=args.max_tree_depth,
         predictive_draws=args.predictive_draws, init=args.init, random_effects=args.random_effects,
-        informed_threshold=args.informed_threshold,
+        informed_threshold=args.informed_threshold, pool_threshold=args.pool_threshold,
         discrepancy=args.discrepancy, posture_effect_scale=args.posture_effect_scale,
         tau_scale_uninformed=args.tau_scale_uninformed, exclude_areas=tuple(args.exclude_areas),
         toe_resonance=args.toe_resonance, toe_resonance_per_subject=args.toe_resonance_per_subject,

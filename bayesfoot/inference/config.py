@@ -33,7 +33,9 @@ class RunConfig:
     the data pin down get a subject random effect (median least-squares Laplace sd of
     a subject's log-value below ``informed_threshold``); the rest are pooled. With
     random_effects="all", tau_scale_uninformed (if set) is the τ prior scale of the
-    parameters the data do not inform: a smaller one narrows their funnels.
+    parameters the data do not inform: a smaller one narrows their funnels; and
+    ``pool_threshold`` (if set) pools the parameters whose median sd is at or above it
+    (those no subject's data resolve), while the ones between the thresholds vary non-centred.
     Noise: one scale per area on real and imaginary parts, HalfNormal(sigma_scale),
     and one for the apparent mass. ``exclude_areas``: areas left out of the
     likelihood (and the least-squares start), e.g. the toes, whose soft tissue
@@ -95,6 +97,7 @@ class RunConfig:
     init: str = "lsq"
     random_effects: str = "informed"
     informed_threshold: float = INFORMED_THRESHOLD
+    pool_threshold: float | None = None  # with random_effects "all": pool the parameters at or above it
     discrepancy: str = "none"
     posture_effect_scale: float = 0.5
     exclude_areas: tuple[str, ...] = ()
@@ -159,6 +162,10 @@ class RunConfig:
             raise BayesfootError(f"apparent-mass discrepancy prior sd must be positive, got {self.am_discrepancy_sd}")
         if self.informed_threshold <= 0:
             raise BayesfootError(f"--informed-threshold must be positive, got {self.informed_threshold}")
+        if self.pool_threshold is not None and (self.random_effects != "all"
+                                                or self.pool_threshold <= self.informed_threshold):
+            raise BayesfootError(f"--pool-threshold needs --random-effects all and a value above --informed-threshold "
+                                 f"({self.informed_threshold:g}), got {self.pool_threshold:g}")
         if self.init not in ("lsq", "prior"):
             raise BayesfootError(f"init must be 'lsq' or 'prior', got {self.init!r}")
 

@@ -44,6 +44,7 @@ from bayesfoot.inference.run import (
     run_attributes,
     sample_posterior,
     start_from_fits,
+    unresolved_parameters,
     with_uninformed_tau_scale,
 )
 from bayesfoot.inference.shear import apply_shear, sheared_inputs
@@ -95,7 +96,9 @@ def prepare_joint_sampler(
     # a shared subject effect is informed when any posture's data pin it down
     informed = (np.any([informed_parameters(r, m.n_params, cfg.informed_threshold) for r in lsq], axis=0)
                 if lsq else np.zeros(m.n_params, dtype=bool))
-    varying, centred = random_effect_layout(informed, cfg.random_effects)
+    unresolved = (np.all([unresolved_parameters(r, m.n_params, cfg) for r in lsq], axis=0)
+                  if lsq and cfg.pool_threshold is not None else None)
+    varying, centred = random_effect_layout(informed, cfg.random_effects, unresolved)
     prior = with_uninformed_tau_scale(prior, informed, cfg)
     cfg_inputs = cfg if use_am else _without_am(cfg)
     inputs = [model_inputs(o, cfg_inputs, centred, varying) for o in obs]

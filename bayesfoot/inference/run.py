@@ -59,17 +59,28 @@ def informed_parameters(lsq: LsqResult | None, n_par: int, threshold: float = IN
     return np.median(sd, axis=0) < threshold
 
 
-def random_effect_layout(informed: np.ndarray, mode: str) -> tuple[np.ndarray, np.ndarray]:
+def random_effect_layout(informed: np.ndarray, mode: str, unresolved: np.ndarray | None = None
+                         ) -> tuple[np.ndarray, np.ndarray]:
     """(indices of subject-varying parameters, their centring 1.0/0.0).
 
     ``informed``: informed parameters vary (centred), the rest are pooled;
-    ``all`` (or nothing informed): every parameter varies, uninformed ones non-centred.
+    ``all`` (or nothing informed): every parameter varies, uninformed ones non-centred,
+    except the ``unresolved`` ones (``--pool-threshold``), which are pooled.
     """
     if mode == "informed" and informed.any():
         varying = np.flatnonzero(informed)
+    elif unresolved is not None and mode == "all":
+        varying = np.flatnonzero(~unresolved | informed)
     else:
         varying = np.arange(len(informed))
     return varying, informed[varying].astype(float)
+
+
+def unresolved_parameters(lsq: LsqResult | None, n_par: int, cfg: RunConfig) -> np.ndarray | None:
+    """With ``pool_threshold``: the parameters whose median subject Laplace sd is at or above it, else None."""
+    if cfg.pool_threshold is None:
+        return None
+    return ~informed_parameters(lsq, n_par, cfg.pool_threshold)
 
 
 def lsq_area_mask(areas: tuple[str, ...], area_mask: np.ndarray, cfg: RunConfig) -> np.ndarray:
@@ -326,7 +337,8 @@ def prepare_sampler(
                       area_mask=lsq_mask)
     lsq_seconds = time.perf_counter() - t0
     informed = informed_parameters(lsq, m.n_params, cfg.informed_threshold)
-    varying, centred = random_effect_layout(informed, cfg.random_effects)
+    varying, centred = random_effect_layout(informed, cfg.random_effects,
+                                            unresolved_parameters(lsq, m.n_params, cfg))
     prior = with_uninformed_tau_scale(prior, informed, cfg)
     inputs = model_inputs(obs, cfg, centred, varying)
     model_fn = make_numpyro_model(m.response_function(cfg.posture), prior, inputs, cfg)

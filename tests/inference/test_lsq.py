@@ -45,6 +45,20 @@ def test_random_effect_layout_rules():
     assert varying.tolist() == [0, 1, 2, 3] and centred.tolist() == [1.0, 0.0, 1.0, 0.0]
     varying, centred = random_effect_layout(np.zeros(3, bool), "informed")  # nothing informed: all vary
     assert varying.tolist() == [0, 1, 2] and centred.tolist() == [0.0, 0.0, 0.0]
+    unresolved = np.array([False, False, False, True])  # --pool-threshold: pooled, the others as before
+    varying, centred = random_effect_layout(informed, "all", unresolved)
+    assert varying.tolist() == [0, 1, 2] and centred.tolist() == [1.0, 0.0, 1.0]
+    assert random_effect_layout(informed, "informed", unresolved)[0].tolist() == [0, 2]
+
+
+def test_pool_threshold_needs_every_parameter_varying_and_a_higher_threshold():
+    from bayesfoot.errors import BayesfootError
+    from bayesfoot.inference import RunConfig
+
+    assert RunConfig(random_effects="all", pool_threshold=100.0).pool_threshold == 100.0
+    for kwargs in ({"pool_threshold": 100.0}, {"random_effects": "all", "pool_threshold": 0.05}):
+        with pytest.raises(BayesfootError, match="--pool-threshold needs --random-effects all"):
+            RunConfig(**kwargs)
 
 
 def test_informed_parameters_from_laplace_sd(dataset_factory):
