@@ -63,7 +63,7 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                         "--posture all")
     p.add_argument("--toe-resonance-per-subject", action="store_true",
                    help="give each subject its own toe f_r and damping, log-normal about the population's (one "
-                        "posture only; experimental: see BENCHMARKS.md section 2)")
+                        "posture only; experimental, meant for --random-effects all: see BENCHMARKS.md section 2)")
     p.add_argument("--am-discrepancy", action=argparse.BooleanOptionalAction, default=None,
                    help="multiply the model's apparent mass by a smooth complex factor 1 + delta(f) shared by the "
                         "subjects (cubic splines, prior sd 0.25), for a body model that cannot fit the measured "

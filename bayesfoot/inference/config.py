@@ -46,10 +46,11 @@ class RunConfig:
     (inference.priors.toe_resonance_prior). ``toe_resonance_per_subject``: each subject has its own f_r and ζ,
     log-normal about the population's (centred: each subject's toes pin them down), with spread priors from
     the thesis's toe peak band (inference.priors.toe_spread_prior); one posture only. Off by default: on the
-    bundled SYNTHETIC cohort it brings the toes' noise scale down to the measurement noise, but the layouts
-    tried with it do not all converge (BENCHMARKS.md §2). ``am_discrepancy`` (default: on for one
-    posture when the apparent mass is fitted): the apparent mass is the model's times 1 + δ(f), δ a smooth
-    complex function (``am_discrepancy_basis`` cubic B-splines, weights ~
+    bundled SYNTHETIC cohort, with random effects on the front-of-foot parameters, it brings the toes' noise
+    scale down to the measurement noise, but those layouts did not converge; in the default layout it
+    converges, but the subjects' resonances take up the pooled parameters' misfit (BENCHMARKS.md §2).
+    ``am_discrepancy`` (default: on for one posture when the apparent mass is fitted): the apparent mass
+    is the model's times 1 + δ(f), δ a smooth complex function (``am_discrepancy_basis`` cubic B-splines, weights ~
     Normal(0, ``am_discrepancy_sd``)) shared by the subjects of a posture
     (inference.am_discrepancy). The least-squares start is fitted without it. Both are on by
     default for one posture because the thesis's likelihood without them is biased: over four SYNTHETIC

@@ -42,8 +42,9 @@ def toe_resonance_prior() -> dict[str, tuple[float, float]]:
 def toe_spread_prior() -> dict[str, float]:
     """HalfNormal scales of the subjects' log-spread of the toe f_r and ζ (``--toe-resonance-per-subject``).
 
-    f_r: the thesis's toe peaks span 93–147 Hz over its subjects (thesis §2.4.3), a log-range of
-    0.46, which is about ±2 sd of 0.12; HalfNormal(0.1) puts that spread near its 75th percentile.
-    ζ: HalfNormal(0.3) allows subjects' damping ratios to differ by a factor of 2 at ±2 sd.
+    f_r: the thesis's toe peaks span 93–147 Hz over markers and postures (thesis §2.4.3). Were that
+    log-range of 0.46 all between subjects, it would be about ±2 sd of 0.12; HalfNormal(0.1) puts 0.12
+    near its 75th percentile, so it allows that spread and favours less. ζ: HalfNormal(0.3) has its
+    median at 0.2, with which 95 % of subjects lie within a factor of 1.5 of the population's ζ.
     """
     return {"toe_fr_sd": 0.1, "toe_zeta_sd": 0.3}
