@@ -175,7 +175,7 @@ def test_run_with_per_subject_resonance_stores_and_predicts_with_it(small_datase
 
     ds, _ = small_dataset
     cfg = RunConfig(chains=1, warmup=15, draws=10, predictive_draws=4, max_tree_depth=5,
-                    toe_resonance_per_subject=True)
+                    toe_resonance_per_subject=True, shear=False)  # the shear's part: the test above
     idata = calibrate(ds, cfg, source="test", progress=False, log=lambda s: None)
     post, pp = idata.posterior, idata.posterior_predictive
     n_sub = post.sizes["subject"]
