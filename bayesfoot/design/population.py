@@ -124,8 +124,8 @@ def load_run_posterior(
         extra = np.log(np.stack([_flat(post[v], chosen) for v in TOE_SITES], axis=-1))
         spread = (np.stack([_flat(post[v], chosen) for v in TOE_SPREAD_SITES], axis=-1)
                   if TOE_SPREAD_SITES[0] in post else np.zeros_like(extra))
-        own = (np.log(np.stack([_flat(post[v], chosen) for v in TOE_SUBJECT_SITES], axis=-1))
-               if TOE_SUBJECT_SITES[0] in post else np.broadcast_to(extra[:, None, :], theta.shape[:2] + (2,)))
+        own = (np.log(np.stack([_flat(post[v], chosen) for v in TOE_OWN_SITES], axis=-1))
+               if TOE_OWN_SITES[0] in post else np.broadcast_to(extra[:, None, :], theta.shape[:2] + (2,)))
         mu, tau = np.concatenate([mu, extra], axis=1), np.concatenate([tau, spread], axis=1)
         theta = np.concatenate([theta, own], axis=2)
     if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(tau)) and np.all(np.isfinite(theta))):
@@ -141,7 +141,7 @@ def load_run_posterior(
 #: their spread over subjects and each subject's own (the last two with ``--toe-resonance-per-subject``)
 TOE_SITES = ("toe_fr_hz", "toe_zeta")
 TOE_SPREAD_SITES = ("toe_fr_sd", "toe_zeta_sd")
-TOE_SUBJECT_SITES = ("toe_fr_subject_hz", "toe_zeta_subject")
+TOE_OWN_SITES = ("toe_fr_subject_hz", "toe_zeta_subject")
 
 
 def design_response_function(run: RunPosterior) -> Callable:
