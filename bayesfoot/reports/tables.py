@@ -79,7 +79,7 @@ def noise_table(view: PostureView) -> pd.DataFrame:
     sig = draws(post["sigma_t"])
     rows = [_quantile_row(f"sigma_t {a}", sig[:, i]) for i, a in enumerate(post["area"].values)]
     rows += [_quantile_row(name, draws(post[name]).ravel())  # scalars: AM noise, toe soft-tissue resonance
-             for name in ("sigma_am", "toe_fr_hz", "toe_zeta") if name in post]
+             for name in ("sigma_am", "toe_fr_hz", "toe_zeta", "toe_fr_sd", "toe_zeta_sd") if name in post]
     return pd.DataFrame(rows)
 
 

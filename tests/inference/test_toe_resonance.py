@@ -190,6 +190,11 @@ def test_run_with_per_subject_resonance_stores_and_predicts_with_it(small_datase
     got = (pp["t_subject_re"] + 1j * pp["t_subject_im"]).sel(chain=0, draw=d).values[s]
     np.testing.assert_allclose(got[:, TOES], np.asarray(t)[:, TOES] * _sdof(f, fr, zeta), rtol=2e-4, atol=2e-5)
     assert "spread over subjects" in format_summary(idata, diagnose(idata, cfg))
+    from bayesfoot.reports.runfile import posture_view
+    from bayesfoot.reports.tables import noise_table
+
+    rows = noise_table(posture_view(idata, "backward")).set_index("quantity")
+    assert rows.loc["toe_fr_sd", "median"] == pytest.approx(float(post["toe_fr_sd"].median()))
     # the insole design reads each subject's own values and their spread as two more log-parameters
     run = load_run_posterior(write_run(idata, tmp_path / "run.nc"))
     np.testing.assert_allclose(run.theta[:, :, 16], np.log(post["toe_fr_subject_hz"].values.reshape(-1, n_sub)))
