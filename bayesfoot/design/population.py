@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from bayesfoot.errors import BayesfootError
+from bayesfoot.inference.hierarchical import TOE_SUBJECT_SITES
 from bayesfoot.models import POSTURES, get_model, list_models
 from bayesfoot.models.soft_tissue import with_soft_tissue
 
@@ -139,9 +140,9 @@ def load_run_posterior(
 
 #: posterior sites of the toes' soft-tissue factor, in the order of the two extra columns: the population's,
 #: their spread over subjects and each subject's own (the last two with ``--toe-resonance-per-subject``)
-TOE_SITES = ("toe_fr_hz", "toe_zeta")
-TOE_SPREAD_SITES = ("toe_fr_sd", "toe_zeta_sd")
-TOE_OWN_SITES = ("toe_fr_subject_hz", "toe_zeta_subject")
+TOE_SITES = tuple(TOE_SUBJECT_SITES)
+TOE_SPREAD_SITES = tuple(sd for sd, _, _ in TOE_SUBJECT_SITES.values())
+TOE_OWN_SITES = tuple(own for _, _, own in TOE_SUBJECT_SITES.values())
 
 
 def design_response_function(run: RunPosterior) -> Callable:

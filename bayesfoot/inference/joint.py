@@ -96,8 +96,8 @@ def prepare_joint_sampler(
     # a shared subject effect is informed when any posture's data pin it down
     informed = (np.any([informed_parameters(r, m.n_params, cfg.informed_threshold) for r in lsq], axis=0)
                 if lsq else np.zeros(m.n_params, dtype=bool))
-    unresolved = (np.all([unresolved_parameters(r, m.n_params, cfg) for r in lsq], axis=0)
-                  if lsq and cfg.pool_threshold is not None else None)
+    per_posture = [unresolved_parameters(r, m.n_params, cfg) for r in lsq]  # pooled if no posture resolves it
+    unresolved = np.all(per_posture, axis=0) if per_posture and per_posture[0] is not None else None
     varying, centred = random_effect_layout(informed, cfg.random_effects, unresolved)
     prior = with_uninformed_tau_scale(prior, informed, cfg)
     cfg_inputs = cfg if use_am else _without_am(cfg)

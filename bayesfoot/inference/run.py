@@ -77,8 +77,9 @@ def random_effect_layout(informed: np.ndarray, mode: str, unresolved: np.ndarray
 
 
 def unresolved_parameters(lsq: LsqResult | None, n_par: int, cfg: RunConfig) -> np.ndarray | None:
-    """With ``pool_threshold``: the parameters whose median subject Laplace sd is at or above it, else None."""
-    if cfg.pool_threshold is None:
+    """With ``pool_threshold``: the parameters whose median subject Laplace sd is at or above it, else None
+    (also without a least-squares start, which leaves nothing to judge by: every parameter then varies)."""
+    if cfg.pool_threshold is None or lsq is None:
         return None
     return ~informed_parameters(lsq, n_par, cfg.pool_threshold)
 

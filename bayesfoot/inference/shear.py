@@ -48,11 +48,11 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from bayesfoot.inference.hierarchical import own_shear_shift, shear_shift, subject_site
+from bayesfoot.inference.hierarchical import TOE_SUBJECT_SITES, own_shear_shift, shear_shift, subject_site
 from bayesfoot.inference.potential import flat_potential, hessian_vector_product, minimise
 
 #: scales of a hierarchy (τ, and the toe resonance's spread over subjects), held at their start in the mode search
-HIERARCHY_SCALES = ("tau_re", "toe_fr_sd", "toe_zeta_sd")
+HIERARCHY_SCALES = ("tau_re",) + tuple(sd for sd, _, _ in TOE_SUBJECT_SITES.values())
 
 
 class Shear(NamedTuple):

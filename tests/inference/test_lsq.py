@@ -55,7 +55,11 @@ def test_pool_threshold_needs_every_parameter_varying_and_a_higher_threshold():
     from bayesfoot.errors import BayesfootError
     from bayesfoot.inference import RunConfig
 
-    assert RunConfig(random_effects="all", pool_threshold=100.0).pool_threshold == 100.0
+    from bayesfoot.inference.run import unresolved_parameters
+
+    cfg = RunConfig(random_effects="all", pool_threshold=100.0)
+    assert cfg.pool_threshold == 100.0
+    assert unresolved_parameters(None, 16, cfg) is None  # no least-squares start: nothing judged unresolved
     for kwargs in ({"pool_threshold": 100.0}, {"random_effects": "all", "pool_threshold": 0.05}):
         with pytest.raises(BayesfootError, match="--pool-threshold needs --random-effects all"):
             RunConfig(**kwargs)
