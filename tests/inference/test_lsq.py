@@ -54,7 +54,6 @@ def test_random_effect_layout_rules():
 def test_pool_threshold_needs_every_parameter_varying_and_a_higher_threshold():
     from bayesfoot.errors import BayesfootError
     from bayesfoot.inference import RunConfig
-
     from bayesfoot.inference.run import unresolved_parameters
 
     cfg = RunConfig(random_effects="all", pool_threshold=100.0)
