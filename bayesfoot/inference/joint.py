@@ -37,7 +37,7 @@ from bayesfoot.inference.run import (
     informed_parameters,
     initial_inverse_mass,
     log_layout,
-    lsq_area_mask,
+    lsq_toe_values,
     observed_group,
     posterior_predictive,
     random_effect_layout,
@@ -84,14 +84,13 @@ def prepare_joint_sampler(
     prior = population_prior(cfg.model, postures[0], cfg.prior_n, cfg.tau_scale)
     use_am = cfg.use_apparent_mass and all(o.am is not None for o in obs)
     area_mask = fitted_area_mask(obs[0].areas, cfg.exclude_areas)
-    lsq_mask = lsq_area_mask(obs[0].areas, area_mask, cfg)
     t0 = time.perf_counter()
     lsq = []
     if cfg.init == "lsq":
         for p, o in zip(postures, obs):
             log(f"least-squares start, {p}: {len(o.subjects)} subjects ...")
             lsq.append(fit_lsq(o, cfg.model, p, bound_factor=cfg.prior_n, use_apparent_mass=use_am,
-                               area_mask=lsq_mask))
+                               area_mask=area_mask, toe_factor=cfg.toe_resonance))
     lsq_seconds = time.perf_counter() - t0
     # a shared subject effect is informed when any posture's data pin it down
     informed = (np.any([informed_parameters(r, m.n_params, cfg.informed_threshold) for r in lsq], axis=0)
@@ -111,8 +110,10 @@ def prepare_joint_sampler(
         theta_ref = mu_p[0] + (theta - mu_p[:, None, :]).mean(axis=0)  # shared deviations about the reference
         eps = np.array([[f.epsilon for f in r.subjects] for r in lsq])
         am_eps = np.array([[f.epsilon_am for f in r.subjects] for r in lsq]) if use_am else np.array([np.nan])
+        toe = [lsq_toe_values(r) for r in lsq]
         init = start_from_fits(theta_ref, eps, am_eps, prior, varying, centred, cfg.discrepancy, cfg.toe_resonance,
-                               cfg.am_discrepancy_basis if cfg.am_discrepancy else 0)
+                               cfg.am_discrepancy_basis if cfg.am_discrepancy else 0,
+                               None if toe[0] is None else np.array(toe))
         init["delta"] = mu_p[1:] - mu_p[0]
         if cfg.dense_mass and not cfg.mass_covariate:
             fisher = np.array([[f.fisher for f in r.subjects] for r in lsq]).sum(axis=0)

@@ -5,6 +5,10 @@ in the band (and, optionally, of the apparent mass) over log-parameters inside
 the thesis's hard bounds [V0/n, n·V0] (thesis §2.4.6), with scipy's
 trust-region reflective solver and an exact JAX Jacobian. The thesis error
 ε = sqrt(mean_f |T̃(f) − T(f)|²) (thesis §2.4.4) is reported per area.
+
+With ``toe_factor`` (the start of ``--toe-resonance``) each fit also has the toes'
+soft-tissue factor (``bayesfoot.models.soft_tissue``) with its own f_r and ζ, so that
+the toes' data can be fitted and their information enters the Laplace sds.
 """
 
 from __future__ import annotations
@@ -17,7 +21,12 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from bayesfoot.inference.observations import Observations
+from bayesfoot.inference.priors import toe_resonance_prior
 from bayesfoot.models import get_model
+from bayesfoot.models.soft_tissue import with_soft_tissue
+
+#: ``toe_factor`` fits log f_r and log ζ within this many prior sds of the prior's centre
+TOE_BOUND_SDS = 3.0
 
 
 class LsqFit(NamedTuple):
@@ -31,6 +40,7 @@ class LsqFit(NamedTuple):
     fisher: np.ndarray  # (P, P) Gauss–Newton information JᵀJ/s² of the log-parameters
     at_bound: tuple[str, ...]  # parameters that ended on a bound
     success: bool
+    toe: np.ndarray = np.zeros(0)  # (log f_r, log ζ) of the toes' factor with ``toe_factor``, else empty
 
 
 class LsqResult(NamedTuple):
@@ -44,10 +54,46 @@ def thesis_epsilon(t_model: np.ndarray, t_data: np.ndarray, axis: int = 0) -> np
     return np.sqrt(np.mean(np.abs(np.asarray(t_model) - np.asarray(t_data)) ** 2, axis=axis))
 
 
-def _residual_builder(
-    model: str, posture: str, freqs: np.ndarray, freqs_am: np.ndarray, am_weight: float, area_mask: np.ndarray
-):
+def toe_factor_bounds() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(centre, lower, upper) of (log f_r, log ζ) in a ``toe_factor`` fit: the toe prior's centre ± 3 sds."""
+    prior = toe_resonance_prior()
+    loc, sd = (np.array([prior[k][i] for k in ("toe_fr_hz", "toe_zeta")]) for i in (0, 1))
+    return loc, loc - TOE_BOUND_SDS * sd, loc + TOE_BOUND_SDS * sd
+
+
+def _response_builder(model: str, posture: str, toe_index: int):
+    """(θ, body mass, f) → (T, apparent mass); with ``toe_index`` ≥ 0, θ ends in (log f_r, log ζ) of the toes."""
     fn = get_model(model).response_function(posture)
+    n_par = get_model(model).n_params
+    if toe_index < 0:
+        return fn
+
+    def with_toes(theta, body_mass, freqs):
+        t, am = fn(theta[:n_par], body_mass, freqs)
+        return with_soft_tissue(t, freqs, toe_index, jnp.exp(theta[n_par]), jnp.exp(theta[n_par + 1])), am
+
+    return with_toes
+
+
+def marginal_laplace(fisher: np.ndarray, n_par: int) -> tuple[np.ndarray, np.ndarray]:
+    """(sds, information) of the first ``n_par`` parameters, the others (the toes' factor) profiled out.
+
+    The information is the Schur complement F_pp − F_pt F_tt⁻¹ F_tp; sds are nan where it is singular.
+    """
+    f_pp, f_pt, f_tt = fisher[:n_par, :n_par], fisher[:n_par, n_par:], fisher[n_par:, n_par:]
+    try:
+        info = f_pp - f_pt @ np.linalg.solve(f_tt, f_pt.T) if f_tt.size else f_pp
+        sd = np.sqrt(np.clip(np.diag(np.linalg.inv(info)), 0, None))
+    except np.linalg.LinAlgError:
+        info, sd = f_pp, np.full(n_par, np.nan)
+    return sd, 0.5 * (info + info.T)
+
+
+def _residual_builder(
+    model: str, posture: str, freqs: np.ndarray, freqs_am: np.ndarray, am_weight: float, area_mask: np.ndarray,
+    toe_index: int = -1,
+):
+    fn = _response_builder(model, posture, toe_index)
     n_t = len(freqs)
     f_all = jnp.asarray(np.concatenate([freqs, freqs_am]))
     fitted = np.flatnonzero(area_mask)
@@ -64,6 +110,7 @@ def _residual_builder(
 
 
 def _one_fit(resid, jac, fn, theta0, lo, hi, names, mass, t_obs, am_obs, freqs, freqs_am) -> LsqFit:
+    """One bounded fit; ``theta0``, ``lo``, ``hi`` are (P,) or, with the toes' factor, (P + 2,)."""
     args = (mass, t_obs, am_obs)
     sol = least_squares(
         lambda th: np.asarray(resid(th, *args)),
@@ -80,14 +127,13 @@ def _one_fit(resid, jac, fn, theta0, lo, hi, names, mass, t_obs, am_obs, freqs, 
     eps_am = float(thesis_epsilon(np.asarray(am[n_t:]), am_obs)) if len(freqs_am) else float("nan")
     dof = max(sol.fun.size - sol.x.size, 1)
     s2 = max(2 * sol.cost / dof, 1e-300)
-    fisher = sol.jac.T @ sol.jac / s2
-    try:
-        sd = np.sqrt(np.clip(np.diag(np.linalg.inv(fisher)), 0, None))
-    except np.linalg.LinAlgError:
-        sd = np.full(sol.x.shape, np.nan)
+    n_par = len(names)
+    sd, fisher = marginal_laplace(sol.jac.T @ sol.jac / s2, n_par)
     tol = 1e-6
-    bound = tuple(n for n, x, a, b in zip(names, sol.x, lo, hi) if x <= a + tol or x >= b - tol)
-    return LsqFit(sol.x, eps, eps_am, float(sol.cost), sd, fisher, bound, bool(sol.success))
+    labels = tuple(names) + ("toe_fr_hz", "toe_zeta")[: sol.x.size - n_par]
+    bound = tuple(n for n, x, a, b in zip(labels, sol.x, lo, hi) if x <= a + tol or x >= b - tol)
+    return LsqFit(sol.x[:n_par], eps, eps_am, float(sol.cost), sd, fisher, bound, bool(sol.success),
+                  sol.x[n_par:])
 
 
 def fit_lsq(
@@ -100,6 +146,7 @@ def fit_lsq(
     theta0: np.ndarray | None = None,
     progress=None,
     area_mask: np.ndarray | None = None,
+    toe_factor: bool = False,
 ) -> LsqResult:
     """Bounded least squares on the averaged response and on each subject.
 
@@ -107,7 +154,8 @@ def fit_lsq(
     body mass and the cohort-mean apparent mass; subject fits use their own data
     (their own apparent mass when measured per subject, otherwise the cohort mean).
     ``area_mask`` (A,): areas with weight 0 are left out of the residuals (ε is still
-    reported for every area).
+    reported for every area). ``toe_factor``: fit the toes' soft-tissue factor too (each fit its
+    own f_r and ζ, in ``LsqFit.toe``), when the toes are fitted.
     """
     m = get_model(model)
     v0 = m.default_log_params(posture) if theta0 is None else np.asarray(theta0, float)
@@ -115,7 +163,13 @@ def fit_lsq(
     use_am = use_apparent_mass and obs.am is not None
     freqs_am = obs.freqs_am if use_am else np.zeros(0)
     mask = np.ones(len(obs.areas)) if area_mask is None else np.asarray(area_mask)
-    resid, jac, fn = _residual_builder(model, posture, obs.freqs, freqs_am, am_weight, mask)
+    toe_index = obs.areas.index("toes") if toe_factor and "toes" in obs.areas else -1
+    if toe_index >= 0 and mask[toe_index] > 0:
+        toe0, toe_lo, toe_hi = toe_factor_bounds()
+        v0, lo, hi = np.concatenate([v0, toe0]), np.concatenate([lo, toe_lo]), np.concatenate([hi, toe_hi])
+    else:
+        toe_index = -1
+    resid, jac, fn = _residual_builder(model, posture, obs.freqs, freqs_am, am_weight, mask, toe_index)
     am_mean = obs.am.mean(axis=0) if obs.am_per_subject else obs.am
     empty = np.zeros(0, complex)
     fit = lambda th0, mass, t, am: _one_fit(  # noqa: E731
@@ -123,9 +177,10 @@ def fit_lsq(
     )
     average = fit(v0, float(obs.body_mass.mean()), obs.t.mean(axis=0), am_mean)
     subjects = []
+    start = np.concatenate([average.theta, average.toe])
     for s, label in enumerate(obs.subjects):
         am_s = obs.am[s] if obs.am_per_subject else am_mean
-        subjects.append(fit(average.theta, float(obs.body_mass[s]), obs.t[s], am_s))
+        subjects.append(fit(start, float(obs.body_mass[s]), obs.t[s], am_s))
         if progress is not None:
             progress(s + 1, len(obs.subjects), label)
     return LsqResult(average=average, subjects=tuple(subjects), bound_factor=bound_factor)

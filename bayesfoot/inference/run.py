@@ -84,14 +84,6 @@ def unresolved_parameters(lsq: LsqResult | None, n_par: int, cfg: RunConfig) -> 
     return ~informed_parameters(lsq, n_par, cfg.pool_threshold)
 
 
-def lsq_area_mask(areas: tuple[str, ...], area_mask: np.ndarray, cfg: RunConfig) -> np.ndarray:
-    """Areas the least-squares start fits: the likelihood's, less the toes when their resonance is modelled
-    (the start has no soft-tissue factor, so the toes' data would pull the foot parameters)."""
-    if not cfg.toe_resonance:
-        return area_mask
-    return area_mask * np.array([a != "toes" for a in areas], dtype=float)
-
-
 def with_uninformed_tau_scale(prior: PopulationPrior, informed: np.ndarray, cfg: RunConfig) -> PopulationPrior:
     """τ prior scale of the parameters the data do not inform, when the run sets one of its own."""
     if cfg.tau_scale_uninformed is None:
@@ -107,26 +99,37 @@ def initial_values(
     theta = np.array([f.theta for f in lsq.subjects])
     eps = np.array([f.epsilon for f in lsq.subjects])
     am_eps = np.array([f.epsilon_am for f in lsq.subjects])
-    return start_from_fits(theta, eps, am_eps, prior, varying, centred, discrepancy, toe_resonance, am_basis)
+    return start_from_fits(theta, eps, am_eps, prior, varying, centred, discrepancy, toe_resonance, am_basis,
+                           lsq_toe_values(lsq))
 
 
-def with_subject_toe_start(init: dict, n_sub: int) -> dict:
-    """``init`` plus the start of ``--toe-resonance-per-subject``: every subject at the population's f_r and ζ."""
+def lsq_toe_values(lsq: LsqResult) -> np.ndarray | None:
+    """(S, 2) log f_r and log ζ of the subjects' least-squares toe factors, or None if the fits had none."""
+    toe = np.array([f.toe for f in lsq.subjects])
+    return toe if toe.size else None
+
+
+def with_subject_toe_start(init: dict, n_sub: int, toe_start: np.ndarray | None = None) -> dict:
+    """``init`` plus the start of ``--toe-resonance-per-subject``: each subject at its least-squares f_r and ζ
+    (``toe_start``, (S, 2) logs), or without those at the population's."""
     out = dict(init)
-    for pop_site, (sd_site, log_site, _) in TOE_SUBJECT_SITES.items():
+    for i, (pop_site, (sd_site, log_site, _)) in enumerate(TOE_SUBJECT_SITES.items()):
         out[sd_site] = 0.5 * toe_spread_prior()[sd_site]
-        out[log_site] = np.full(n_sub, np.log(init[pop_site]))
+        out[log_site] = np.full(n_sub, np.log(init[pop_site])) if toe_start is None else toe_start[:, i].copy()
     return out
 
 
 def start_from_fits(
     theta: np.ndarray, eps: np.ndarray, am_eps: np.ndarray, prior: PopulationPrior, varying: np.ndarray,
     centred: np.ndarray, discrepancy: str = "none", toe_resonance: bool = False, am_basis: int = 0,
+    toe_start: np.ndarray | None = None,
 ) -> dict:
     """Initial values from per-subject fits: θ (S, P); thesis errors ε (..., S, A) and ε_am (..., S).
 
     Leading axes of ε and ε_am (postures of a joint model) give noise scales per posture.
     ``am_basis``: basis functions of the apparent-mass discrepancy (0 without it), started at δ = 0.
+    ``toe_start`` (..., S, 2): the fits' log f_r and log ζ of the toes, whose medians over subjects start
+    the toe resonance (without them: the prior medians).
     """
     mu = theta.mean(axis=0)
     tau = np.clip(theta[:, varying].std(axis=0), 0.05, 2 * prior.tau_scale[varying])
@@ -140,9 +143,10 @@ def start_from_fits(
     if discrepancy == "gain":
         init["gain_sd"] = np.full(sigma_t.shape, 0.05)
         init["gain_slope_sd"] = np.full(sigma_t.shape, 0.05)
-    if toe_resonance:  # the prior medians
-        for site, (loc, _) in toe_resonance_prior().items():
-            init[site] = np.full(sigma_t.shape[:-1], np.exp(loc))
+    if toe_resonance:
+        for i, (site, (loc, _)) in enumerate(toe_resonance_prior().items()):
+            start = loc if toe_start is None else np.median(toe_start[..., i], axis=-1)
+            init[site] = np.broadcast_to(np.exp(start), sigma_t.shape[:-1]).copy()
     if discrepancy == "ar1":
         init["rho_t"] = np.full(sigma_t.shape, 0.5)
         if "sigma_am" in init:
@@ -329,13 +333,12 @@ def prepare_sampler(
     prior = population_prior(cfg.model, cfg.posture, cfg.prior_n, cfg.tau_scale)
     use_am = cfg.use_apparent_mass and obs.am is not None
     area_mask = fitted_area_mask(obs.areas, cfg.exclude_areas)
-    lsq_mask = lsq_area_mask(obs.areas, area_mask, cfg)
     t0 = time.perf_counter()
     lsq = None
     if cfg.init == "lsq":
         log(f"least-squares start: {len(obs.subjects)} subjects ...")
         lsq = fit_lsq(obs, cfg.model, cfg.posture, bound_factor=cfg.prior_n, use_apparent_mass=use_am,
-                      area_mask=lsq_mask)
+                      area_mask=area_mask, toe_factor=cfg.toe_resonance)
     lsq_seconds = time.perf_counter() - t0
     informed = informed_parameters(lsq, m.n_params, cfg.informed_threshold)
     varying, centred = random_effect_layout(informed, cfg.random_effects,
@@ -348,7 +351,7 @@ def prepare_sampler(
         init = initial_values(lsq, prior, varying, centred, cfg.discrepancy, cfg.toe_resonance,
                               cfg.am_discrepancy_basis if cfg.am_discrepancy else 0)
         if cfg.toe_resonance_per_subject:
-            init = with_subject_toe_start(init, len(obs.subjects))
+            init = with_subject_toe_start(init, len(obs.subjects), lsq_toe_values(lsq))
     if cfg.shear:
         model_fn, init = apply_shear(
             model_fn, lambda sh: make_numpyro_model(m.response_function(cfg.posture), prior,

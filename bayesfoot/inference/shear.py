@@ -22,8 +22,8 @@ moves with the pooled log k_g at a slope that grows from −0.0033 at log k_g = 
 −0.0135 at 6.9, 4.1-fold against e^1.55 = 4.7. There the linear shear left 21
 divergences and the exponential one none.
 
-The slopes must come from near the mode: from the least-squares start (fitted
-without the toe factor) they overshoot and make the geometry worse (BENCHMARKS.md
+The slopes must come from near the mode: taken at the least-squares start (then
+fitted without the toes) they overshot and made the geometry worse (BENCHMARKS.md
 §2). So :func:`shear_slopes` first maximises the log density over everything but
 τ (L-BFGS from the start; a hierarchical density has no joint mode, as τ → 0), then
 takes Hessian–vector products there. Subjects are conditionally independent given

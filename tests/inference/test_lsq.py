@@ -87,3 +87,50 @@ def test_informed_threshold_must_be_positive():
 
     with pytest.raises(BayesfootError, match="--informed-threshold must be positive"):
         RunConfig(informed_threshold=0.0)
+
+
+def test_marginal_laplace_profiles_out_the_extra_parameters():
+    """The Schur complement is the information of the first block; its inverse the first block of the covariance."""
+    from bayesfoot.inference.lsq import marginal_laplace
+
+    a = np.random.default_rng(3).normal(size=(6, 6))
+    fisher = a @ a.T + 0.1 * np.eye(6)
+    sd, info = marginal_laplace(fisher, 4)
+    cov = np.linalg.inv(fisher)
+    np.testing.assert_allclose(sd, np.sqrt(np.diag(cov)[:4]), rtol=1e-10)
+    np.testing.assert_allclose(info, np.linalg.inv(cov[:4, :4]), rtol=1e-8)
+    sd_all, info_all = marginal_laplace(fisher, 6)  # nothing to profile out
+    np.testing.assert_allclose(info_all, fisher)
+    np.testing.assert_allclose(sd_all, np.sqrt(np.diag(cov)), rtol=1e-10)
+
+
+def test_lsq_toe_factor_fits_each_subjects_toe_resonance(dataset_factory):
+    """Noise-free toes with a soft-tissue resonance: the toe factor finds each subject's f_r and ζ and fits them;
+    the start of the sampler takes their median, and per subject their own."""
+    from bayesfoot.inference.priors import population_prior
+    from bayesfoot.inference.run import initial_values, lsq_toe_values, with_subject_toe_start
+    from bayesfoot.models.soft_tissue import soft_tissue_factor
+
+    ds, truth = dataset_factory(n_subjects=2, noise=0.0)
+    m = get_model("fas8")
+    obs = observations_from_dataset(ds, "backward", (10.0, 100.0), m.outputs)
+    toes = obs.areas.index("toes")
+    fr, zeta = np.array([112.0, 131.0]), np.array([0.15, 0.3])
+    t = obs.t.copy()
+    for s in range(2):
+        t[s, :, toes] *= np.asarray(soft_tissue_factor(obs.freqs, fr[s], zeta[s]))
+    obs = obs._replace(t=t)
+    res = fit_lsq(obs, "fas8", "backward", bound_factor=3.0, toe_factor=True)
+    for s, fit in enumerate(res.subjects):
+        assert fit.theta.shape == (16,) and fit.laplace_sd.shape == (16,) and fit.fisher.shape == (16, 16)
+        assert np.all(fit.epsilon < 1e-4)  # the toes too, which the foot model alone cannot fit
+        np.testing.assert_allclose(np.exp(fit.toe), [fr[s], zeta[s]], rtol=1e-3)
+        well = fit.laplace_sd < 0.05
+        np.testing.assert_allclose(fit.theta[well], truth[s][well], atol=1e-3)
+    np.testing.assert_allclose(lsq_toe_values(res), np.log(np.column_stack([fr, zeta])), atol=1e-3)
+    prior = population_prior("fas8", "backward", 10.0, 0.5)
+    init = initial_values(res, prior, np.arange(16), np.ones(16), toe_resonance=True)
+    assert init["toe_fr_hz"] == pytest.approx(np.sqrt(fr.prod()), rel=1e-3)  # median of two: their mean in logs
+    assert init["toe_zeta"] == pytest.approx(np.sqrt(zeta.prod()), rel=1e-3)
+    own = with_subject_toe_start(init, 2, lsq_toe_values(res))
+    np.testing.assert_allclose(np.exp(own["toe_log_fr_subject"]), fr, rtol=1e-3)

@@ -86,32 +86,6 @@ def test_joint_model_has_a_resonance_per_posture(dataset_factory):
     assert setup.init["toe_fr_hz"].shape == (2,)
 
 
-@pytest.mark.timeout(600)
-def test_run_stores_the_resonance_and_predicts_with_it(small_dataset):
-    ds, _ = small_dataset
-    cfg = RunConfig(chains=1, warmup=15, draws=10, predictive_draws=4, max_tree_depth=5, toe_resonance=True)
-    idata = calibrate(ds, cfg, source="test", progress=False, log=lambda s: None)
-    post, pp = idata.posterior, idata.posterior_predictive
-    assert post["toe_fr_hz"].dims == ("chain", "draw") and float(post["toe_fr_hz"].min()) > 0
-    d = int(pp["draw"].values[0])
-    theta = post["theta"].sel(chain=0, draw=d).values[0]
-    fr, zeta = (float(post[k].sel(chain=0, draw=d)) for k in ("toe_fr_hz", "toe_zeta"))
-    f = pp["frequency_full"].values
-    t, _ = get_model("fas8").response_function("backward")(theta, float(idata.constant_data["body_mass_kg"][0]), f)
-    t = np.asarray(t)
-    got = (pp["t_subject_re"] + 1j * pp["t_subject_im"]).sel(chain=0, draw=d).values[0]
-    np.testing.assert_allclose(got[:, TOES], t[:, TOES] * _sdof(f, fr, zeta), rtol=2e-4, atol=2e-5)
-    np.testing.assert_allclose(got[:, :TOES], t[:, :TOES], rtol=2e-4, atol=2e-5)
-    # the report tables list the resonance with the noise scales and diagnose it with the population sites
-    from bayesfoot.reports.runfile import posture_view
-    from bayesfoot.reports.tables import diagnostics_table, noise_table
-
-    rows = noise_table(posture_view(idata, "backward")).set_index("quantity")
-    assert rows.loc["toe_fr_hz", "median"] == pytest.approx(float(post["toe_fr_hz"].median()))
-    assert "toe_zeta" in rows.index
-    assert "toe_fr_hz" in set(diagnostics_table(idata)["quantity"])
-
-
 def test_per_subject_loglik_uses_each_subjects_resonance(dataset_factory):
     """With (S, 1) values of f_r and ζ each subject's toes get their own factor."""
     ds, _ = dataset_factory(n_subjects=2, noise=0.02)
@@ -191,10 +165,14 @@ def test_run_with_per_subject_resonance_stores_and_predicts_with_it(small_datase
     np.testing.assert_allclose(got[:, TOES], np.asarray(t)[:, TOES] * _sdof(f, fr, zeta), rtol=2e-4, atol=2e-5)
     assert "spread over subjects" in format_summary(idata, diagnose(idata, cfg))
     from bayesfoot.reports.runfile import posture_view
-    from bayesfoot.reports.tables import noise_table
+    from bayesfoot.reports.tables import diagnostics_table, noise_table
 
     rows = noise_table(posture_view(idata, "backward")).set_index("quantity")
     assert rows.loc["toe_fr_sd", "median"] == pytest.approx(float(post["toe_fr_sd"].median()))
+    # the report tables list the population resonance with the noise scales and diagnose it with the population sites
+    assert rows.loc["toe_fr_hz", "median"] == pytest.approx(float(post["toe_fr_hz"].median()))
+    assert "toe_zeta" in rows.index
+    assert {"toe_fr_hz", "toe_fr_sd"} <= set(diagnostics_table(idata)["quantity"])
     # the insole design reads each subject's own values and their spread as two more log-parameters
     run = load_run_posterior(write_run(idata, tmp_path / "run.nc"))
     np.testing.assert_allclose(run.theta[:, :, 16], np.log(post["toe_fr_subject_hz"].values.reshape(-1, n_sub)))
