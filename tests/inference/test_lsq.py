@@ -123,7 +123,7 @@ def test_lsq_toe_factor_fits_each_subjects_toe_resonance(dataset_factory):
     res = fit_lsq(obs, "fas8", "backward", bound_factor=3.0, toe_factor=True)
     for s, fit in enumerate(res.subjects):
         assert fit.theta.shape == (16,) and fit.laplace_sd.shape == (16,) and fit.fisher.shape == (16, 16)
-        assert np.all(fit.epsilon < 1e-4)  # the toes too, which the foot model alone cannot fit
+        assert np.all(fit.epsilon < 1e-4)  # the toes included
         np.testing.assert_allclose(np.exp(fit.toe), [fr[s], zeta[s]], rtol=1e-3)
         well = fit.laplace_sd < 0.05
         np.testing.assert_allclose(fit.theta[well], truth[s][well], atol=1e-3)
