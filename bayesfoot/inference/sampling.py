@@ -17,7 +17,8 @@ from bayesfoot.inference.hierarchical import SUBJECT_SITE_PREFIX
 POPULATION_SITES = ("mu", "tau", "sigma_t", "sigma_am", "gain_sd", "gain_slope_sd", "rho_t", "rho_am", "toe_fr_hz",
                     "toe_zeta", "toe_fr_sd", "toe_zeta_sd", "am_delta", "beta_mass")
 POPULATION_BLOCK = ("mu", "tau_re", "sigma_t")
-#: further population-level sites of the dense population block, in this order, when the model has them
+#: further sites of the dense population block, in this order, when the model has them: the population-level
+#: ones, and also the subjects' toe log-values of ``--toe-resonance-per-subject`` (one block with the spreads)
 OPTIONAL_POPULATION_SITES = ("sigma_am", "gain_sd", "gain_slope_sd", "rho_t", "rho_am", "toe_fr_hz", "toe_zeta",
                              "toe_fr_sd", "toe_zeta_sd", "toe_log_fr_subject", "toe_log_zeta_subject", "am_delta",
                              "beta_mass", "delta")
