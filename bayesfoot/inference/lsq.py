@@ -56,8 +56,7 @@ def thesis_epsilon(t_model: np.ndarray, t_data: np.ndarray, axis: int = 0) -> np
 
 def toe_factor_bounds() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(centre, lower, upper) of (log f_r, log ζ) in a ``toe_factor`` fit: the toe prior's centre ± 3 sds."""
-    prior = toe_resonance_prior()
-    loc, sd = (np.array([prior[k][i] for k in ("toe_fr_hz", "toe_zeta")]) for i in (0, 1))
+    loc, sd = np.array(list(toe_resonance_prior().values())).T  # in the prior's site order, as the start reads them
     return loc, loc - TOE_BOUND_SDS * sd, loc + TOE_BOUND_SDS * sd
 
 
@@ -130,7 +129,7 @@ def _one_fit(resid, jac, fn, theta0, lo, hi, names, mass, t_obs, am_obs, freqs, 
     n_par = len(names)
     sd, fisher = marginal_laplace(sol.jac.T @ sol.jac / s2, n_par)
     tol = 1e-6
-    labels = tuple(names) + ("toe_fr_hz", "toe_zeta")[: sol.x.size - n_par]
+    labels = tuple(names) + tuple(toe_resonance_prior())[: sol.x.size - n_par]
     bound = tuple(n for n, x, a, b in zip(labels, sol.x, lo, hi) if x <= a + tol or x >= b - tol)
     return LsqFit(sol.x[:n_par], eps, eps_am, float(sol.cost), sd, fisher, bound, bool(sol.success),
                   sol.x[n_par:])
