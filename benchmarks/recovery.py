@@ -29,8 +29,9 @@ from bayesfoot.data import default_cohort_path, load_measurements, read_truth
 
 
 def recovery_table(mu: np.ndarray, prior_sd: np.ndarray, true_mu: np.ndarray, names: list[str],
-                   true_theta: np.ndarray, theta_median: np.ndarray) -> None:
-    """Print truth vs posterior of μ (P, n_draws) for one posture; subjects' true θ and posterior medians (S, P)."""
+                   true_theta: np.ndarray, theta_median: np.ndarray, varies: np.ndarray | None = None) -> None:
+    """Print truth vs posterior of μ (P, n_draws) for one posture; subjects' true θ and posterior medians (S, P);
+    ``varies`` (P,): the run's random-effect layout (True: a subject random effect; False: pooled)."""
     cohort_mean = true_theta.mean(axis=0)
     subject_rms = np.sqrt(np.mean((theta_median - true_theta) ** 2, axis=0))
     print(f"{'param':6s} {'truth':>9s} {'median':>9s} {'90% interval (log)':>22s} {'inside':>6s} "
@@ -52,6 +53,13 @@ def recovery_table(mu: np.ndarray, prior_sd: np.ndarray, true_mu: np.ndarray, na
     print(f"truth inside the 90% interval: {inside_informed}/{n_informed} informed parameters, "
           f"{inside_all}/{len(names)} overall; posterior tighter than prior for "
           f"{int(np.sum(mu.var(axis=1) < prior_sd**2))}/{len(names)}")
+    if varies is not None:
+        lo, hi = np.quantile(mu, [0.05, 0.95], axis=1)
+        inside = (lo <= true_mu) & (true_mu <= hi)
+        for label, sel in (("with a random effect (each subject's data resolve them)", varies), ("pooled", ~varies)):
+            print(f"  {label}: {int(inside[sel].sum())}/{int(sel.sum())} inside"
+                  + (f"; outside: {', '.join(n for n, s, i in zip(names, sel, inside) if s and not i)}"
+                     if (sel & ~inside).any() else ""))
 
 
 def change_recovery(idata: az.InferenceData, truth: dict, names: list[str], order: list[int]) -> None:
@@ -96,7 +104,9 @@ def main() -> int:
             print(f"-- posture {p} --")
         true_theta = np.asarray(truth["subject_log_params"])[:, truth["postures"].index(p)][:, order]
         theta = idata.posterior["theta"].sel(sel).median(("chain", "draw")).transpose("subject", "parameter")
-        recovery_table(mu, prior_sd, true_mu, names, true_theta, theta.values)
+        const = idata.constant_data
+        varies = const["random_effect"].values.astype(bool) if "random_effect" in const else None
+        recovery_table(mu, prior_sd, true_mu, names, true_theta, theta.values, varies)
     if posture == "all":
         change_recovery(idata, truth, names, order)
     return 0

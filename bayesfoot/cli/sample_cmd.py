@@ -38,7 +38,8 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                    help="residual distribution (student: Student-t with 4 d.o.f., robust to outliers)")
     p.add_argument("--coherence-weighting", action="store_true", help="weight residuals by gamma^2/(1-gamma^2)")
     p.add_argument("--mass-covariate", action="store_true", help="add a body-mass effect on every log-parameter")
-    p.add_argument("--target-accept", type=float, default=0.85)
+    p.add_argument("--target-accept", type=float, default=None,
+                   help="NUTS target acceptance probability (default 0.8 for one posture, 0.85 for --posture all)")
     p.add_argument("--max-tree-depth", type=int, default=8)
     p.add_argument("--random-effects", choices=("informed", "all"), default="informed",
                    help="subject random effects on the parameters the data inform (default) or on all")
@@ -79,6 +80,10 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                         "least-squares information (default: diagonal, which was faster in BENCHMARKS.md)")
     p.add_argument("--init", choices=("lsq", "prior"), default="lsq",
                    help="start chains from per-subject least squares (default) or the prior centre")
+    p.add_argument("--lsq-weighting", choices=("noise", "equal"), default=None,
+                   help="weighting of the least-squares start: each area and the apparent mass by its estimated "
+                        "noise, as the likelihood (default, one posture), or every residual alike, as the thesis "
+                        "(default for --posture all)")
     p.add_argument("--predictive-draws", type=int, default=200, help="thinned draws kept for predictions")
 
 
@@ -92,7 +97,8 @@ def run_config_from_args(args: argparse.Namespace, posture: str, band_hz: tuple[
         mass_covariate=args.mass_covariate, use_apparent_mass=not args.no_apparent_mass,
         chains=args.chains, warmup=args.warmup, draws=args.draws, seed=args.seed,
         target_accept=args.target_accept, max_tree_depth=args.max_tree_depth,
-        predictive_draws=args.predictive_draws, init=args.init, random_effects=args.random_effects,
+        predictive_draws=args.predictive_draws, init=args.init, lsq_weighting=args.lsq_weighting,
+        random_effects=args.random_effects,
         informed_threshold=args.informed_threshold, pool_threshold=args.pool_threshold,
         discrepancy=args.discrepancy, posture_effect_scale=args.posture_effect_scale,
         tau_scale_uninformed=args.tau_scale_uninformed, exclude_areas=tuple(args.exclude_areas),
@@ -113,6 +119,9 @@ def register(subparsers) -> None:
 
     f = subparsers.add_parser("fit", help="the thesis's bounded least-squares fit (baseline)")
     _add_data_args(f)
+    f.add_argument("--weighting", choices=("equal", "noise"), default="equal",
+                   help="every residual alike, as the thesis (default), or each area and the apparent mass by its "
+                        "estimated noise, as the start of 'bayesfoot sample'")
     f.set_defaults(func=run_fit)
 
 
@@ -160,6 +169,7 @@ def run_fit(args: argparse.Namespace) -> int:
     from bayesfoot.data.schema import is_synthetic
     from bayesfoot.inference.lsq import fit_lsq
     from bayesfoot.inference.observations import observations_from_dataset
+    from bayesfoot.inference.run import LSQ_NOISE_PASSES
     from bayesfoot.models import get_model
 
     ds, source, _ = _load(args)
@@ -169,11 +179,14 @@ def run_fit(args: argparse.Namespace) -> int:
         print("*** SYNTHETIC DATA ***")
     res = fit_lsq(obs, args.model, args.posture, bound_factor=args.prior_n,
                   use_apparent_mass=not args.no_apparent_mass,
+                  noise_passes=LSQ_NOISE_PASSES if args.weighting == "noise" else 0,
                   progress=lambda i, n, s: print(f"\rsubject {i}/{n} ({s})", end="", file=sys.stderr))
     print(file=sys.stderr)
     subj = np.array([f.theta for f in res.subjects])
     print(f"bounded least squares, bounds [V0/{args.prior_n:g}, {args.prior_n:g}*V0], model {m.name}, "
-          f"posture {args.posture}, band {args.band[0]:g}-{args.band[1]:g} Hz")
+          f"posture {args.posture}, band {args.band[0]:g}-{args.band[1]:g} Hz, "
+          + ("every residual weighted alike (the thesis)" if args.weighting == "equal" else
+             "each area and the apparent mass weighted by its estimated noise"))
     print(f"{'param':6s} {'V0':>11s} {'average fit':>12s} {'subj. mean':>12s} {'subj. SD':>11s}")
     v0 = np.exp(m.default_log_params(args.posture))
     for j, name in enumerate(m.param_names):

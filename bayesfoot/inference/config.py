@@ -14,6 +14,10 @@ DISCREPANCIES = ("none", "gain", "ar1")
 #: A parameter gets a subject random effect (sampled centred) when the least-squares
 #: Laplace sd of a subject's log-value (median over subjects) is below this [log units].
 INFORMED_THRESHOLD = 0.1
+#: weighting of the least-squares start: by each block's estimated noise (as the likelihood), or every residual alike
+LSQ_WEIGHTINGS = ("noise", "equal")
+#: what a run made before these options existed did (read back by :meth:`RunConfig.from_json`)
+BEFORE_OPTION = {"lsq_weighting": "equal", "target_accept": 0.85}
 
 
 @dataclass(frozen=True)
@@ -73,6 +77,15 @@ class RunConfig:
     block per subject and one over the population sites, started from the
     least-squares Gauss–Newton information. Side by side at full size the diagonal
     one gave 1.6–1.7× the ESS per second of the dense blocks (BENCHMARKS.md §5).
+    ``lsq_weighting`` (default "noise" for one posture): the least-squares start weights each area and the
+    apparent mass by its estimated noise, as the likelihood does (inference.lsq). "equal" weights every
+    residual alike, as the thesis did: then the normalised apparent mass, whose misfit is tens of times the
+    transmissibilities' on the SYNTHETIC cohort, drives the fit, and the front-of-foot parameters go to their
+    bounds. The joint model keeps "equal", the start its defaults were measured with.
+    ``target_accept`` (default 0.8 for one posture, NumPyro's own default): with the noise-weighted start and
+    0.85, a third of the draws of two chains hit the maximum tree depth on the bundled SYNTHETIC cohort (every
+    draw took 127 or 255 steps); with 0.8, 2 % did, with no divergences (BENCHMARKS.md §2). The joint model
+    keeps 0.85.
     """
 
     model: str = "fas8"
@@ -91,11 +104,12 @@ class RunConfig:
     warmup: int = 500
     draws: int = 500
     seed: int = 0
-    target_accept: float = 0.85
+    target_accept: float | None = None  # None: 0.8 for one posture, 0.85 (the earlier default) for "all"
     max_tree_depth: int = 8
     dense_mass: bool = False
     predictive_draws: int = 200
     init: str = "lsq"
+    lsq_weighting: str | None = None  # None: "noise" for one posture, "equal" (the earlier start) for "all"
     random_effects: str = "informed"
     informed_threshold: float = INFORMED_THRESHOLD
     pool_threshold: float | None = None  # with random_effects "all": pool the parameters at or above it
@@ -116,7 +130,9 @@ class RunConfig:
         single = self.posture != "all"  # the joint model keeps the earlier defaults (docstring)
         defaulted = set(self.defaulted)
         for name, default in (("toe_resonance", single and "toes" not in self.exclude_areas),
-                              ("am_discrepancy", single and self.use_apparent_mass), ("shear", single)):
+                              ("am_discrepancy", single and self.use_apparent_mass), ("shear", single),
+                              ("lsq_weighting", "noise" if single else "equal"),
+                              ("target_accept", 0.8 if single else 0.85)):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, default)
                 defaulted.add(name)
@@ -167,6 +183,11 @@ class RunConfig:
                                                 or self.pool_threshold <= self.informed_threshold):
             raise BayesfootError(f"--pool-threshold needs --random-effects all and a value above --informed-threshold "
                                  f"({self.informed_threshold:g}), got {self.pool_threshold:g}")
+        if not 0 < self.target_accept < 1:
+            raise BayesfootError(f"--target-accept must lie between 0 and 1, got {self.target_accept:g}")
+        if self.lsq_weighting not in LSQ_WEIGHTINGS:
+            raise BayesfootError(f"lsq weighting must be one of {', '.join(LSQ_WEIGHTINGS)}, "
+                                 f"got {self.lsq_weighting!r}")
         if self.init not in ("lsq", "prior"):
             raise BayesfootError(f"init must be 'lsq' or 'prior', got {self.init!r}")
 
@@ -184,5 +205,7 @@ class RunConfig:
 
     @classmethod
     def from_json(cls, text: str) -> RunConfig:
-        """Inverse of :meth:`to_json` (JSON lists back to tuples)."""
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(text).items()})
+        """Inverse of :meth:`to_json` (JSON lists back to tuples). A configuration stored before an option
+        existed gets the value its run was made with (:data:`BEFORE_OPTION`), not today's default."""
+        stored = {k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(text).items()}
+        return cls(**(BEFORE_OPTION | stored))

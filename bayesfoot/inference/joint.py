@@ -37,6 +37,7 @@ from bayesfoot.inference.run import (
     informed_parameters,
     initial_inverse_mass,
     log_layout,
+    lsq_noise_passes,
     lsq_toe_values,
     observed_group,
     posterior_predictive,
@@ -90,7 +91,8 @@ def prepare_joint_sampler(
         for p, o in zip(postures, obs):
             log(f"least-squares start, {p}: {len(o.subjects)} subjects ...")
             lsq.append(fit_lsq(o, cfg.model, p, bound_factor=cfg.prior_n, use_apparent_mass=use_am,
-                               area_mask=area_mask, toe_factor=cfg.toe_resonance))
+                               area_mask=area_mask, toe_factor=cfg.toe_resonance,
+                               noise_passes=lsq_noise_passes(cfg)))
     lsq_seconds = time.perf_counter() - t0
     # a shared subject effect is informed when any posture's data pin it down
     informed = (np.any([informed_parameters(r, m.n_params, cfg.informed_threshold) for r in lsq], axis=0)

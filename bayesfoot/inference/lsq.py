@@ -9,6 +9,12 @@ trust-region reflective solver and an exact JAX Jacobian. The thesis error
 With ``toe_factor`` (the start of ``--toe-resonance``) each fit also has the toes'
 soft-tissue factor (``bayesfoot.models.soft_tissue``) with its own f_r and ζ, so that
 the toes' data can be fitted and their information enters the Laplace sds.
+
+With ``noise_passes`` (the sampler's start) each area and the apparent mass is weighted by
+its estimated noise, as the likelihood weights them. The thesis's fit (``bayesfoot fit``)
+weights every residual alike, so the block with the largest misfit in its own units
+dominates it: on the bundled SYNTHETIC cohort that is the normalised apparent mass, whose
+misfit is tens of times the transmissibilities' (BENCHMARKS.md §2).
 """
 
 from __future__ import annotations
@@ -27,6 +33,8 @@ from bayesfoot.models.soft_tissue import with_soft_tissue
 
 #: ``toe_factor`` fits log f_r and log ζ within this many prior sds of the prior's centre
 TOE_BOUND_SDS = 3.0
+#: smallest r.m.s. residual a block's noise weight is computed from (a block fitted exactly would get weight ∞)
+NOISE_FLOOR = 1e-6
 
 
 class LsqFit(NamedTuple):
@@ -89,48 +97,76 @@ def marginal_laplace(fisher: np.ndarray, n_par: int) -> tuple[np.ndarray, np.nda
 
 
 def _residual_builder(
-    model: str, posture: str, freqs: np.ndarray, freqs_am: np.ndarray, am_weight: float, area_mask: np.ndarray,
-    toe_index: int = -1,
+    model: str, posture: str, freqs: np.ndarray, freqs_am: np.ndarray, area_mask: np.ndarray, toe_index: int = -1,
 ):
+    """jitted (residuals, Jacobian, response) of (θ, body mass, T data, apparent-mass data, area weights (A_fitted,),
+    apparent-mass weight); the weights multiply each block's residuals."""
     fn = _response_builder(model, posture, toe_index)
     n_t = len(freqs)
     f_all = jnp.asarray(np.concatenate([freqs, freqs_am]))
     fitted = np.flatnonzero(area_mask)
 
-    def resid(theta, body_mass, t_obs, am_obs):
+    def resid(theta, body_mass, t_obs, am_obs, w_area, w_am):
         t, am = fn(theta, body_mass, f_all)
-        parts = [(t[:n_t, fitted] - t_obs[:, fitted]).ravel()]
+        parts = [(w_area * (t[:n_t, fitted] - t_obs[:, fitted])).ravel()]
         if len(freqs_am):
-            parts.append(am_weight * (am[n_t:] - am_obs))
+            parts.append(w_am * (am[n_t:] - am_obs))
         r = jnp.concatenate(parts)
         return jnp.concatenate([r.real, r.imag])
 
     return jax.jit(resid), jax.jit(jax.jacfwd(resid)), jax.jit(fn)
 
 
-def _one_fit(resid, jac, fn, theta0, lo, hi, names, mass, t_obs, am_obs, freqs, freqs_am) -> LsqFit:
-    """One bounded fit; ``theta0``, ``lo``, ``hi`` are (P,) or, with the toes' factor, (P + 2,)."""
-    args = (mass, t_obs, am_obs)
-    sol = least_squares(
-        lambda th: np.asarray(resid(th, *args)),
-        np.clip(theta0, lo + 1e-9, hi - 1e-9),
-        jac=lambda th: np.asarray(jac(th, *args)),
-        bounds=(lo, hi),
-        method="trf",
-        x_scale="jac",
-        max_nfev=200,
-    )
-    n_t = len(freqs)
-    t, am = fn(sol.x, mass, jnp.asarray(np.concatenate([freqs, freqs_am])))
+def block_noise(t_model: np.ndarray, t_obs: np.ndarray, am_model: np.ndarray, am_obs: np.ndarray,
+                fitted: np.ndarray) -> tuple[np.ndarray, float]:
+    """r.m.s. residual per real or imaginary part: (per fitted area, of the apparent mass; nan without one).
+
+    These are the noise scales the sampler's likelihood has (σ_t per area, σ_am), estimated at a fit.
+    """
+    sig_t = np.sqrt(np.mean(np.abs(t_model[:, fitted] - t_obs[:, fitted]) ** 2, axis=0) / 2)
+    sig_am = float(np.sqrt(np.mean(np.abs(am_model - am_obs) ** 2) / 2)) if len(am_obs) else float("nan")
+    return sig_t, sig_am
+
+
+def _one_fit(resid, jac, fn, theta0, lo, hi, names, mass, t_obs, am_obs, freqs, freqs_am, fitted,
+             am_weight: float = 1.0, noise_passes: int = 0) -> LsqFit:
+    """One bounded fit; ``theta0``, ``lo``, ``hi`` are (P,) or, with the toes' factor, (P + 2,).
+
+    ``noise_passes`` = 0: every residual has weight 1 (the apparent mass ``am_weight``), the thesis's method.
+    ``noise_passes`` = N > 0: the first fit is of the transmissibility alone; each of the N refits then weights
+    every area and the apparent mass by 1/(its r.m.s. residual at the previous fit), the noise scales the
+    sampler's likelihood estimates, so that no block outweighs the others by its units or its misfit.
+    """
+    n_t, n_par = len(freqs), len(names)
+    f_all = jnp.asarray(np.concatenate([freqs, freqs_am]))
+    w_area, w_am = np.ones(len(fitted)), (0.0 if noise_passes else am_weight)
+    x = np.clip(theta0, lo + 1e-9, hi - 1e-9)
+    for k in range(noise_passes + 1):
+        if k:
+            t, am = (np.asarray(v) for v in fn(x, mass, f_all))
+            sig_t, sig_am = block_noise(t[:n_t], t_obs, am[n_t:], am_obs, fitted)
+            w_area = 1 / np.maximum(sig_t, NOISE_FLOOR)
+            w_am = 1 / max(sig_am, NOISE_FLOOR) if len(am_obs) else 0.0
+        sol = least_squares(
+            lambda th, *a: np.asarray(resid(th, *a)),
+            np.clip(x, lo + 1e-9, hi - 1e-9),
+            jac=lambda th, *a: np.asarray(jac(th, *a)),
+            args=(mass, t_obs, am_obs, w_area, w_am),
+            bounds=(lo, hi),
+            method="trf",
+            x_scale="jac",
+            max_nfev=200,
+        )
+        x = sol.x
+    t, am = fn(sol.x, mass, f_all)
     eps = thesis_epsilon(np.asarray(t[:n_t]), t_obs)
     eps_am = float(thesis_epsilon(np.asarray(am[n_t:]), am_obs)) if len(freqs_am) else float("nan")
     dof = max(sol.fun.size - sol.x.size, 1)
     s2 = max(2 * sol.cost / dof, 1e-300)
-    n_par = len(names)
     sd, fisher = marginal_laplace(sol.jac.T @ sol.jac / s2, n_par)
     tol = 1e-6
     labels = tuple(names) + tuple(toe_resonance_prior())[: sol.x.size - n_par]
-    bound = tuple(n for n, x, a, b in zip(labels, sol.x, lo, hi) if x <= a + tol or x >= b - tol)
+    bound = tuple(n for n, v, a, b in zip(labels, sol.x, lo, hi) if v <= a + tol or v >= b - tol)
     return LsqFit(sol.x[:n_par], eps, eps_am, float(sol.cost), sd, fisher, bound, bool(sol.success),
                   sol.x[n_par:])
 
@@ -146,6 +182,7 @@ def fit_lsq(
     progress=None,
     area_mask: np.ndarray | None = None,
     toe_factor: bool = False,
+    noise_passes: int = 0,
 ) -> LsqResult:
     """Bounded least squares on the averaged response and on each subject.
 
@@ -154,7 +191,9 @@ def fit_lsq(
     (their own apparent mass when measured per subject, otherwise the cohort mean).
     ``area_mask`` (A,): areas with weight 0 are left out of the residuals (ε is still
     reported for every area). ``toe_factor``: fit the toes' soft-tissue factor too (each fit its
-    own f_r and ζ, in ``LsqFit.toe``), when the toes are fitted.
+    own f_r and ζ, in ``LsqFit.toe``), when the toes are fitted. ``noise_passes`` > 0: weight each area and
+    the apparent mass by its estimated noise (``_one_fit``), as the sampler's likelihood does; 0 (the default)
+    is the thesis's unweighted fit.
     """
     m = get_model(model)
     v0 = m.default_log_params(posture) if theta0 is None else np.asarray(theta0, float)
@@ -168,11 +207,12 @@ def fit_lsq(
         v0, lo, hi = np.concatenate([v0, toe0]), np.concatenate([lo, toe_lo]), np.concatenate([hi, toe_hi])
     else:
         toe_index = -1
-    resid, jac, fn = _residual_builder(model, posture, obs.freqs, freqs_am, am_weight, mask, toe_index)
+    resid, jac, fn = _residual_builder(model, posture, obs.freqs, freqs_am, mask, toe_index)
     am_mean = obs.am.mean(axis=0) if obs.am_per_subject else obs.am
     empty = np.zeros(0, complex)
     fit = lambda th0, mass, t, am: _one_fit(  # noqa: E731
-        resid, jac, fn, th0, lo, hi, m.param_names, mass, t, am if use_am else empty, obs.freqs, freqs_am
+        resid, jac, fn, th0, lo, hi, m.param_names, mass, t, am if use_am else empty, obs.freqs, freqs_am,
+        np.flatnonzero(mask), am_weight, noise_passes,
     )
     average = fit(v0, float(obs.body_mass.mean()), obs.t.mean(axis=0), am_mean)
     subjects = []

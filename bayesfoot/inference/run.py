@@ -40,6 +40,14 @@ from bayesfoot.models.soft_tissue import with_soft_tissue
 
 #: ``--posture all``: one joint model of every posture in the data
 ALL_POSTURES = "all"
+#: refits of the noise-weighted least-squares start (``lsq_weighting`` "noise"); on the bundled SYNTHETIC cohort
+#: one, two or three gave the same Laplace sds within 6 % (BENCHMARKS.md §2)
+LSQ_NOISE_PASSES = 2
+
+
+def lsq_noise_passes(cfg: RunConfig) -> int:
+    """``fit_lsq``'s ``noise_passes`` for this run's ``lsq_weighting``."""
+    return LSQ_NOISE_PASSES if cfg.lsq_weighting == "noise" else 0
 
 
 def file_sha256(path: str | os.PathLike) -> str:
@@ -338,7 +346,7 @@ def prepare_sampler(
     if cfg.init == "lsq":
         log(f"least-squares start: {len(obs.subjects)} subjects ...")
         lsq = fit_lsq(obs, cfg.model, cfg.posture, bound_factor=cfg.prior_n, use_apparent_mass=use_am,
-                      area_mask=area_mask, toe_factor=cfg.toe_resonance)
+                      area_mask=area_mask, toe_factor=cfg.toe_resonance, noise_passes=lsq_noise_passes(cfg))
     lsq_seconds = time.perf_counter() - t0
     informed = informed_parameters(lsq, m.n_params, cfg.informed_threshold)
     varying, centred = random_effect_layout(informed, cfg.random_effects,

@@ -134,3 +134,64 @@ def test_lsq_toe_factor_fits_each_subjects_toe_resonance(dataset_factory):
     assert init["toe_zeta"] == pytest.approx(np.sqrt(zeta.prod()), rel=1e-3)
     own = with_subject_toe_start(init, 2, lsq_toe_values(res))
     np.testing.assert_allclose(np.exp(own["toe_log_fr_subject"]), fr, rtol=1e-3)
+
+
+def test_block_noise_is_the_rms_per_real_or_imaginary_part():
+    from bayesfoot.inference.lsq import block_noise
+
+    t_obs = np.zeros((4, 3), complex)
+    t_model = np.array([[1 + 1j, 0, 2], [1 - 1j, 0, 2], [-1 + 1j, 0, 2], [-1 - 1j, 0, 2]])
+    sig_t, sig_am = block_noise(t_model, t_obs, np.array([3 + 4j]), np.array([0j]), np.array([0, 2]))
+    np.testing.assert_allclose(sig_t, [1.0, np.sqrt(2)])  # area 1 is not fitted
+    assert sig_am == pytest.approx(5 / np.sqrt(2))
+    assert np.isnan(block_noise(t_model, t_obs, np.zeros(0), np.zeros(0), np.array([0]))[1])
+
+
+def test_noise_weighting_keeps_a_misfitted_apparent_mass_from_driving_the_fit(dataset_factory):
+    """An apparent mass the model cannot fit (a smooth 30 % gain error, as a different body model would give)
+    pulls the thesis's equally weighted fit away from the truth; weighted by each block's noise, the fit keeps
+    the transmissibilities at their noise and the well-determined parameters at the truth."""
+    ds, truth = dataset_factory(n_subjects=1, noise=0.0)
+    m = get_model("fas8")
+    obs = observations_from_dataset(ds, "backward", (10.0, 100.0), m.outputs)
+    rng = np.random.default_rng(5)
+    noise = 0.005 * (rng.normal(size=obs.t.shape) + 1j * rng.normal(size=obs.t.shape))
+    gain = 1 + 0.3 * np.sin(obs.freqs_am / 4.0)
+    obs = obs._replace(t=obs.t + noise, am=obs.am * gain)
+    equal = fit_lsq(obs, "fas8", "backward", bound_factor=3.0).subjects[0]
+    weighted = fit_lsq(obs, "fas8", "backward", bound_factor=3.0, noise_passes=2).subjects[0]
+    assert np.all(weighted.epsilon < 0.01)  # the transmissibilities fitted to their noise (ε ≈ √2 · 0.005)
+    assert np.max(equal.epsilon) > 3 * np.max(weighted.epsilon)
+    well = weighted.laplace_sd < 0.05
+    assert well.sum() >= 8
+    err_w = np.abs(weighted.theta - truth[0])[well]
+    err_e = np.abs(equal.theta - truth[0])[well]
+    assert np.all(err_w < 4 * weighted.laplace_sd[well] + 1e-3)
+    assert np.max(err_e) > 10 * np.max(err_w)
+    n_res = 2 * (obs.t[0].size + obs.am.shape[-1])
+    assert 2 * weighted.cost / n_res == pytest.approx(1.0, rel=0.2)  # weighted residuals of unit scale
+
+
+def test_lsq_weighting_option():
+    from bayesfoot.cli import build_parser
+    from bayesfoot.cli.sample_cmd import run_config_from_args
+    from bayesfoot.errors import BayesfootError
+    from bayesfoot.inference import RunConfig
+    from bayesfoot.inference.run import LSQ_NOISE_PASSES, lsq_noise_passes
+
+    def cfg(*flags):
+        return run_config_from_args(build_parser().parse_args(["sample", *flags]), "backward", (10.0, 100.0))
+
+    assert lsq_noise_passes(cfg()) == LSQ_NOISE_PASSES > 0
+    assert lsq_noise_passes(cfg("--lsq-weighting", "equal")) == 0
+    with pytest.raises(BayesfootError, match="lsq weighting must be one of noise, equal, got 'loud'"):
+        RunConfig(lsq_weighting="loud")
+    assert cfg().target_accept == 0.8 and cfg("--target-accept", "0.9").target_accept == 0.9
+    assert RunConfig.from_json(cfg().to_json()) == cfg()
+    import json
+
+    older = {k: v for k, v in json.loads(cfg().to_json()).items() if k not in ("lsq_weighting", "target_accept")}
+    read = RunConfig.from_json(json.dumps(older))  # a run file written before the options: what it was made with
+    assert read.lsq_weighting == "equal" and read.target_accept == 0.85
+    with pytest.raises(BayesfootError, match="--target-accept must lie between 0 and 1, got 1"):
+        RunConfig(target_accept=1.0)
