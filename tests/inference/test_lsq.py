@@ -1,3 +1,5 @@
+import json
+
 import numpy as np
 import pytest
 
@@ -188,8 +190,6 @@ def test_lsq_weighting_option():
         RunConfig(lsq_weighting="loud")
     assert cfg().target_accept == 0.8 and cfg("--target-accept", "0.9").target_accept == 0.9
     assert RunConfig.from_json(cfg().to_json()) == cfg()
-    import json
-
     older = {k: v for k, v in json.loads(cfg().to_json()).items() if k not in ("lsq_weighting", "target_accept")}
     read = RunConfig.from_json(json.dumps(older))  # a run file written before the options: what it was made with
     assert read.lsq_weighting == "equal" and read.target_accept == 0.85
