@@ -119,12 +119,12 @@ def _residual_builder(
 
 def block_noise(t_model: np.ndarray, t_obs: np.ndarray, am_model: np.ndarray, am_obs: np.ndarray,
                 fitted: np.ndarray) -> tuple[np.ndarray, float]:
-    """r.m.s. residual per real or imaginary part: (per fitted area, of the apparent mass; nan without one).
+    """r.m.s. residual per real or imaginary part, ε/√2: (per fitted area, of the apparent mass; nan without one).
 
     These are the noise scales the sampler's likelihood has (σ_t per area, σ_am), estimated at a fit.
     """
-    sig_t = np.sqrt(np.mean(np.abs(t_model[:, fitted] - t_obs[:, fitted]) ** 2, axis=0) / 2)
-    sig_am = float(np.sqrt(np.mean(np.abs(am_model - am_obs) ** 2) / 2)) if len(am_obs) else float("nan")
+    sig_t = thesis_epsilon(t_model[:, fitted], t_obs[:, fitted]) / np.sqrt(2)
+    sig_am = float(thesis_epsilon(am_model, am_obs)) / np.sqrt(2) if len(am_obs) else float("nan")
     return sig_t, sig_am
 
 
