@@ -3,7 +3,12 @@
 For every log-parameter: the true population median (from the cohort's stored
 truth, for the run's posture), the posterior median and 90 % interval of μ, whether
 the truth lies inside, and the prior-to-posterior contraction 1 − Var_post/Var_prior.
-A parameter counts as *informed* when its contraction exceeds 0.5.
+A parameter counts as *informed* when the data inform its population median by the
+run's own judgement before sampling (``constant_data.mu_informed``: the median subject
+least-squares Laplace sd over √subjects below half the prior sd,
+``bayesfoot.inference.run.population_informed``). Runs made before that was recorded fall
+back to a contraction above 0.5, which judges by the posterior itself and so counts a
+confidently biased posterior as informed.
 
 The last column is the realised cohort: the mean over the 21 subjects of their true
 log-parameters. It differs from the population median by the luck of the draw (its
@@ -29,9 +34,11 @@ from bayesfoot.data import default_cohort_path, load_measurements, read_truth
 
 
 def recovery_table(mu: np.ndarray, prior_sd: np.ndarray, true_mu: np.ndarray, names: list[str],
-                   true_theta: np.ndarray, theta_median: np.ndarray, varies: np.ndarray | None = None) -> None:
+                   true_theta: np.ndarray, theta_median: np.ndarray, varies: np.ndarray | None = None,
+                   data_informed: np.ndarray | None = None) -> None:
     """Print truth vs posterior of μ (P, n_draws) for one posture; subjects' true θ and posterior medians (S, P);
-    ``varies`` (P,): the run's random-effect layout (True: a subject random effect; False: pooled)."""
+    ``varies`` (P,): the run's random-effect layout (True: a subject random effect; False: pooled);
+    ``data_informed`` (P,): the run's ``mu_informed`` (None: judge by contraction > 0.5)."""
     cohort_mean = true_theta.mean(axis=0)
     subject_rms = np.sqrt(np.mean((theta_median - true_theta) ** 2, axis=0))
     print(f"{'param':6s} {'truth':>9s} {'median':>9s} {'90% interval (log)':>22s} {'inside':>6s} "
@@ -41,7 +48,7 @@ def recovery_table(mu: np.ndarray, prior_sd: np.ndarray, true_mu: np.ndarray, na
         lo, med, hi = np.quantile(mu[j], [0.05, 0.5, 0.95])
         contraction = 1 - mu[j].var() / prior_sd[j] ** 2
         inside = lo <= true_mu[j] <= hi
-        informed = contraction > 0.5
+        informed = contraction > 0.5 if data_informed is None else bool(data_informed[j])
         inside_all += inside
         if informed:
             n_informed += 1
@@ -50,6 +57,8 @@ def recovery_table(mu: np.ndarray, prior_sd: np.ndarray, true_mu: np.ndarray, na
         print(f"{n:6s} {true_mu[j]:9.3f} {med:9.3f} [{lo:9.3f}, {hi:9.3f}] {'yes' if inside else 'NO':>6s} "
               f"{contraction:7.2f} {'yes' if informed else 'no':8s} {cohort_mean[j]:8.3f} {c_inside:6s} "
               f"{subject_rms[j]:9.3f}")
+    basis = "contraction > 0.5" if data_informed is None else "the data inform mu, by the run's least-squares start"
+    print(f"informed: {basis}")
     print(f"truth inside the 90% interval: {inside_informed}/{n_informed} informed parameters, "
           f"{inside_all}/{len(names)} overall; posterior tighter than prior for "
           f"{int(np.sum(mu.var(axis=1) < prior_sd**2))}/{len(names)}")
@@ -106,7 +115,8 @@ def main() -> int:
         theta = idata.posterior["theta"].sel(sel).median(("chain", "draw")).transpose("subject", "parameter")
         const = idata.constant_data
         varies = const["random_effect"].values.astype(bool) if "random_effect" in const else None
-        recovery_table(mu, prior_sd, true_mu, names, true_theta, theta.values, varies)
+        informed = const["mu_informed"].sel(sel).values.astype(bool) if "mu_informed" in const else None
+        recovery_table(mu, prior_sd, true_mu, names, true_theta, theta.values, varies, informed)
     if posture == "all":
         change_recovery(idata, truth, names, order)
     return 0

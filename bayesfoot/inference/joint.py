@@ -40,6 +40,7 @@ from bayesfoot.inference.run import (
     lsq_noise_passes,
     lsq_toe_values,
     observed_group,
+    population_informed,
     posterior_predictive,
     random_effect_layout,
     run_attributes,
@@ -127,8 +128,10 @@ def prepare_joint_sampler(
                                                   [sheared_inputs(i, sh) for i in inputs], cfg,
                                                   cfg.posture_effect_scale),
             init, varying, m.n_params, len(obs[0].subjects), log, centred)
+    # each posture's population medians are judged by its own data (against the reference's prior sd)
+    mu_informed = np.array([population_informed(r, prior.scale) for r in lsq]) if lsq else None
     setup = SamplerSetup(obs[0], prior, model_fn, init, inv_mass, lsq[0] if lsq else None, informed, varying,
-                         use_am, lsq_seconds, area_mask)
+                         use_am, lsq_seconds, area_mask, mu_informed)
     return setup, postures, obs
 
 
@@ -181,6 +184,8 @@ def calibrate_joint(
     constant["thesis_log_value"] = xr.DataArray(np.array([m.default_log_params(p) for p in postures]),
                                                 dims=["posture", "parameter"], coords=pp)
     constant["prior_change_log_scale"] = cfg.posture_effect_scale
+    if setup.mu_informed is not None:
+        constant["mu_informed"] = xr.DataArray(setup.mu_informed.astype(int), dims=["posture", "parameter"], coords=pp)
     log(f"posterior predictive from {cfg.predictive_draws} thinned draws per posture ...")
     freqs_full = ds["frequency"].values.astype(float)
     predictive = _stack([

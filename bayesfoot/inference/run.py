@@ -62,9 +62,33 @@ def informed_parameters(lsq: LsqResult | None, n_par: int, threshold: float = IN
     """Boolean mask of the parameters each subject's data pin down (median LSQ Laplace sd < threshold)."""
     if lsq is None:
         return np.zeros(n_par, dtype=bool)
+    return np.median(subject_laplace_sds(lsq), axis=0) < threshold
+
+
+#: the data inform a parameter's population median when the median subject Laplace sd, over √(subjects), is
+#: below this fraction of the μ prior's sd: the data alone would then shrink the prior's variance by 75 % or more
+POPULATION_INFORMED_RATIO = 0.5
+
+
+def subject_laplace_sds(lsq: LsqResult) -> np.ndarray:
+    """(S, P) least-squares Laplace sds of the subjects' log-parameters; ∞ where the information is singular."""
     sd = np.array([f.laplace_sd for f in lsq.subjects])
-    sd = np.where(np.isfinite(sd), sd, np.inf)
-    return np.median(sd, axis=0) < threshold
+    return np.where(np.isfinite(sd), sd, np.inf)
+
+
+def population_informed(lsq: LsqResult | None, prior_scale: np.ndarray,
+                        ratio: float = POPULATION_INFORMED_RATIO) -> np.ndarray | None:
+    """Whether the cohort's data inform each population median μ: median subject sd / √S < ratio · prior sd.
+
+    The median rather than the summed information 1/Σ sd⁻²: where the data bound a parameter on one
+    side only, most subjects' fits run to the bound the data do not see (flat there, sd ≫ the prior's),
+    while the few that stop short have a local curvature that would add up to a spurious precision.
+    None without a least-squares start.
+    """
+    if lsq is None:
+        return None
+    sd = subject_laplace_sds(lsq)
+    return np.median(sd, axis=0) / np.sqrt(sd.shape[0]) < ratio * np.asarray(prior_scale)
 
 
 def random_effect_layout(informed: np.ndarray, mode: str, unresolved: np.ndarray | None = None
@@ -330,6 +354,7 @@ class SamplerSetup(NamedTuple):
     use_am: bool
     lsq_seconds: float
     area_mask: np.ndarray  # (A,) 1.0 for the areas the likelihood fits
+    mu_informed: np.ndarray | None = None  # (P,) or per posture (n_post, P): population_informed
 
 
 def prepare_sampler(
@@ -370,7 +395,8 @@ def prepare_sampler(
         n_obs = 2 * obs.t.shape[0] * obs.t.shape[1]
         fisher = np.array([f.fisher for f in lsq.subjects])
         inv_mass = initial_inverse_mass(fisher, init, varying, centred, prior, n_obs=n_obs)
-    return SamplerSetup(obs, prior, model_fn, init, inv_mass, lsq, informed, varying, use_am, lsq_seconds, area_mask)
+    return SamplerSetup(obs, prior, model_fn, init, inv_mass, lsq, informed, varying, use_am, lsq_seconds, area_mask,
+                        population_informed(lsq, prior.scale))
 
 
 #: posterior variables written to the run file, with their dimensions after (chain, draw)
@@ -423,6 +449,8 @@ def constant_group(obs: Observations, setup: SamplerSetup, names: list[str]) -> 
         "random_effect": per_parameter(np.isin(np.arange(len(names)), setup.varying).astype(int)),
         "area_fitted": xr.DataArray(setup.area_mask.astype(int), dims=["area"], coords={"area": list(obs.areas)}),
     }
+    if setup.mu_informed is not None and setup.mu_informed.ndim == 1:  # per posture: the joint run writes it
+        out["mu_informed"] = per_parameter(setup.mu_informed.astype(int))
     return xr.Dataset(out)
 
 
@@ -449,6 +477,11 @@ def log_layout(m, setup: SamplerSetup, cfg: RunConfig, n_subjects: int, log: Cal
     pooled = [m.param_names[j] for j in range(m.n_params) if j not in varying]
     log(f"subject random effects: {', '.join(m.param_names[j] for j in setup.varying)}; "
         f"pooled (data cannot resolve subject variation): {', '.join(pooled) or 'none'}")
+    if setup.mu_informed is not None and not np.all(setup.mu_informed):
+        flat = np.any(~np.atleast_2d(setup.mu_informed), axis=0)
+        where = " (in at least one posture)" if setup.mu_informed.ndim == 2 else ""
+        log(f"population medians the data do not inform{where} (their posterior is the prior's, shaped by the "
+            f"model's misfit): {', '.join(m.param_names[j] for j in np.flatnonzero(flat))}")
     if cfg.exclude_areas:
         log(f"areas left out of the likelihood (predicted only): {', '.join(cfg.exclude_areas)}")
     log(f"NUTS: {cfg.chains} chains x ({cfg.warmup} warm-up + {cfg.draws} draws), model {cfg.model}, "
@@ -505,6 +538,7 @@ def calibrate(
         constant["lsq_theta"] = xr.DataArray(
             np.array([f.theta for f in setup.lsq.subjects]), dims=["subject", "parameter"])
         constant["lsq_average_theta"] = xr.DataArray(setup.lsq.average.theta, dims=["parameter"])
+        constant["lsq_laplace_sd"] = xr.DataArray(subject_laplace_sds(setup.lsq), dims=["subject", "parameter"])
     log(f"posterior predictive from {cfg.predictive_draws} thinned draws ...")
     predictive = posterior_predictive(cfg.model, cfg.posture, samples, obs, ds["frequency"].values.astype(float),
                                       cfg.predictive_draws, cfg.seed, setup.use_am)

@@ -15,7 +15,8 @@ def _at_posture(da, posture: str | None):
 
 
 def population_table(idata: az.InferenceData, posture: str | None = None) -> list[dict]:
-    """Per parameter: posterior median and 90 % interval of exp(μ), thesis value, τ, contraction.
+    """Per parameter: posterior median and 90 % interval of exp(μ), thesis value, τ, contraction, and whether
+    the data inform μ (``mu_informed``, from the least-squares start: ``run.population_informed``).
 
     ``posture`` selects one posture of a joint (``--posture all``) run.
     """
@@ -27,6 +28,8 @@ def population_table(idata: az.InferenceData, posture: str | None = None) -> lis
                          posture).values
     mu = _at_posture(post["mu"], posture).stack(sample=("chain", "draw")).values  # (P, n)
     tau = post["tau"].stack(sample=("chain", "draw")).values
+    # run files from before the criterion existed have no mu_informed: every row then counts as informed
+    informed = _at_posture(const["mu_informed"], posture).values if "mu_informed" in const else np.ones(len(mu))
     rows = []
     for j, p in enumerate(model.parameters):
         q5, q50, q95 = np.exp(np.quantile(mu[j], [0.05, 0.5, 0.95]))
@@ -35,6 +38,7 @@ def population_table(idata: az.InferenceData, posture: str | None = None) -> lis
             "median": q50, "q05": q5, "q95": q95, "thesis": float(np.exp(thesis[j])),
             "tau_median": float(np.median(tau[j])),
             "contraction": float(1 - np.var(mu[j]) / prior_sd[j] ** 2),
+            "data_informed": bool(informed[j]),
         })
     return rows
 
@@ -62,10 +66,14 @@ def _table_lines(idata: az.InferenceData, posture: str | None) -> list[str]:
     for r in rows:
         tau = f"{r['tau_median']:6.3f}" if r["tau_median"] > 0 else "pooled"
         lines.append(f"{r['parameter']:6s} {r['median']:11.4g} [{r['q05']:11.4g}, {r['q95']:11.4g}] "
-                     f"{r['thesis']:11.4g} {r['units']:10s} {tau:>6s} {r['contraction']:6.2f}")
+                     f"{r['thesis']:11.4g} {r['units']:10s} {tau:>6s} {r['contraction']:6.2f}"
+                     + ("" if r["data_informed"] else " *"))
     if any(r["tau_median"] == 0 for r in rows):
         lines.append("pooled: one value for every subject; its interval ignores the subjects' real differences and "
                      "was too narrow in the synthetic-cohort recovery (BENCHMARKS.md)")
+    if not all(r["data_informed"] for r in rows):
+        lines.append("*: the data do not inform this population median (the subjects' least-squares fits leave it "
+                     "free): its interval is the prior's, shaped by the model's misfit; not a measurement")
     return lines
 
 

@@ -145,7 +145,8 @@ def _posture_sections(view, attrs: dict, w: _Writer, suffix: str, tag: str) -> t
     pop = tables.population_table(view, model)
     s.table(pop, "Population medians exp(μ) with 90 % intervals next to the thesis values (prior centre, thesis "
             "Table 17) and the prior 90 % interval; subject spread τ (log units); prior-to-posterior "
-            "contraction 1 − var_post/var_prior.", w.table(pop, f"table_parameters{suffix}.csv"))
+            "contraction 1 − var_post/var_prior; whether the data inform μ (median subject least-squares sd "
+            "/ √subjects below half the prior sd).", w.table(pop, f"table_parameters{suffix}.csv"))
     noise = tables.noise_table(view)
     s.table(noise, "Noise scales (sd of the real and imaginary residual parts).",
             w.table(noise, f"table_noise{suffix}.csv"))
@@ -155,7 +156,7 @@ def _posture_sections(view, attrs: dict, w: _Writer, suffix: str, tag: str) -> t
     name = f"fig_correlations{suffix}.png"
     s.figure(w.figure(figures.correlation_figure(view, top, f"Posterior dependencies: {head}"), name),
              "Correlation matrix of μ and log τ, and the six strongest pairs.", name)
-    key["contraction"] = pop[["parameter", "contraction mu"]]
+    key["contraction"] = pop[["parameter", "contraction mu", "data inform mu"]]
     out.append(s)
     return out, key
 
@@ -259,8 +260,12 @@ def _fill_summary(summary: Section, verdict, keys: dict, attrs: dict) -> None:
     for p, k in keys.items():
         decided = k["contraction"][k["contraction"]["contraction mu"] > 0.9]["parameter"].tolist()
         prior_only = k["contraction"][k["contraction"]["contraction mu"] < 0.2]["parameter"].tolist()
+        free = k["contraction"][k["contraction"]["data inform mu"] == "no"]["parameter"].tolist()
         summary.p(f"Posture {p}: {100 * k['coverage90']:.1f} % of observed points inside the 90 % posterior "
                   f"predictive band (target 90 %). Data determine the population value of "
                   f"{', '.join(decided) or 'none'} (contraction > 0.9); the posterior is mostly the prior for "
                   f"{', '.join(prior_only) or 'none'} (contraction < 0.2)."
+                  + (f" The subjects' least-squares fits leave {', '.join(free)} free, so the data do not inform "
+                     "their population values: their intervals are the prior's, shaped by the model's misfit, "
+                     "and are not measurements." if free else "")
                   + ("" if verdict.ok else " The run failed its convergence checks: these numbers are not reliable."))

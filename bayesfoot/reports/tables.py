@@ -42,7 +42,8 @@ def thesis_log_values(constant) -> np.ndarray:
 
 def population_table(view: PostureView, model: str) -> pd.DataFrame:
     """Per parameter: thesis value and prior 90 % interval, posterior median and 90 % interval of exp(μ),
-    τ (subject spread, log units) and the contraction of μ and τ."""
+    τ (subject spread, log units), the contraction of μ and τ, and whether the data inform μ (the least-squares
+    start's judgement, ``mu_informed``; runs made before it was recorded say "not recorded")."""
     m = get_model(model)
     mu = draws(view.posterior["mu"])  # (n, P) log scale
     tau = draws(view.posterior["tau"])
@@ -52,6 +53,8 @@ def population_table(view: PostureView, model: str) -> pd.DataFrame:
     tau_scale = view.constant["prior_tau_scale"].values
     varying = (view.constant["random_effect"].values.astype(bool) if "random_effect" in view.constant
                else np.std(tau, axis=0) > 0)
+    informed = (np.where(view.constant["mu_informed"].values.astype(bool), "yes", "no")
+                if "mu_informed" in view.constant else np.full(len(m.parameters), "not recorded"))
     q_mu = np.exp(np.quantile(mu, [Q_LO, 0.5, Q_HI], axis=0))
     q_tau = np.quantile(tau, [Q_LO, 0.5, Q_HI], axis=0)
     tau_contr = np.where(varying, contraction(tau.std(axis=0), tau_scale * HALFNORMAL_SD), np.nan)
@@ -64,6 +67,7 @@ def population_table(view: PostureView, model: str) -> pd.DataFrame:
             "median": q_mu[1, j], "5%": q_mu[0, j], "95%": q_mu[2, j],
             "median / V0": q_mu[1, j] / thesis[j],
             "contraction mu": contraction(mu[:, j].std(), scale[j]),
+            "data inform mu": informed[j],
             "tau median": q_tau[1, j] if varying[j] else np.nan,
             "tau 5%": q_tau[0, j] if varying[j] else np.nan,
             "tau 95%": q_tau[2, j] if varying[j] else np.nan,

@@ -45,6 +45,9 @@ def test_joint_layout(joint_run):
         for name, var in idata[group].data_vars.items():
             assert "posture" in var.dims, (group, name)
     assert idata.constant_data["prior_mu_loc"].dims == ("posture", "parameter")
+    # each posture's population medians are judged by its own least-squares fits
+    assert idata.constant_data["mu_informed"].dims == ("posture", "parameter")
+    assert set(np.unique(idata.constant_data["mu_informed"].values)) <= {0, 1}
 
 
 def test_change_is_the_log_offset_from_neutral(joint_run):

@@ -83,6 +83,36 @@ def test_informed_parameters_from_laplace_sd(dataset_factory):
     assert wide.tolist() == (sd < 0.3).tolist() and wide.sum() >= mask.sum()
 
 
+def _fits_with_sds(sds: np.ndarray):
+    """An LsqResult whose subjects have the given Laplace sds (S, P); only the sds matter to the layout rules."""
+    from bayesfoot.inference.lsq import LsqFit, LsqResult
+
+    def fit(sd):
+        return LsqFit(np.zeros(len(sd)), np.zeros(5), np.nan, 0.0, np.asarray(sd, float), np.eye(len(sd)), (), True)
+
+    return LsqResult(average=fit(sds[0]), subjects=tuple(fit(sd) for sd in sds), bound_factor=10.0)
+
+
+def test_population_informed_uses_the_median_subject_sd():
+    """μ is informed when the median subject sd / √S is below half the prior sd. A parameter most subjects leave
+    free is not, even when two subjects' local curvature would add up to a small summed-information sd."""
+    from bayesfoot.inference.run import POPULATION_INFORMED_RATIO, population_informed
+
+    n_sub, prior_sd = 16, np.array([1.0, 1.0, 1.0, 1.0])
+    sds = np.empty((n_sub, 4))
+    sds[:, 0] = 0.01  # every subject pins it down
+    sds[:, 1] = 1.9  # weak per subject, but 16 subjects together: 1.9 / 4 = 0.475 < 0.5
+    sds[:, 2] = 2.1  # 2.1 / 4 = 0.525: just not
+    sds[:, 3] = np.inf  # singular for most subjects (runs to a bound) ...
+    sds[:2, 3] = 0.3  # ... but two stop short: 1/sqrt(2/0.09) = 0.21 would look precise
+    assert POPULATION_INFORMED_RATIO == 0.5
+    assert population_informed(_fits_with_sds(sds), prior_sd).tolist() == [True, True, False, False]
+    # judged against each parameter's own prior sd
+    assert population_informed(_fits_with_sds(sds), np.array([1.0, 0.9, 1.1, 1.0])).tolist() == [
+        True, False, True, False]
+    assert population_informed(None, prior_sd) is None
+
+
 def test_informed_threshold_must_be_positive():
     from bayesfoot.errors import BayesfootError
     from bayesfoot.inference import RunConfig

@@ -57,6 +57,25 @@ def test_theta_structure_pooled_and_varying(tiny_run):
     assert np.all(np.isfinite(z))
 
 
+def test_run_records_what_the_data_inform(tiny_run):
+    """The run file holds the least-squares start's judgement of μ (mu_informed) from its Laplace sds, and the
+    console summary marks the population medians the data leave free."""
+    from bayesfoot.inference.run import POPULATION_INFORMED_RATIO
+    from bayesfoot.inference.summary import format_summary
+
+    idata, cfg = tiny_run
+    const = idata.constant_data
+    sd = const["lsq_laplace_sd"].values
+    assert sd.shape == (3, 16) and const["mu_informed"].dims == ("parameter",)
+    expected = np.median(sd, axis=0) / np.sqrt(3) < POPULATION_INFORMED_RATIO * const["prior_mu_scale"].values
+    np.testing.assert_array_equal(const["mu_informed"].values.astype(bool), expected)
+    free = [str(n) for n, i in zip(const["parameter"].values, expected) if not i]
+    text = format_summary(idata, diagnose(idata, cfg))
+    marked = [line.split()[0] for line in text.splitlines() if line.endswith(" *")]
+    assert marked == free
+    assert ("the data do not inform this population median" in text) == bool(free)
+
+
 def test_predictive_is_thinned_float32(tiny_run):
     idata, _ = tiny_run
     pp = idata.posterior_predictive

@@ -146,6 +146,7 @@ def test_population_table_against_thesis_values(report_dir):
     assert (pop["contraction mu"] <= 1).all()
     pooled = pop["subject effect"] == "pooled"
     assert pop.loc[pooled, "tau median"].isna().all() and pop.loc[~pooled, "tau median"].gt(0).all()
+    assert set(pop["data inform mu"]) <= {"yes", "no"}
 
 
 def test_diagnostics_figure_labels_match_arviz(run_file):
