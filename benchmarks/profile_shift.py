@@ -30,7 +30,6 @@ from scipy.optimize import least_squares
 
 import bayesfoot  # noqa: F401
 from bayesfoot.data import default_cohort_path, load_measurements, read_truth
-from bayesfoot.data.schema import location_area
 from bayesfoot.data.synthetic import true_transmissibility
 from bayesfoot.inference.lsq import _residual_builder, toe_factor_bounds
 from bayesfoot.inference.observations import observations_from_dataset
@@ -41,14 +40,12 @@ FREE_RANGE = 4.0  # the refitted log-parameters may move this far from the truth
 POSTURE, BAND = "backward", (10.0, 100.0)
 
 
-def true_area_response(ds, obs) -> np.ndarray:
-    """(S, F, A) noise-free area responses of the synthetic truth (toe resonances included), in the band."""
-    t = true_transmissibility(ds, obs.freqs).sel(posture=POSTURE)
-    out = []
-    for area in obs.areas:
-        locs = [str(x) for x in t["location"].values if location_area(str(x)) == area]
-        out.append(t.sel(location=locs).mean("location").transpose("subject", "frequency").values)
-    return np.stack(out, axis=-1)
+def true_area_response(ds, outputs: tuple[str, ...]) -> np.ndarray:
+    """(S, F, A) noise-free area responses of the synthetic truth (toe resonances included), in the band: the
+    truth's marker responses put in place of the data's and area-averaged as the observations are."""
+    t = true_transmissibility(ds)
+    clean = ds.assign(transmissibility_re=t.real, transmissibility_im=t.imag)
+    return observations_from_dataset(clean, POSTURE, BAND, outputs).t
 
 
 def rms_part(r: np.ndarray, axis) -> np.ndarray:
@@ -90,7 +87,7 @@ def main() -> int:
     obs = observations_from_dataset(ds, POSTURE, BAND, m.outputs)
     order = [truth["param_names"].index(n) for n in names]
     theta_true = np.asarray(truth["subject_log_params"])[:, truth["postures"].index(POSTURE)][:, order]
-    sigma = rms_part(obs.t - true_area_response(ds, obs), axis=(0, 1))
+    sigma = rms_part(obs.t - true_area_response(ds, m.outputs), axis=(0, 1))
     print(f"SYNTHETIC cohort {path}, posture {POSTURE}; noise at the truth per area "
           + ", ".join(f"{a} {s:.4f}" for a, s in zip(obs.areas, sigma)))
     for blocks in args.blocks:

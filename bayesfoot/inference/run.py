@@ -449,8 +449,6 @@ def constant_group(obs: Observations, setup: SamplerSetup, names: list[str]) -> 
         "random_effect": per_parameter(np.isin(np.arange(len(names)), setup.varying).astype(int)),
         "area_fitted": xr.DataArray(setup.area_mask.astype(int), dims=["area"], coords={"area": list(obs.areas)}),
     }
-    if setup.mu_informed is not None and setup.mu_informed.ndim == 1:  # per posture: the joint run writes it
-        out["mu_informed"] = per_parameter(setup.mu_informed.astype(int))
     return xr.Dataset(out)
 
 
@@ -539,6 +537,7 @@ def calibrate(
             np.array([f.theta for f in setup.lsq.subjects]), dims=["subject", "parameter"])
         constant["lsq_average_theta"] = xr.DataArray(setup.lsq.average.theta, dims=["parameter"])
         constant["lsq_laplace_sd"] = xr.DataArray(subject_laplace_sds(setup.lsq), dims=["subject", "parameter"])
+        constant["mu_informed"] = xr.DataArray(setup.mu_informed.astype(int), dims=["parameter"])
     log(f"posterior predictive from {cfg.predictive_draws} thinned draws ...")
     predictive = posterior_predictive(cfg.model, cfg.posture, samples, obs, ds["frequency"].values.astype(float),
                                       cfg.predictive_draws, cfg.seed, setup.use_am)
