@@ -14,7 +14,17 @@ prints, per coordinate system:
 The model is the same in every coordinate system; only the geometry changes.
 (Centred random effects only: there θ̃_s = θ_s.)
 
-Usage: python benchmarks/shear_geometry.py RUN.nc
+With ``--curvature N`` it also takes the Hessian of the sampler's potential, in the
+sheared coordinates, at N of the run's draws, and whitens it by the draws' covariance
+in three ways: its diagonal (the default diagonal mass), dense blocks per subject with
+the population sites diagonal (``--dense-mass subjects``), and the full covariance.
+For a Gaussian posterior every whitened eigenvalue would be 1. The largest one limits
+the leapfrog step (about 2/√λ_max), and the draws' spread in the whitened coordinates
+is 1, so the ratio of the two ends of the spectrum is what the trajectories must span.
+It prints, per whitening, the median and the largest of λ_max over the draws, the median
+λ_min, and the sites that carry the largest eigenvector most often.
+
+Usage: python benchmarks/shear_geometry.py RUN.nc [--curvature N]
 """
 
 from __future__ import annotations
@@ -32,7 +42,7 @@ from recovery_replicates import run_data_path
 import bayesfoot  # noqa: F401
 from bayesfoot.data import load_measurements
 from bayesfoot.inference import RunConfig
-from bayesfoot.inference.hierarchical import shear_shift
+from bayesfoot.inference.hierarchical import shear_shift, subject_site
 from bayesfoot.inference.run import prepare_sampler
 from bayesfoot.inference.shear import shear_slopes
 
@@ -72,9 +82,91 @@ def geometry(x: np.ndarray, phi: np.ndarray, u: np.ndarray) -> tuple[float, floa
     return float(np.nanmax(np.abs(cross))), float(ev[-1] / ev[0])
 
 
+def site_values(x: np.ndarray, post, n_sub: int, n_var: int) -> dict:
+    """One row of :func:`sampled_coordinates` as the sampler's unconstrained sites (log scale for the scales)."""
+    n_par = post.sizes["parameter"]
+    out = {"mu": x[:n_par]}
+    u = x[n_par: n_par + n_sub * n_var].reshape(n_sub, n_var)
+    out |= {subject_site(s): u[s] for s in range(n_sub)}
+    at = n_par + n_sub * n_var
+    for name in LOG_SCALE + ("am_delta",):
+        if name in post:
+            shape = (n_var,) if name == "tau" else post[name].shape[2:]
+            size = int(np.prod(shape))
+            out["tau_re" if name == "tau" else name] = x[at: at + size].reshape(shape)
+            at += size
+    return out
+
+
+def site_labels(post, n_sub: int, n_var: int, varying: np.ndarray) -> list[str]:
+    """A label per column of :func:`sampled_coordinates`."""
+    names = [str(p) for p in post["parameter"].values]
+    labels = [f"mu[{n}]" for n in names] + [f"u[{s}][{names[v]}]" for s in range(n_sub) for v in varying]
+    for name in LOG_SCALE + ("am_delta",):
+        if name in post:
+            size = n_var if name == "tau" else int(np.prod(post[name].shape[2:]))
+            labels += [f"{name}[{names[varying[i]]}]" if name == "tau" else f"{name}[{i}]" for i in range(size)]
+    return labels
+
+
+def whitenings(cov: np.ndarray, labels: list[str]) -> dict[str, np.ndarray]:
+    """Square roots of the three mass matrices built from the draws' covariance (the docstring's list)."""
+    diag = np.diag(np.diag(cov))
+    blocks = diag.copy()
+    for subject in {lab.split("]")[0] for lab in labels if lab.startswith("u[")}:
+        ix = [i for i, lab in enumerate(labels) if lab.startswith(subject + "]")]
+        blocks[np.ix_(ix, ix)] = cov[np.ix_(ix, ix)]
+
+    def sqrtm(c):
+        w, v = np.linalg.eigh(c)
+        return v @ np.diag(np.sqrt(np.clip(w, 0.0, None))) @ v.T
+
+    return {"diagonal": np.sqrt(diag), "subject blocks, population diagonal": sqrtm(blocks), "full": sqrtm(cov)}
+
+
+def curvature_report(post, setup, cfg: RunConfig, shear, varying: np.ndarray, pooled: np.ndarray,
+                     n_points: int) -> None:
+    """The whitened Hessian's spectrum at ``n_points`` draws, in the shear's coordinates (module docstring)."""
+    from collections import Counter
+
+    from numpyro.infer.util import init_to_value, initialize_model
+
+    from bayesfoot.inference.hierarchical import make_numpyro_model, model_inputs
+    from bayesfoot.inference.shear import sheared_inputs
+    from bayesfoot.models import get_model
+
+    n_sub, n_var = post.sizes["subject"], len(varying)
+    inputs = sheared_inputs(model_inputs(setup.obs, cfg, np.ones(n_var), varying), shear)
+    model = make_numpyro_model(get_model(cfg.model).response_function(cfg.posture), setup.prior, inputs, cfg)
+    x, _, _ = sampled_coordinates(post, varying, shear.slopes, shear.reference, pooled)
+    info = initialize_model(jax.random.PRNGKey(0), model, init_strategy=init_to_value(values=setup.init))
+    hessian = jax.jit(jax.hessian(lambda v: info.potential_fn(site_values(v, post, n_sub, n_var))))
+    labels = site_labels(post, n_sub, n_var, varying)
+    roots = whitenings(np.cov(x, rowvar=False), labels)
+    points = np.random.default_rng(0).choice(len(x), n_points, replace=False)
+    spectra = {k: [] for k in roots}
+    carriers = {k: Counter() for k in roots}
+    for i in points:
+        h = np.asarray(hessian(jnp.asarray(x[i])))
+        for k, r in roots.items():
+            w, v = np.linalg.eigh(r @ h @ r)
+            spectra[k].append((w[0], w[-1]))
+            direction = r @ v[:, -1]
+            carriers[k].update(labels[j].split("[")[0] if labels[j].startswith("u[") else labels[j]
+                               for j in np.argsort(-np.abs(direction))[:2])
+    print(f"\nwhitened Hessian of the potential at {n_points} draws (sheared coordinates; Gaussian: all 1)")
+    print(f"{'mass matrix':40s} {'median max':>10s} {'largest max':>11s} {'median min':>10s}  largest eigenvector")
+    for k, sp in spectra.items():
+        lo, hi = np.array(sp).T
+        top = ", ".join(name for name, _ in carriers[k].most_common(3))
+        print(f"{k:40s} {np.median(hi):10.1f} {hi.max():11.1f} {np.median(lo):10.3f}  {top}")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run")
+    ap.add_argument("--curvature", type=int, default=0, metavar="N",
+                    help="also the whitened Hessian's spectrum at N draws (module docstring)")
     args = ap.parse_args()
     idata = az.from_netcdf(args.run)
     post = idata.posterior
@@ -103,6 +195,8 @@ def main() -> int:
                                         None if sh is None else sh.reference, pooled, shift)
         worst, cond = geometry(x, phi, u)
         print(f"{label:40s} {worst:31.2f} {cond:17.0f}")
+    if args.curvature:
+        curvature_report(post, setup, cfg, at_mode, varying, pooled, args.curvature)
     return 0
 
 

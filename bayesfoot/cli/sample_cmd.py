@@ -75,8 +75,9 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                         "ones (with --random-effects all: with their own uninformed ones; slopes from the posterior "
                         "mode's Hessian; the same model). Default on, unless --posture all: without it a pooled "
                         "parameter can mix slowly or diverge")
-    p.add_argument("--dense-mass", action="store_true",
-                   help="dense mass blocks per subject and over the population sites, started from the "
+    p.add_argument("--dense-mass", nargs="?", const="all", choices=("all", "subjects"), default=None,
+                   help="dense mass blocks per subject and (all, the value without one) over the population sites, "
+                        "or (subjects) per subject only, the population sites diagonal; started from the "
                         "least-squares information (default: diagonal, which was faster in BENCHMARKS.md)")
     p.add_argument("--init", choices=("lsq", "prior"), default="lsq",
                    help="start chains from per-subject least squares (default) or the prior centre")
@@ -103,7 +104,8 @@ def run_config_from_args(args: argparse.Namespace, posture: str, band_hz: tuple[
         discrepancy=args.discrepancy, posture_effect_scale=args.posture_effect_scale,
         tau_scale_uninformed=args.tau_scale_uninformed, exclude_areas=tuple(args.exclude_areas),
         toe_resonance=args.toe_resonance, toe_resonance_per_subject=args.toe_resonance_per_subject,
-        dense_mass=args.dense_mass, am_discrepancy=args.am_discrepancy,
+        dense_mass=args.dense_mass is not None, dense_population=args.dense_mass != "subjects",
+        am_discrepancy=args.am_discrepancy,
         shear=args.shear,
     )
 

@@ -141,8 +141,8 @@ def load_run_posterior(
 #: posterior sites of the toes' soft-tissue factor, in the order of the two extra columns: the population's,
 #: their spread over subjects and each subject's own (the last two with ``--toe-resonance-per-subject``)
 TOE_SITES = tuple(TOE_SUBJECT_SITES)
-TOE_SPREAD_SITES = tuple(sd for sd, _, _ in TOE_SUBJECT_SITES.values())
-TOE_OWN_SITES = tuple(own for _, _, own in TOE_SUBJECT_SITES.values())
+TOE_SPREAD_SITES = tuple(sd for sd, _ in TOE_SUBJECT_SITES.values())
+TOE_OWN_SITES = tuple(own for _, own in TOE_SUBJECT_SITES.values())
 
 
 def design_response_function(run: RunPosterior) -> Callable:

@@ -77,6 +77,7 @@ class RunConfig:
     block per subject and one over the population sites, started from the
     least-squares Gauss–Newton information. Side by side at full size the diagonal
     one gave 1.6–1.7× the ESS per second of the dense blocks (BENCHMARKS.md §5).
+    ``dense_population`` False keeps the subject blocks dense and the population sites diagonal.
     ``lsq_weighting`` (default "noise" for one posture): the least-squares start weights each area and the
     apparent mass by its estimated noise, as the likelihood does (inference.lsq). "equal" weights every
     residual alike, as the thesis did: then the normalised apparent mass, whose misfit is tens of times the
@@ -107,6 +108,7 @@ class RunConfig:
     target_accept: float | None = None  # None: 0.8 for one posture, 0.85 (the earlier default) for "all"
     max_tree_depth: int = 8
     dense_mass: bool = False
+    dense_population: bool = True  # with dense_mass: a dense block over the population sites too (else diagonal)
     predictive_draws: int = 200
     init: str = "lsq"
     lsq_weighting: str | None = None  # None: "noise" for one posture, "equal" (the earlier start) for "all"

@@ -265,22 +265,30 @@ def sample_noise_scales(cfg: RunConfig, shape: tuple[int, ...], n_area: int, wit
     return out
 
 
-#: per toe-resonance site: (its subjects' spread site, their centred log-value site, their values, deterministic)
-TOE_SUBJECT_SITES = {"toe_fr_hz": ("toe_fr_sd", "toe_log_fr_subject", "toe_fr_subject_hz"),
-                     "toe_zeta": ("toe_zeta_sd", "toe_log_zeta_subject", "toe_zeta_subject")}
+#: per toe-resonance site: (its subjects' spread site, their values' deterministic site)
+TOE_SUBJECT_SITES = {"toe_fr_hz": ("toe_fr_sd", "toe_fr_subject_hz"), "toe_zeta": ("toe_zeta_sd", "toe_zeta_subject")}
+TOE_SUBJECT_SITE_PREFIX = "toe_log_subject_"
+
+
+def toe_subject_site(s: int) -> str:
+    """Name of subject s's toe site (log f_r, log ζ): its own site, so that a dense mass block can hold it
+    with the subject's θ̃ (:func:`bayesfoot.inference.sampling.mass_blocks`)."""
+    return f"{TOE_SUBJECT_SITE_PREFIX}{s}"
 
 
 def sample_subject_toe_resonance(noise: dict, n_sub: int) -> dict:
     """``noise`` with each subject's toe f_r and ζ (S, 1) in place of the population's.
 
-    log f_r,s ~ Normal(log f_r, s_f), s_f ~ HalfNormal (priors.toe_spread_prior), ζ likewise;
-    centred, because each subject's toes pin their own values down.
+    (log f_r,s, log ζ_s) ~ Normal((log f_r, log ζ), (s_f, s_ζ)), spreads ~ HalfNormal
+    (priors.toe_spread_prior); centred, because each subject's toes pin their own values down.
     """
     out, scales = dict(noise), toe_spread_prior()
-    for pop_site, (sd_site, log_site, value_site) in TOE_SUBJECT_SITES.items():
-        sd = numpyro.sample(sd_site, dist.HalfNormal(scales[sd_site]))
-        logs = numpyro.sample(log_site, dist.Normal(jnp.log(noise[pop_site]) * jnp.ones(n_sub), sd))
-        out[pop_site] = numpyro.deterministic(value_site, jnp.exp(logs))[:, None]
+    sd = jnp.stack([numpyro.sample(sd_site, dist.HalfNormal(scales[sd_site])) for sd_site, _ in
+                    TOE_SUBJECT_SITES.values()])
+    loc = jnp.log(jnp.stack([noise[pop_site] for pop_site in TOE_SUBJECT_SITES]))
+    logs = jnp.stack([numpyro.sample(toe_subject_site(s), dist.Normal(loc, sd)) for s in range(n_sub)])  # (S, 2)
+    for i, (pop_site, (_, value_site)) in enumerate(TOE_SUBJECT_SITES.items()):
+        out[pop_site] = numpyro.deterministic(value_site, jnp.exp(logs[:, i]))[:, None]
     return out
 
 

@@ -29,11 +29,12 @@ from bayesfoot.inference.hierarchical import (
     model_inputs,
     subject_site,
     tilde_from_theta,
+    toe_subject_site,
 )
 from bayesfoot.inference.lsq import LsqResult, fit_lsq
 from bayesfoot.inference.observations import Observations, fitted_area_mask, observations_from_dataset
 from bayesfoot.inference.priors import PopulationPrior, population_prior, toe_resonance_prior, toe_spread_prior
-from bayesfoot.inference.sampling import OPTIONAL_POPULATION_SITES, POPULATION_BLOCK, run_nuts
+from bayesfoot.inference.sampling import OPTIONAL_POPULATION_SITES, POPULATION_BLOCK, run_nuts, subject_block
 from bayesfoot.inference.shear import apply_shear, sheared_inputs
 from bayesfoot.models import get_model
 from bayesfoot.models.soft_tissue import with_soft_tissue
@@ -145,9 +146,11 @@ def with_subject_toe_start(init: dict, n_sub: int, toe_start: np.ndarray | None 
     """``init`` plus the start of ``--toe-resonance-per-subject``: each subject at its least-squares f_r and ζ
     (``toe_start``, (S, 2) logs), or without those at the population's."""
     out = dict(init)
-    for i, (pop_site, (sd_site, log_site, _)) in enumerate(TOE_SUBJECT_SITES.items()):
+    for sd_site, _ in TOE_SUBJECT_SITES.values():
         out[sd_site] = 0.5 * toe_spread_prior()[sd_site]
-        out[log_site] = np.full(n_sub, np.log(init[pop_site])) if toe_start is None else toe_start[:, i].copy()
+    pop = np.log([init[pop_site] for pop_site in TOE_SUBJECT_SITES])
+    for s in range(n_sub):
+        out[toe_subject_site(s)] = pop.copy() if toe_start is None else np.asarray(toe_start[s], dtype=float).copy()
     return out
 
 
@@ -209,7 +212,9 @@ def initial_inverse_mass(
         f_vv = fisher[s][np.ix_(varying, varying)]
         prec = d[:, None] * f_vv * d[None, :] + np.diag(tau ** (-2 * centred))
         cov = np.linalg.inv(prec)
-        out[(subject_site(s),)] = 0.5 * (cov + cov.T)
+        if toe_subject_site(s) in init:  # its block also holds the subject's toe log-values (sampling.mass_blocks)
+            cov = np.block([[cov, np.zeros((len(cov), 2))], [np.zeros((2, len(cov))), 0.01 * np.eye(2)]])
+        out[subject_block(s, init)] = 0.5 * (cov + cov.T)
     pooled_info = np.einsum("sjj->j", fisher) + prior.scale**-2
     var_mu = 1.0 / pooled_info
     var_mu[varying] = np.where(centred > 0, tau**2 / n_sub, prior.scale[varying] ** 2)
@@ -255,8 +260,8 @@ def toe_predictive_values(samples: dict, take, n: int, n_sub: int):
         return jnp.ones((n, n_sub)), jnp.ones((n, n_sub)), jnp.concatenate([jnp.ones((n, 2)), jnp.zeros((n, 2))], 1)
     pop = [take(k) for k in TOE_SUBJECT_SITES]
     per_subject = [take(v) if v in samples else jnp.broadcast_to(p[:, None], (n, n_sub))
-                   for p, (_, _, v) in zip(pop, TOE_SUBJECT_SITES.values())]
-    spread = [take(sd) if sd in samples else jnp.zeros(n) for sd, _, _ in TOE_SUBJECT_SITES.values()]
+                   for p, (_, v) in zip(pop, TOE_SUBJECT_SITES.values())]
+    spread = [take(sd) if sd in samples else jnp.zeros(n) for sd, _ in TOE_SUBJECT_SITES.values()]
     return per_subject[0], per_subject[1], jnp.stack(pop + spread, axis=1)
 
 

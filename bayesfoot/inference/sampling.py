@@ -12,17 +12,14 @@ import numpy as np
 from numpyro.infer import MCMC, NUTS, init_to_median, init_to_value
 
 from bayesfoot.inference.config import RunConfig
-from bayesfoot.inference.hierarchical import SUBJECT_SITE_PREFIX
+from bayesfoot.inference.hierarchical import SUBJECT_SITE_PREFIX, subject_site, toe_subject_site
 
 POPULATION_SITES = ("mu", "tau", "sigma_t", "sigma_am", "gain_sd", "gain_slope_sd", "rho_t", "rho_am", "toe_fr_hz",
                     "toe_zeta", "toe_fr_sd", "toe_zeta_sd", "am_delta", "beta_mass")
 POPULATION_BLOCK = ("mu", "tau_re", "sigma_t")
-#: further sites of the dense population block, in this order, when the model has them: the population-level
-#: ones, and also the subjects' toe log-values of ``--toe-resonance-per-subject`` (one block with the spreads)
+#: further sites of the dense population block, in this order, when the model has them
 OPTIONAL_POPULATION_SITES = ("sigma_am", "gain_sd", "gain_slope_sd", "rho_t", "rho_am", "toe_fr_hz", "toe_zeta",
-                             "toe_fr_sd", "toe_zeta_sd", "toe_log_fr_subject", "toe_log_zeta_subject", "am_delta",
-                             "beta_mass", "delta")
-
+                             "toe_fr_sd", "toe_zeta_sd", "am_delta", "beta_mass", "delta")
 
 def configure_host_devices(chains: int) -> None:
     """Expose one XLA CPU device per chain so chains run in parallel (before JAX starts)."""
@@ -32,7 +29,8 @@ def configure_host_devices(chains: int) -> None:
 
 
 def mass_blocks(model_fn, cfg: RunConfig) -> list[tuple[str, ...]] | bool:
-    """Dense mass blocks: one over the population-level sites, one per subject site."""
+    """Dense mass blocks: one over the population-level sites (unless ``cfg.dense_population`` is False: then
+    they are diagonal), one per subject (:func:`subject_block`)."""
     if not cfg.dense_mass:
         return False
     from numpyro import handlers
@@ -40,7 +38,14 @@ def mass_blocks(model_fn, cfg: RunConfig) -> list[tuple[str, ...]] | bool:
     trace = handlers.trace(handlers.seed(model_fn, 0)).get_trace()
     latent = [k for k, v in trace.items() if v["type"] == "sample" and not v.get("is_observed", False)]
     pop = POPULATION_BLOCK + tuple(s for s in OPTIONAL_POPULATION_SITES if s in latent)
-    return [pop] + [(k,) for k in latent if k.startswith(SUBJECT_SITE_PREFIX)]
+    n_sub = sum(k.startswith(SUBJECT_SITE_PREFIX) for k in latent)
+    return [pop] * cfg.dense_population + [subject_block(s, latent) for s in range(n_sub)]
+
+
+def subject_block(s: int, sites) -> tuple[str, ...]:
+    """Subject s's dense mass block: its θ̃ site, and its toe log-values when ``sites`` has them
+    (``--toe-resonance-per-subject``), which trade off against its front-of-foot parameters."""
+    return (subject_site(s),) + ((toe_subject_site(s),) if toe_subject_site(s) in sites else ())
 
 
 def run_nuts(

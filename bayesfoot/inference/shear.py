@@ -52,7 +52,7 @@ from bayesfoot.inference.hierarchical import TOE_SUBJECT_SITES, own_shear_shift,
 from bayesfoot.inference.potential import flat_potential, hessian_vector_product, minimise
 
 #: scales of a hierarchy (τ, and the toe resonance's spread over subjects), held at their start in the mode search
-HIERARCHY_SCALES = ("tau_re",) + tuple(sd for sd, _, _ in TOE_SUBJECT_SITES.values())
+HIERARCHY_SCALES = ("tau_re",) + tuple(sd for sd, _ in TOE_SUBJECT_SITES.values())
 
 
 class Shear(NamedTuple):

@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from bayesfoot.inference import RunConfig
+from bayesfoot.inference.hierarchical import subject_site, toe_subject_site
 from bayesfoot.inference.run import prepare_sampler
-from bayesfoot.inference.sampling import mass_blocks, run_nuts
+from bayesfoot.inference.sampling import mass_blocks, run_nuts, subject_block
 
 
 def test_default_is_diagonal():
@@ -13,9 +14,13 @@ def test_default_is_diagonal():
 
 
 @pytest.mark.timeout(600)
-def test_dense_blocks_match_the_sites_and_sample(small_dataset):
+@pytest.mark.parametrize("toe_per_subject", [False, True])
+def test_dense_blocks_match_the_sites_and_sample(small_dataset, toe_per_subject):
+    """One block over the population sites and one per subject; with ``--toe-resonance-per-subject`` a
+    subject's block also holds that subject's toe log-values (and the population block none of them)."""
     ds, _ = small_dataset
-    cfg = RunConfig(dense_mass=True, chains=1, warmup=10, draws=5, max_tree_depth=4)
+    cfg = RunConfig(dense_mass=True, chains=1, warmup=10, draws=5, max_tree_depth=4,
+                    toe_resonance_per_subject=toe_per_subject)
     setup = prepare_sampler(ds, cfg, source="test", log=lambda s: None)
     blocks = mass_blocks(setup.model_fn, cfg)
     assert set(setup.inverse_mass) == {tuple(b) for b in blocks}
@@ -25,5 +30,35 @@ def test_dense_blocks_match_the_sites_and_sample(small_dataset):
         assert np.all(np.linalg.eigvalsh(cov) > 0), key
     n_sub = len(setup.obs.subjects)
     assert sum(k[0].startswith("theta_tilde_") for k in setup.inverse_mass) == n_sub
+    n_var = len(setup.varying)
+    for s in range(n_sub):
+        block = subject_block(s, setup.init)
+        assert block == ((subject_site(s), toe_subject_site(s)) if toe_per_subject else (subject_site(s),))
+        assert setup.inverse_mass[block].shape == (n_var + 2 * toe_per_subject,) * 2
+    assert not any(k.startswith("toe_log") for k in blocks[0])
     mcmc = run_nuts(setup.model_fn, cfg, init_values=setup.init, inverse_mass=setup.inverse_mass, progress=False)
     assert mcmc.get_samples()["mu"].shape == (5, 16)
+
+
+@pytest.mark.parametrize("argv, dense, population", [([], False, True), (["--dense-mass"], True, True),
+                                                     (["--dense-mass", "all"], True, True),
+                                                     (["--dense-mass", "subjects"], True, False)])
+def test_dense_mass_option(argv, dense, population):
+    from bayesfoot.cli import build_parser
+    from bayesfoot.cli.sample_cmd import run_config_from_args
+
+    cfg = run_config_from_args(build_parser().parse_args(["sample", *argv]), "backward", (10.0, 100.0))
+    assert (cfg.dense_mass, cfg.dense_population) == (dense, population)
+
+
+def test_subject_blocks_only_leave_the_population_sites_diagonal(small_dataset):
+    """``--dense-mass subjects``: one dense block per subject and none over the population sites, which
+    NumPyro then treats as one diagonal block (the start's population entry is a vector)."""
+    ds, _ = small_dataset
+    cfg = RunConfig(dense_mass=True, dense_population=False, chains=1, warmup=10, draws=5, max_tree_depth=4)
+    setup = prepare_sampler(ds, cfg, source="test", log=lambda s: None)
+    blocks = mass_blocks(setup.model_fn, cfg)
+    n_sub = len(setup.obs.subjects)
+    assert blocks == [subject_block(s, setup.init) for s in range(n_sub)]
+    population = [k for k in setup.inverse_mass if k not in blocks]
+    assert len(population) == 1 and "mu" in population[0] and setup.inverse_mass[population[0]].ndim == 1

@@ -139,6 +139,7 @@ def test_marginal_laplace_profiles_out_the_extra_parameters():
 def test_lsq_toe_factor_fits_each_subjects_toe_resonance(dataset_factory):
     """Noise-free toes with a soft-tissue resonance: the toe factor finds each subject's f_r and ζ and fits them;
     the start of the sampler takes their median, and per subject their own."""
+    from bayesfoot.inference.hierarchical import toe_subject_site
     from bayesfoot.inference.priors import population_prior
     from bayesfoot.inference.run import initial_values, lsq_toe_values, with_subject_toe_start
     from bayesfoot.models.soft_tissue import soft_tissue_factor
@@ -165,7 +166,8 @@ def test_lsq_toe_factor_fits_each_subjects_toe_resonance(dataset_factory):
     assert init["toe_fr_hz"] == pytest.approx(np.sqrt(fr.prod()), rel=1e-3)  # median of two: their mean in logs
     assert init["toe_zeta"] == pytest.approx(np.sqrt(zeta.prod()), rel=1e-3)
     own = with_subject_toe_start(init, 2, lsq_toe_values(res))
-    np.testing.assert_allclose(np.exp(own["toe_log_fr_subject"]), fr, rtol=1e-3)
+    np.testing.assert_allclose(np.exp([own[toe_subject_site(s)] for s in range(2)]), np.column_stack([fr, zeta]),
+                               rtol=1e-3)
 
 
 def test_block_noise_is_the_rms_per_real_or_imaginary_part():

@@ -127,6 +127,7 @@ def test_per_subject_option_errors():
 def test_mode_search_holds_the_toe_spread(dataset_factory):
     """The shear's mode search holds the subjects' spread of f_r and ζ at its start, as it holds τ
     (a centred hierarchy has no joint mode: its density grows without bound as the spread shrinks)."""
+    from bayesfoot.inference.hierarchical import toe_subject_site
     from bayesfoot.inference.potential import flat_potential
     from bayesfoot.inference.run import prepare_sampler
     from bayesfoot.inference.shear import shear_slopes
@@ -134,12 +135,13 @@ def test_mode_search_holds_the_toe_spread(dataset_factory):
     ds, _ = dataset_factory(n_subjects=2, noise=0.02)
     cfg = RunConfig(toe_resonance_per_subject=True, use_apparent_mass=False, shear=False)
     setup = prepare_sampler(ds, cfg, source="test", log=lambda s: None)
-    assert setup.init["toe_log_fr_subject"].shape == (2,)
+    assert setup.init[toe_subject_site(0)].shape == (2,)
     shear = shear_slopes(setup.model_fn, setup.init, setup.varying, 16, 2, max_iter=200)
     _, x0, index = flat_potential(setup.model_fn, setup.init)
     for site in ("tau_re", "toe_fr_sd", "toe_zeta_sd"):
         np.testing.assert_array_equal(shear.mode[index[site]], x0[index[site]])
-    assert not np.allclose(shear.mode[index["toe_log_fr_subject"]], x0[index["toe_log_fr_subject"]])
+    own = np.concatenate([index[toe_subject_site(s)] for s in range(2)])
+    assert not np.allclose(shear.mode[own], x0[own])
 
 
 @pytest.mark.timeout(600)
