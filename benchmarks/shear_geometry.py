@@ -140,6 +140,9 @@ def curvature_report(post, setup, cfg: RunConfig, shear, varying: np.ndarray, po
     model = make_numpyro_model(get_model(cfg.model).response_function(cfg.posture), setup.prior, inputs, cfg)
     x, _, _ = sampled_coordinates(post, varying, shear.slopes, shear.reference, pooled)
     info = initialize_model(jax.random.PRNGKey(0), model, init_strategy=init_to_value(values=setup.init))
+    missing = sorted(set(info.param_info.z) - set(site_values(x[0], post, n_sub, n_var)))
+    if missing:
+        raise SystemExit(f"--curvature: the run's model has sites this benchmark does not map: {', '.join(missing)}")
     hessian = jax.jit(jax.hessian(lambda v: info.potential_fn(site_values(v, post, n_sub, n_var))))
     labels = site_labels(post, n_sub, n_var, varying)
     roots = whitenings(np.cov(x, rowvar=False), labels)

@@ -21,6 +21,7 @@ POPULATION_BLOCK = ("mu", "tau_re", "sigma_t")
 OPTIONAL_POPULATION_SITES = ("sigma_am", "gain_sd", "gain_slope_sd", "rho_t", "rho_am", "toe_fr_hz", "toe_zeta",
                              "toe_fr_sd", "toe_zeta_sd", "am_delta", "beta_mass", "delta")
 
+
 def configure_host_devices(chains: int) -> None:
     """Expose one XLA CPU device per chain so chains run in parallel (before JAX starts)."""
     flags = os.environ.get("XLA_FLAGS", "")
