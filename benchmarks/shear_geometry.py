@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import re
 import sys
 
 import arviz as az
@@ -140,7 +141,8 @@ def curvature_report(post, setup, cfg: RunConfig, shear, varying: np.ndarray, po
     model = make_numpyro_model(get_model(cfg.model).response_function(cfg.posture), setup.prior, inputs, cfg)
     x, _, _ = sampled_coordinates(post, varying, shear.slopes, shear.reference, pooled)
     info = initialize_model(jax.random.PRNGKey(0), model, init_strategy=init_to_value(values=setup.init))
-    missing = sorted(set(info.param_info.z) - set(site_values(x[0], post, n_sub, n_var)))
+    unmapped = set(info.param_info.z) - set(site_values(x[0], post, n_sub, n_var))
+    missing = sorted({re.sub(r"_\d+$", "_S", k) for k in unmapped})  # one name for the 21 subject sites
     if missing:
         raise SystemExit(f"--curvature: the run's model has sites this benchmark does not map: {', '.join(missing)}")
     hessian = jax.jit(jax.hessian(lambda v: info.potential_fn(site_values(v, post, n_sub, n_var))))
