@@ -83,31 +83,20 @@ def geometry(x: np.ndarray, phi: np.ndarray, u: np.ndarray) -> tuple[float, floa
     return float(np.nanmax(np.abs(cross))), float(ev[-1] / ev[0])
 
 
-def site_values(x: np.ndarray, post, n_sub: int, n_var: int) -> dict:
-    """One row of :func:`sampled_coordinates` as the sampler's unconstrained sites (log scale for the scales)."""
-    n_par = post.sizes["parameter"]
-    out = {"mu": x[:n_par]}
-    u = x[n_par: n_par + n_sub * n_var].reshape(n_sub, n_var)
-    out |= {subject_site(s): u[s] for s in range(n_sub)}
-    at = n_par + n_sub * n_var
-    for name in LOG_SCALE + ("am_delta",):
-        if name in post:
-            shape = (n_var,) if name == "tau" else post[name].shape[2:]
-            size = int(np.prod(shape))
-            out["tau_re" if name == "tau" else name] = x[at: at + size].reshape(shape)
-            at += size
-    return out
-
-
-def site_labels(post, n_sub: int, n_var: int, varying: np.ndarray) -> list[str]:
-    """A label per column of :func:`sampled_coordinates`."""
+def column_sites(post, n_sub: int, varying: np.ndarray) -> list[tuple[str, list[str]]]:
+    """The sampler site behind each run of columns of :func:`sampled_coordinates`, in its order, with a label
+    per column (the scales' columns are their unconstrained logs, as the sampler's)."""
     names = [str(p) for p in post["parameter"].values]
-    labels = [f"mu[{n}]" for n in names] + [f"u[{s}][{names[v]}]" for s in range(n_sub) for v in varying]
+    out = [("mu", [f"mu[{n}]" for n in names])]
+    out += [(subject_site(s), [f"u[{s}][{names[v]}]" for v in varying]) for s in range(n_sub)]
     for name in LOG_SCALE + ("am_delta",):
-        if name in post:
-            size = n_var if name == "tau" else int(np.prod(post[name].shape[2:]))
-            labels += [f"{name}[{names[varying[i]]}]" if name == "tau" else f"{name}[{i}]" for i in range(size)]
-    return labels
+        if name not in post:
+            continue
+        if name == "tau":
+            out.append(("tau_re", [f"tau[{names[v]}]" for v in varying]))
+        else:
+            out.append((name, [f"{name}[{i}]" for i in range(int(np.prod(post[name].shape[2:])))]))
+    return out
 
 
 def whitenings(cov: np.ndarray, labels: list[str]) -> dict[str, np.ndarray]:
@@ -130,9 +119,8 @@ def curvature_report(post, setup, cfg: RunConfig, shear, varying: np.ndarray, po
     """The whitened Hessian's spectrum at ``n_points`` draws, in the shear's coordinates (module docstring)."""
     from collections import Counter
 
-    from numpyro.infer.util import init_to_value, initialize_model
-
     from bayesfoot.inference.hierarchical import make_numpyro_model, model_inputs
+    from bayesfoot.inference.potential import flat_potential
     from bayesfoot.inference.shear import sheared_inputs
     from bayesfoot.models import get_model
 
@@ -140,13 +128,15 @@ def curvature_report(post, setup, cfg: RunConfig, shear, varying: np.ndarray, po
     inputs = sheared_inputs(model_inputs(setup.obs, cfg, np.ones(n_var), varying), shear)
     model = make_numpyro_model(get_model(cfg.model).response_function(cfg.posture), setup.prior, inputs, cfg)
     x, _, _ = sampled_coordinates(post, varying, shear.slopes, shear.reference, pooled)
-    info = initialize_model(jax.random.PRNGKey(0), model, init_strategy=init_to_value(values=setup.init))
-    unmapped = set(info.param_info.z) - set(site_values(x[0], post, n_sub, n_var))
+    potential, x0, index = flat_potential(model, setup.init)
+    sites = column_sites(post, n_sub, varying)
+    unmapped = set(index) - {site for site, _ in sites}
     missing = sorted({re.sub(r"_\d+$", "_S", k) for k in unmapped})  # one name for the 21 subject sites
     if missing:
         raise SystemExit(f"--curvature: the run's model has sites this benchmark does not map: {', '.join(missing)}")
-    hessian = jax.jit(jax.hessian(lambda v: info.potential_fn(site_values(v, post, n_sub, n_var))))
-    labels = site_labels(post, n_sub, n_var, varying)
+    flat = np.concatenate([index[site].ravel() for site, _ in sites])  # each column's place in the flat vector
+    hessian = jax.jit(jax.hessian(lambda v: potential(jnp.asarray(x0).at[flat].set(v))))
+    labels = [label for _, column_labels in sites for label in column_labels]
     roots = whitenings(np.cov(x, rowvar=False), labels)
     points = np.random.default_rng(0).choice(len(x), n_points, replace=False)
     spectra = {k: [] for k in roots}

@@ -191,6 +191,11 @@ def start_from_fits(
     return init
 
 
+#: starting variance of every toe-resonance site in the dense mass (log scale; the prior sds are 0.12 for f_r and 0.6
+#: for ζ), whether it sits in the population block or, per subject, in that subject's block
+TOE_START_VARIANCE = 0.01
+
+
 def initial_inverse_mass(
     fisher: np.ndarray, init: dict, varying: np.ndarray, centred: np.ndarray, prior: PopulationPrior, n_obs: int
 ) -> dict[tuple[str, ...], np.ndarray]:
@@ -213,7 +218,7 @@ def initial_inverse_mass(
         prec = d[:, None] * f_vv * d[None, :] + np.diag(tau ** (-2 * centred))
         cov = np.linalg.inv(prec)
         if toe_subject_site(s) in init:  # its block also holds the subject's toe log-values (sampling.mass_blocks)
-            cov = np.block([[cov, np.zeros((len(cov), 2))], [np.zeros((2, len(cov))), 0.01 * np.eye(2)]])
+            cov = np.block([[cov, np.zeros((len(cov), 2))], [np.zeros((2, len(cov))), TOE_START_VARIANCE * np.eye(2)]])
         out[subject_block(s, init)] = 0.5 * (cov + cov.T)
     pooled_info = np.einsum("sjj->j", fisher) + prior.scale**-2
     var_mu = 1.0 / pooled_info
@@ -226,8 +231,8 @@ def initial_inverse_mass(
             pop.append(np.tile(2.0 * var_mu, np.shape(init[k])[0]))
         elif k.startswith("rho"):  # logit scale
             pop.append(np.full(np.size(init[k]), 0.1))
-        elif k.startswith("toe_"):  # log scale; the prior sds are 0.12 (f_r) and 0.6 (ζ)
-            pop.append(np.full(np.size(init[k]), 0.01))
+        elif k.startswith("toe_"):
+            pop.append(np.full(np.size(init[k]), TOE_START_VARIANCE))
         elif k == am_discrepancy.SITE:  # weights of δ; 21 subjects' curves pin the shared misfit down
             pop.append(np.full(np.size(init[k]), 0.01))
         else:

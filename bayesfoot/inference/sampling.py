@@ -40,7 +40,7 @@ def mass_blocks(model_fn, cfg: RunConfig) -> list[tuple[str, ...]] | bool:
     latent = [k for k, v in trace.items() if v["type"] == "sample" and not v.get("is_observed", False)]
     pop = POPULATION_BLOCK + tuple(s for s in OPTIONAL_POPULATION_SITES if s in latent)
     n_sub = sum(k.startswith(SUBJECT_SITE_PREFIX) for k in latent)
-    return [pop] * cfg.dense_population + [subject_block(s, latent) for s in range(n_sub)]
+    return ([pop] if cfg.dense_population else []) + [subject_block(s, latent) for s in range(n_sub)]
 
 
 def subject_block(s: int, sites) -> tuple[str, ...]:
