@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from bayesfoot.inference.config import INFORMED_THRESHOLD
+from bayesfoot.inference.config import INFORMED_THRESHOLD, PRECISIONS
 from bayesfoot.models import POSTURES
 
 
@@ -39,7 +39,7 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--coherence-weighting", action="store_true", help="weight residuals by gamma^2/(1-gamma^2)")
     p.add_argument("--mass-covariate", action="store_true", help="add a body-mass effect on every log-parameter")
     p.add_argument("--target-accept", type=float, default=None,
-                   help="NUTS target acceptance probability (default 0.8 for one posture, 0.85 for --posture all)")
+                   help="NUTS target acceptance probability (default 0.75 for one posture, 0.85 for --posture all)")
     p.add_argument("--max-tree-depth", type=int, default=8)
     p.add_argument("--random-effects", choices=("informed", "all"), default="informed",
                    help="subject random effects on the parameters the data inform (default) or on all")
@@ -79,6 +79,12 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                    help="dense mass blocks per subject and (all, the value without one) over the population sites, "
                         "or (subjects) per subject only, the population sites diagonal; started from the "
                         "least-squares information (default: diagonal, which was faster in BENCHMARKS.md)")
+    p.add_argument("--precision", choices=PRECISIONS, default="float64",
+                   help="arithmetic of the NUTS run (default: float64). float32, experimental: samples in a "
+                        "process of its own, about twice as fast per gradient, the start, the derived quantities "
+                        "and the predictive staying float64; the run fails its checks where float32 moved the "
+                        "log-likelihood by over 1 nat. On the bundled cohort one chain of four never left its start "
+                        "(BENCHMARKS.md section 5). One posture only")
     p.add_argument("--init", choices=("lsq", "prior"), default="lsq",
                    help="start chains from per-subject least squares (default) or the prior centre")
     p.add_argument("--lsq-weighting", choices=("noise", "equal"), default=None,
@@ -106,7 +112,7 @@ def run_config_from_args(args: argparse.Namespace, posture: str, band_hz: tuple[
         toe_resonance=args.toe_resonance, toe_resonance_per_subject=args.toe_resonance_per_subject,
         dense_mass=args.dense_mass is not None, dense_population=args.dense_mass != "subjects",
         am_discrepancy=args.am_discrepancy,
-        shear=args.shear,
+        shear=args.shear, precision=args.precision,
     )
 
 

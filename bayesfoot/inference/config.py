@@ -17,7 +17,9 @@ INFORMED_THRESHOLD = 0.1
 #: weighting of the least-squares start: by each block's estimated noise (as the likelihood), or every residual alike
 LSQ_WEIGHTINGS = ("noise", "equal")
 #: what a run made before these options existed did (read back by :meth:`RunConfig.from_json`)
-BEFORE_OPTION = {"lsq_weighting": "equal", "target_accept": 0.85}
+BEFORE_OPTION = {"lsq_weighting": "equal", "target_accept": 0.85, "precision": "float64"}
+#: arithmetic of the NUTS run (the least-squares start, the derived quantities and the predictive stay float64)
+PRECISIONS = ("float64", "float32")
 
 
 @dataclass(frozen=True)
@@ -83,10 +85,18 @@ class RunConfig:
     residual alike, as the thesis did: then the normalised apparent mass, whose misfit is tens of times the
     transmissibilities' on the SYNTHETIC cohort, drives the fit, and the front-of-foot parameters go to their
     bounds. The joint model keeps "equal", the start its defaults were measured with.
-    ``target_accept`` (default 0.8 for one posture, NumPyro's own default): with the noise-weighted start and
-    0.85, a third of the draws of two chains hit the maximum tree depth on the bundled SYNTHETIC cohort (every
-    draw took 127 or 255 steps); with 0.8, 2 % did, with no divergences (BENCHMARKS.md §2). The joint model
-    keeps 0.85.
+    ``target_accept`` (default 0.75 for one posture): with the noise-weighted start and 0.85, a third of the
+    draws of two chains hit the maximum tree depth on the bundled SYNTHETIC cohort (every draw took 127 or 255
+    steps); with 0.8 (NumPyro's own default), 2 % did on one machine and 7.6 % on another (the same seed: the
+    chains differ with the CPU's rounding), which fails the 5 % check. The trajectories need just over 127
+    steps when a chain's step size falls below about 0.027. With 0.75 two seeds passed on that second machine
+    (0.9 % and 0.4 %, no divergences) with the same posterior (BENCHMARKS.md §2). The joint model keeps 0.85.
+    ``precision`` "float32" (experimental): NUTS runs in a float32 process of its own (about twice as fast per
+    gradient); the draws' derived quantities (θ, τ, the log-likelihood) are recomputed in float64, and the start,
+    the predictive and the file stay float64. The run fails its checks where the sampler's float32 log-likelihood
+    is over 1 nat off the float64 one at any draw. On the bundled SYNTHETIC cohort one chain of four never left
+    its start (its step size fell to 6 × 10⁻⁷ in warm-up; BENCHMARKS.md §5), so float64 stays the default. One
+    posture only.
     """
 
     model: str = "fas8"
@@ -105,7 +115,7 @@ class RunConfig:
     warmup: int = 500
     draws: int = 500
     seed: int = 0
-    target_accept: float | None = None  # None: 0.8 for one posture, 0.85 (the earlier default) for "all"
+    target_accept: float | None = None  # None: 0.75 for one posture, 0.85 (the earlier default) for "all"
     max_tree_depth: int = 8
     dense_mass: bool = False
     dense_population: bool = True  # with dense_mass: a dense block over the population sites too (else diagonal)
@@ -124,6 +134,7 @@ class RunConfig:
     am_discrepancy_basis: int = 10
     am_discrepancy_sd: float = 0.25
     shear: bool | None = None  # None: on unless posture is "all"
+    precision: str = "float64"
     extra: dict = field(default_factory=dict)
     #: the options above that were left unset (None) and resolved for this posture; :meth:`for_job` redoes them
     defaulted: tuple[str, ...] = ()
@@ -134,7 +145,7 @@ class RunConfig:
         for name, default in (("toe_resonance", single and "toes" not in self.exclude_areas),
                               ("am_discrepancy", single and self.use_apparent_mass), ("shear", single),
                               ("lsq_weighting", "noise" if single else "equal"),
-                              ("target_accept", 0.8 if single else 0.85)):
+                              ("target_accept", 0.75 if single else 0.85)):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, default)
                 defaulted.add(name)
@@ -190,6 +201,10 @@ class RunConfig:
         if self.lsq_weighting not in LSQ_WEIGHTINGS:
             raise BayesfootError(f"lsq weighting must be one of {', '.join(LSQ_WEIGHTINGS)}, "
                                  f"got {self.lsq_weighting!r}")
+        if self.precision not in PRECISIONS:
+            raise BayesfootError(f"precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
+        if self.precision == "float32" and not single:
+            raise BayesfootError("--precision float32 is available for one posture, not --posture all")
         if self.init not in ("lsq", "prior"):
             raise BayesfootError(f"init must be 'lsq' or 'prior', got {self.init!r}")
 

@@ -123,7 +123,7 @@ def prepare_joint_sampler(
             n_obs = 2 * sum(o.t.shape[0] * o.t.shape[1] for o in obs)
             inv_mass = initial_inverse_mass(fisher, init, varying, centred, prior, n_obs=n_obs)
     if cfg.shear:  # after the dense-mass start, which uses only τ's start (the shear leaves it as it is)
-        model_fn, init = apply_shear(
+        model_fn, init, _ = apply_shear(
             model_fn, lambda sh: make_joint_model([m.response_function(p) for p in postures], prior,
                                                   [sheared_inputs(i, sh) for i in inputs], cfg,
                                                   cfg.posture_effect_scale),

@@ -24,6 +24,7 @@ from bayesfoot.inference import am_discrepancy
 from bayesfoot.inference.config import INFORMED_THRESHOLD, RunConfig
 from bayesfoot.inference.hierarchical import (
     TOE_SUBJECT_SITES,
+    ModelInputs,
     ar1_complex_noise,
     make_numpyro_model,
     model_inputs,
@@ -365,6 +366,7 @@ class SamplerSetup(NamedTuple):
     lsq_seconds: float
     area_mask: np.ndarray  # (A,) 1.0 for the areas the likelihood fits
     mu_informed: np.ndarray | None = None  # (P,) or per posture (n_post, P): population_informed
+    inputs: ModelInputs | None = None  # what ``model_fn`` closes over (one posture), for a float32 sampler process
 
 
 def prepare_sampler(
@@ -396,17 +398,18 @@ def prepare_sampler(
         if cfg.toe_resonance_per_subject:
             init = with_subject_toe_start(init, len(obs.subjects), lsq_toe_values(lsq))
     if cfg.shear:
-        model_fn, init = apply_shear(
+        model_fn, init, shear = apply_shear(
             model_fn, lambda sh: make_numpyro_model(m.response_function(cfg.posture), prior,
                                                     sheared_inputs(inputs, sh), cfg),
             init, varying, m.n_params, len(obs.subjects), log, centred)
+        inputs = inputs if shear is None else sheared_inputs(inputs, shear)
     inv_mass = None
     if init is not None and cfg.dense_mass and not cfg.mass_covariate:
         n_obs = 2 * obs.t.shape[0] * obs.t.shape[1]
         fisher = np.array([f.fisher for f in lsq.subjects])
         inv_mass = initial_inverse_mass(fisher, init, varying, centred, prior, n_obs=n_obs)
     return SamplerSetup(obs, prior, model_fn, init, inv_mass, lsq, informed, varying, use_am, lsq_seconds, area_mask,
-                        population_informed(lsq, prior.scale))
+                        population_informed(lsq, prior.scale), inputs)
 
 
 #: posterior variables written to the run file, with their dimensions after (chain, draw)
@@ -497,15 +500,28 @@ def log_layout(m, setup: SamplerSetup, cfg: RunConfig, n_subjects: int, log: Cal
 
 
 def sample_posterior(setup: SamplerSetup, cfg: RunConfig, progress: bool) -> tuple[dict, dict, float]:
-    """Run NUTS; (samples by chain as numpy, sampler statistics, sampling seconds)."""
+    """Run NUTS; (samples by chain as numpy, sampler statistics, sampling seconds).
+
+    ``cfg.precision`` "float32": in a float32 process of its own, the derived quantities then
+    recomputed in float64 here (:mod:`bayesfoot.inference.precision`).
+    """
+    if cfg.precision == "float32":
+        from bayesfoot.inference.precision import sample_in_float32
+
+        return sample_in_float32(setup, cfg, progress)
+    return sample_model(setup.model_fn, cfg, setup.init, setup.inverse_mass, progress)
+
+
+def sample_model(model_fn, cfg: RunConfig, init: dict | None, inverse_mass: dict | None, progress: bool
+                 ) -> tuple[dict, dict, float]:
+    """NUTS on ``model_fn`` in this process's precision: (samples by chain, sampler statistics, seconds)."""
     t1 = time.perf_counter()
-    mcmc = run_nuts(setup.model_fn, cfg, init_values=setup.init, inverse_mass=setup.inverse_mass,
-                    progress=progress)
+    mcmc = run_nuts(model_fn, cfg, init_values=init, inverse_mass=inverse_mass, progress=progress)
     samples = jax.block_until_ready(mcmc.get_samples(group_by_chain=True))  # JAX dispatches asynchronously
     t_sample = time.perf_counter() - t1
     extra = mcmc.get_extra_fields(group_by_chain=True)
     stats = {"diverging": extra["diverging"], "n_steps": extra["num_steps"], "energy": extra["energy"],
-             "acceptance_rate": extra["accept_prob"]}
+             "acceptance_rate": extra["accept_prob"], "step_size": extra["adapt_state.step_size"]}
     return ({k: np.asarray(v) for k, v in samples.items()}, {k: np.asarray(v) for k, v in stats.items()}, t_sample)
 
 

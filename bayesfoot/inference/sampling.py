@@ -13,6 +13,7 @@ from numpyro.infer import MCMC, NUTS, init_to_median, init_to_value
 
 from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.hierarchical import SUBJECT_SITE_PREFIX, subject_site, toe_subject_site
+from bayesfoot.inference.precision import LOGLIK_ERROR, LOGLIK_ERROR_MAX
 
 POPULATION_SITES = ("mu", "tau", "sigma_t", "sigma_am", "gain_sd", "gain_slope_sd", "rho_t", "rho_am", "toe_fr_hz",
                     "toe_zeta", "toe_fr_sd", "toe_zeta_sd", "am_delta", "beta_mass")
@@ -73,7 +74,8 @@ def run_nuts(
         chain_method="parallel" if parallel else "sequential",
         progress_bar=progress,
     )
-    mcmc.run(jax.random.PRNGKey(cfg.seed), extra_fields=("diverging", "num_steps", "energy", "accept_prob"))
+    mcmc.run(jax.random.PRNGKey(cfg.seed), extra_fields=("diverging", "num_steps", "energy", "accept_prob",
+                                                          "adapt_state.step_size"))
     return mcmc
 
 
@@ -121,6 +123,11 @@ def diagnose(idata: az.InferenceData, cfg: RunConfig, rhat_max: float = 1.01, es
         fails.append(f"{100 * sat:.0f}% of draws hit the maximum tree depth {cfg.max_tree_depth}")
     if np.min(bfmi) < 0.3:
         fails.append(f"E-BFMI {np.min(bfmi):.2f} < 0.3")
+    if LOGLIK_ERROR in stats:
+        err = stats[LOGLIK_ERROR].values
+        if np.max(err) > LOGLIK_ERROR_MAX:
+            fails.append(f"float32 log-likelihood off the float64 one by up to {np.max(err):.3g} nats at "
+                         f"{int(np.sum(err > LOGLIK_ERROR_MAX))} draws: rerun with --precision float64")
     return Diagnostics(
         max_rhat=max_rhat,
         min_ess_bulk=min_bulk,

@@ -160,18 +160,18 @@ def sheared_init(init: dict, shear: Shear, n_sub: int, varying: np.ndarray | Non
 
 def apply_shear(model_fn, rebuild, init: dict | None, varying: np.ndarray, n_par: int, n_sub: int,
                 log, centred: np.ndarray | None = None) -> tuple:
-    """(model, start) in sheared coordinates; ``rebuild(shear)`` makes the model with the slopes.
+    """(model, start, shear) in sheared coordinates; ``rebuild(shear)`` makes the model with the slopes.
 
     With pooled parameters the subject sites follow them; without (every parameter
     varies), the centred components follow the subject's own non-centred ones.
     Nothing to shear without a start, or when every parameter varies with one
-    centring: the inputs come back unchanged.
+    centring: the inputs come back unchanged, with shear None.
     """
     n_pooled = n_par - len(varying)
     own = own_coordinates(centred, n_pooled)
     if init is None or (n_pooled == 0 and own is None):
         log("shear: nothing to shear (no least-squares start, or no pooled parameter and no uninformed one)")
-        return model_fn, init
+        return model_fn, init, None
     along = "the pooled parameters" if own is None else "their own uninformed parameters"
     log(f"shear: finding the posterior mode for the subject sites' slopes on {along} ...")
     shear = shear_slopes(model_fn, init, varying, n_par, n_sub, centred=centred)
@@ -180,7 +180,7 @@ def apply_shear(model_fn, rebuild, init: dict | None, varying: np.ndarray, n_par
     if not shear.converged:
         log("shear: the optimiser stopped at its iteration limit short of the mode; the slopes are approximate "
             "(the model is still exact, only the sampler's coordinates are less well aligned)")
-    return rebuild(shear), sheared_init(init, shear, n_sub, varying)
+    return rebuild(shear), sheared_init(init, shear, n_sub, varying), shear
 
 
 def sheared_inputs(inputs, shear: Shear):

@@ -184,3 +184,13 @@ def test_joint_posture_needs_two_postures(dataset_factory, tmp_path):
         plan_batch([tmp_path / "one.nc"], ["all"], BAND, BASE, tmp_path / "out")
     plan = plan_batch([tmp_path / "one.nc"], ["backward"], BAND, BASE, tmp_path / "out")
     assert [j.name for j in plan.todo] == ["one_backward_10-100Hz.nc"] and not (tmp_path / "out").exists()
+
+
+def test_batch_refuses_the_float32_sampler(data_dir, tmp_path):
+    """The float32 sampler is a process of its own; a Dask worker (a daemon process) cannot start one."""
+    import dataclasses
+
+    with pytest.raises(BayesfootError, match="--precision float32 is for `bayesfoot sample`"):
+        plan_batch([data_dir / "two.nc"], ["neutral"], BAND, dataclasses.replace(BASE, precision="float32"),
+                   tmp_path / "out")
+    assert not (tmp_path / "out").exists()

@@ -128,15 +128,16 @@ def test_an_unfinished_optimisation_is_reported(monkeypatch):
     monkeypatch.setattr(shear_module, "shear_slopes", lambda *a, **k: stopped)
     messages = []
     init = {"mu": np.zeros(3)} | {subject_site(s): np.zeros(2) for s in range(3)}
-    model, start = apply_shear("model", lambda sh: ("sheared", sh), init, np.array([0, 1]), 3, 3, messages.append)
-    assert model == ("sheared", stopped) and any("iteration limit" in m for m in messages)
+    model, start, shear = apply_shear("model", lambda sh: ("sheared", sh), init, np.array([0, 1]), 3, 3,
+                                      messages.append)
+    assert model == ("sheared", stopped) and shear is stopped and any("iteration limit" in m for m in messages)
     np.testing.assert_array_equal(start[subject_site(0)], np.zeros(2))
 
 
 def test_nothing_to_shear_without_pooled_parameters():
     messages = []
-    model, init = apply_shear("model", None, {"mu": 0}, np.arange(16), 16, 3, messages.append)
-    assert (model, init) == ("model", {"mu": 0}) and "nothing to shear" in messages[0]
+    model, init, shear = apply_shear("model", None, {"mu": 0}, np.arange(16), 16, 3, messages.append)
+    assert (model, init, shear) == ("model", {"mu": 0}, None) and "nothing to shear" in messages[0]
 
 
 @pytest.mark.parametrize("postures", [["backward"], ["neutral", "backward"]])

@@ -67,7 +67,7 @@ def test_the_joint_model_keeps_the_earlier_defaults():
     joint = RunConfig(posture="all")
     assert not (joint.toe_resonance or joint.am_discrepancy or joint.shear)
     assert joint.lsq_weighting == "equal" and RunConfig().lsq_weighting == "noise"
-    assert joint.target_accept == 0.85 and RunConfig().target_accept == 0.8
+    assert joint.target_accept == 0.85 and RunConfig().target_accept == 0.75
     assert RunConfig(posture="all", toe_resonance=True, shear=True).toe_resonance
     job = FitJob("data.nc", "0" * 64, "all", (10.0, 100.0))
     assert job.run_config(RunConfig()) == joint  # a batch resolves a joint fit's unset options as posture "all"
