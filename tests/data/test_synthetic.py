@@ -168,25 +168,50 @@ def test_marker_subset_reproduces_full_marker_set(small):
                                   small["transmissibility_re"].sel(location="M4").values)
 
 
+def assert_same_json(ours, theirs, rtol: float = 1e-12, where: str = "truth") -> None:
+    """Equal structure and strings; numbers equal to ``rtol`` (a CPU's rounding of exp and log)."""
+    if isinstance(theirs, dict):
+        assert sorted(ours) == sorted(theirs), where
+        for k in theirs:
+            assert_same_json(ours[k], theirs[k], rtol, f"{where}/{k}")
+    elif isinstance(theirs, list):
+        assert len(ours) == len(theirs), where
+        for i, (a, b) in enumerate(zip(ours, theirs)):
+            assert_same_json(a, b, rtol, f"{where}[{i}]")
+    elif isinstance(theirs, float):
+        assert ours == pytest.approx(theirs, rel=rtol), where
+    else:
+        assert ours == theirs, where
+
+
 def test_regenerating_default_seed_reproduces_shipped_file(cohort, tmp_path):
     """The shipped file is `bayesfoot data simulate` output for the default seed.
 
-    Bytes are compared when this environment writes the same library versions
-    (the ``_NCProperties`` attribute); the values and attributes always.
+    The values agree to 1e-9 (another CPU rounds the model's solves differently: one
+    machine differed by up to 4e-12, against a measurement noise of ~4e-3), the truth's
+    numbers to 1e-12 relative (that machine: 3e-16, in two of them), and the other
+    attributes exactly. Bytes are compared when this environment writes the same library
+    versions (the ``_NCProperties`` attribute) and computed the very same floats.
     """
     shipped = syn.shipped_cohort_path()
     fresh = save_measurements(simulate_cohort(syn.DEFAULT_SEED), tmp_path / "fresh.nc")
     again = load_measurements(fresh)
+    same_floats = True
     for name in cohort.variables:
-        np.testing.assert_array_equal(again[name].values, cohort[name].values, err_msg=name)
-    assert json.loads(again.attrs["truth"]) == json.loads(cohort.attrs["truth"])
+        ours, theirs = again[name].values, cohort[name].values
+        if np.issubdtype(theirs.dtype, np.floating):
+            np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-9, err_msg=name)
+            same_floats &= bool(np.array_equal(ours, theirs, equal_nan=True))
+        else:
+            np.testing.assert_array_equal(ours, theirs, err_msg=name)
+    assert_same_json(json.loads(again.attrs["truth"]), json.loads(cohort.attrs["truth"]))
     assert {k: v for k, v in again.attrs.items() if k != "truth"} == {
         k: v for k, v in cohort.attrs.items() if k != "truth"}
     import h5py
 
     with h5py.File(shipped) as f1, h5py.File(fresh) as f2:
         same_libs = f1.attrs.get("_NCProperties") == f2.attrs.get("_NCProperties")
-    if same_libs:
+    if same_libs and same_floats:
         assert fresh.read_bytes() == shipped.read_bytes()
 
 
