@@ -25,6 +25,7 @@ import bayesfoot  # noqa: F401
 from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.run import read_run
 from bayesfoot.inference.sampling import POPULATION_SITES, diagnose
+from bayesfoot.inference.summary import diagnostics_line
 
 
 def population_frame(idata: az.InferenceData):
@@ -44,10 +45,8 @@ def run_line(label: str, path: str, idata: az.InferenceData) -> str:
     step = (f", final step size per chain {np.round(stats['step_size'].values[:, -1], 4).tolist()}"
             if "step_size" in stats else "")
     return (f"{label} {path}: precision {cfg.precision}, max tree depth {cfg.max_tree_depth}; sampling "
-            f"{attrs['sampling_seconds']:.0f} s, total {attrs['total_seconds']:.0f} s; max R-hat {d.max_rhat:.3f}, "
-            f"min bulk ESS {d.min_ess_bulk:.0f} ({d.worst}), divergences {d.divergences}, at max depth "
-            f"{100 * d.tree_depth_saturation:.1f} %, E-BFMI {d.min_ebfmi:.2f}; leapfrog steps per draw "
-            f"{stats['n_steps'].values.mean():.1f}{step}; checks "
+            f"{attrs['sampling_seconds']:.0f} s, total {attrs['total_seconds']:.0f} s; {diagnostics_line(d)}; "
+            f"leapfrog steps per draw {stats['n_steps'].values.mean():.1f}{step}; checks "
             f"{'pass' if d.ok else 'FAIL: ' + '; '.join(d.failures)}")
 
 

@@ -10,8 +10,8 @@ per-subject log-likelihood, the subjects' toe resonances) are recomputed here in
 float64 from the float32 draws of the sampled sites, so the run file's θ and
 log-likelihood are exact functions of its draws. Per draw, the difference between
 the sampler's float32 log-likelihood and the float64 one is kept in sample_stats
-(:data:`LOGLIK_ERROR`), and the run's checks fail where it exceeds
-:data:`LOGLIK_ERROR_MAX`: there the sampler followed a density visibly not the
+(:data:`~bayesfoot.inference.sampling.LOGLIK_ERROR`), and the run's checks fail where it
+exceeds :data:`~bayesfoot.inference.sampling.LOGLIK_ERROR_MAX`: there the sampler followed a density visibly not the
 float64 one. Experimental: on the bundled SYNTHETIC cohort one chain of four never
 left its start, whose log-likelihood is 4 × 10⁵ below the posterior's (BENCHMARKS.md §5).
 """
@@ -24,16 +24,10 @@ from concurrent.futures import ProcessPoolExecutor
 
 import jax
 import numpy as np
-from numpyro import handlers
 from numpyro.infer import Predictive
 
 from bayesfoot.inference.config import RunConfig
-
-#: sample_stats field of a float32 run: per draw, |log-likelihood as the sampler computed it − in float64| [nats]
-LOGLIK_ERROR = "float32_loglik_error"
-#: a float32 run fails its checks where that exceeds this at any draw: its draws may then not be the float64
-#: posterior's (on the bundled cohort: at most 0.08 nats in the chains that converged, BENCHMARKS.md §5)
-LOGLIK_ERROR_MAX = 1.0
+from bayesfoot.inference.sampling import LOGLIK_ERROR, latent_sites
 
 
 def host_arrays(tree):
@@ -71,12 +65,6 @@ def float32_child(payload: tuple, progress: bool) -> tuple[dict, dict, float, st
     model_fn = make_numpyro_model(get_model(cfg.model).response_function(cfg.posture), prior, inputs, cfg)
     samples, stats, seconds = sample_model(model_fn, cfg, init, inverse_mass, progress)
     return samples, stats, seconds, str(samples["mu"].dtype)
-
-
-def latent_sites(model_fn) -> list[str]:
-    """Names of the model's sampled (unobserved) sites."""
-    trace = handlers.trace(handlers.seed(model_fn, 0)).get_trace()
-    return [k for k, v in trace.items() if v["type"] == "sample" and not v.get("is_observed", False)]
 
 
 def with_float64_derived(model_fn, samples: dict) -> dict:

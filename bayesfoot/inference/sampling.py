@@ -13,7 +13,6 @@ from numpyro.infer import MCMC, NUTS, init_to_median, init_to_value
 
 from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.hierarchical import SUBJECT_SITE_PREFIX, subject_site, toe_subject_site
-from bayesfoot.inference.precision import LOGLIK_ERROR, LOGLIK_ERROR_MAX
 
 POPULATION_SITES = ("mu", "tau", "sigma_t", "sigma_am", "gain_sd", "gain_slope_sd", "rho_t", "rho_am", "toe_fr_hz",
                     "toe_zeta", "toe_fr_sd", "toe_zeta_sd", "am_delta", "beta_mass")
@@ -21,6 +20,12 @@ POPULATION_BLOCK = ("mu", "tau_re", "sigma_t")
 #: further sites of the dense population block, in this order, when the model has them
 OPTIONAL_POPULATION_SITES = ("sigma_am", "gain_sd", "gain_slope_sd", "rho_t", "rho_am", "toe_fr_hz", "toe_zeta",
                              "toe_fr_sd", "toe_zeta_sd", "am_delta", "beta_mass", "delta")
+#: sample_stats field of a float32 run (inference.precision): per draw, |log-likelihood as the sampler computed it
+#: − in float64| [nats]
+LOGLIK_ERROR = "float32_loglik_error"
+#: a float32 run fails its checks where that exceeds this at any draw: its draws may then not be the float64
+#: posterior's (on the bundled cohort: at most 0.08 nats in the chains that converged, BENCHMARKS.md §5)
+LOGLIK_ERROR_MAX = 1.0
 
 
 def configure_host_devices(chains: int) -> None:
@@ -35,13 +40,18 @@ def mass_blocks(model_fn, cfg: RunConfig) -> list[tuple[str, ...]] | bool:
     they are diagonal), one per subject (:func:`subject_block`)."""
     if not cfg.dense_mass:
         return False
-    from numpyro import handlers
-
-    trace = handlers.trace(handlers.seed(model_fn, 0)).get_trace()
-    latent = [k for k, v in trace.items() if v["type"] == "sample" and not v.get("is_observed", False)]
+    latent = latent_sites(model_fn)
     pop = POPULATION_BLOCK + tuple(s for s in OPTIONAL_POPULATION_SITES if s in latent)
     n_sub = sum(k.startswith(SUBJECT_SITE_PREFIX) for k in latent)
     return ([pop] if cfg.dense_population else []) + [subject_block(s, latent) for s in range(n_sub)]
+
+
+def latent_sites(model_fn) -> list[str]:
+    """Names of the model's sampled (unobserved) sites."""
+    from numpyro import handlers
+
+    trace = handlers.trace(handlers.seed(model_fn, 0)).get_trace()
+    return [k for k, v in trace.items() if v["type"] == "sample" and not v.get("is_observed", False)]
 
 
 def subject_block(s: int, sites) -> tuple[str, ...]:

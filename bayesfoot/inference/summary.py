@@ -110,6 +110,12 @@ def _am_discrepancy_line(idata: az.InferenceData, posture: str | None) -> str:
             f"{gain[hi]:.3f} ({f[hi]:g} Hz)")
 
 
+def diagnostics_line(diag: Diagnostics) -> str:
+    return (f"diagnostics: max R-hat {diag.max_rhat:.3f}, min bulk ESS {diag.min_ess_bulk:.0f} ({diag.worst}), "
+            f"min tail ESS {diag.min_ess_tail:.0f}, divergences {diag.divergences}, "
+            f"tree-depth saturation {100 * diag.tree_depth_saturation:.1f}%, min E-BFMI {diag.min_ebfmi:.2f}")
+
+
 def format_summary(idata: az.InferenceData, diag: Diagnostics) -> str:
     post = idata.posterior
     lines = []
@@ -127,11 +133,7 @@ def format_summary(idata: az.InferenceData, diag: Diagnostics) -> str:
         for r in changes:
             lines.append(f"  {r['contrast']:9s} {r['parameter']:6s} {r['median_pct']:+8.1f} "
                          f"[{r['q05_pct']:+8.1f}, {r['q95_pct']:+8.1f}]  P(>0) {r['p_increase']:.2f}")
-    lines.append(
-        f"diagnostics: max R-hat {diag.max_rhat:.3f}, min bulk ESS {diag.min_ess_bulk:.0f} ({diag.worst}), "
-        f"min tail ESS {diag.min_ess_tail:.0f}, divergences {diag.divergences}, "
-        f"tree-depth saturation {100 * diag.tree_depth_saturation:.1f}%, min E-BFMI {diag.min_ebfmi:.2f}"
-    )
+    lines.append(diagnostics_line(diag))
     if diag.ok:
         lines.append("convergence checks passed (R-hat <= 1.01, bulk ESS >= 400, no divergences)")
     else:

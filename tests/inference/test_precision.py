@@ -12,8 +12,9 @@ from numpyro.infer.util import log_density
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import RunConfig, calibrate, diagnose
 from bayesfoot.inference.hierarchical import make_numpyro_model
-from bayesfoot.inference.precision import LOGLIK_ERROR, LOGLIK_ERROR_MAX, host_arrays, with_float64_derived
+from bayesfoot.inference.precision import host_arrays, with_float64_derived
 from bayesfoot.inference.run import prepare_sampler
+from bayesfoot.inference.sampling import LOGLIK_ERROR, LOGLIK_ERROR_MAX
 from bayesfoot.models import get_model
 
 TINY = dict(chains=2, warmup=15, draws=10, predictive_draws=4, max_tree_depth=5)
