@@ -39,7 +39,8 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--coherence-weighting", action="store_true", help="weight residuals by gamma^2/(1-gamma^2)")
     p.add_argument("--mass-covariate", action="store_true", help="add a body-mass effect on every log-parameter")
     p.add_argument("--target-accept", type=float, default=None,
-                   help="NUTS target acceptance probability (default 0.75 for one posture, 0.85 for --posture all)")
+                   help="NUTS target acceptance probability (default for one posture 0.7 in float32, 0.75 in "
+                        "float64; 0.85 for --posture all)")
     p.add_argument("--max-tree-depth", type=int, default=8)
     p.add_argument("--random-effects", choices=("informed", "all"), default="informed",
                    help="subject random effects on the parameters the data inform (default) or on all")
@@ -79,12 +80,12 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                    help="dense mass blocks per subject and (all, the value without one) over the population sites, "
                         "or (subjects) per subject only, the population sites diagonal; started from the "
                         "least-squares information (default: diagonal, which was faster in BENCHMARKS.md)")
-    p.add_argument("--precision", choices=PRECISIONS, default="float64",
-                   help="arithmetic of the NUTS run (default: float64). float32, experimental: samples in a "
-                        "process of its own, about twice as fast per gradient, the start, the derived quantities "
-                        "and the predictive staying float64; the run fails its checks where float32 moved the "
-                        "log-likelihood by over 1 nat. On the bundled cohort one chain of four never left its start "
-                        "(BENCHMARKS.md section 5). One posture only")
+    p.add_argument("--precision", choices=PRECISIONS, default=None,
+                   help="arithmetic of the NUTS run (default: float32 for one posture, float64 for --posture all "
+                        "and in a batch). float32 samples in a process of its own, about twice as fast per "
+                        "gradient; the start, the derived quantities, the log-likelihood and the predictive stay "
+                        "float64, and the run fails its checks where float32 moved a draw's log-likelihood by over "
+                        "1 nat (BENCHMARKS.md section 5)")
     p.add_argument("--init", choices=("lsq", "prior"), default="lsq",
                    help="start chains from per-subject least squares (default) or the prior centre")
     p.add_argument("--lsq-weighting", choices=("noise", "equal"), default=None,

@@ -85,18 +85,20 @@ class RunConfig:
     residual alike, as the thesis did: then the normalised apparent mass, whose misfit is tens of times the
     transmissibilities' on the SYNTHETIC cohort, drives the fit, and the front-of-foot parameters go to their
     bounds. The joint model keeps "equal", the start its defaults were measured with.
-    ``target_accept`` (default 0.75 for one posture): with the noise-weighted start and 0.85, a third of the
-    draws of two chains hit the maximum tree depth on the bundled SYNTHETIC cohort (every draw took 127 or 255
-    steps); with 0.8 (NumPyro's own default), 2 % did on one machine and 7.6 % on another (the same seed: the
-    chains differ with the CPU's rounding), which fails the 5 % check. The trajectories need just over 127
-    steps when a chain's step size falls below about 0.027. With 0.75 two seeds passed on that second machine
-    (0.9 % and 0.4 %, no divergences) with the same posterior (BENCHMARKS.md §2). The joint model keeps 0.85.
-    ``precision`` "float32" (experimental): NUTS runs in a float32 process of its own (about twice as fast per
-    gradient); the draws' derived quantities (θ, τ, the log-likelihood) are recomputed in float64, and the start,
-    the predictive and the file stay float64. The run fails its checks where the sampler's float32 log-likelihood
-    is over 1 nat off the float64 one at any draw. On the bundled SYNTHETIC cohort one chain of four never left
-    its start (its step size fell to 6 × 10⁻⁷ in warm-up; BENCHMARKS.md §5), so float64 stays the default. One
-    posture only.
+    ``target_accept`` (default for one posture 0.7 in float32, 0.75 in float64): with the noise-weighted start and
+    0.85, a third of the draws of two chains hit the maximum tree depth on the bundled SYNTHETIC cohort (every draw
+    took 127 or 255 steps); with 0.8 (NumPyro's own default), 2 % did on one machine and 7.6 % on another (the same
+    seed: the chains differ with the CPU's rounding), which fails the 5 % check. The trajectories need just over
+    127 steps when a chain's step size falls below about 0.027. With 0.75 two float64 seeds passed (0.9 % and
+    0.4 %, no divergences) with the same posterior; float32 adapts smaller steps, and at 0.75 one run of three
+    failed (9.3 %), at 0.7 neither seed of two did (BENCHMARKS.md §2 and §5). The joint model keeps 0.85.
+    ``precision`` (default "float32" for one posture, "float64" for "all"): "float32" runs NUTS in a float32
+    process of its own (about twice as fast per gradient); the draws' derived quantities (θ, τ, the
+    log-likelihood) are recomputed in float64, and the start, the predictive and the file stay float64. The run
+    fails its checks where the sampler's float32 log-likelihood is over 1 nat off the float64 one at any draw. On
+    the bundled SYNTHETIC cohort the float32 default took 6–7 minutes against 11 for float64, with a
+    log-likelihood at most 0.09 nats off and the same posterior within Monte Carlo error (BENCHMARKS.md §5).
+    A batch (a Dask worker cannot start the float32 process) and the joint model sample in float64.
     """
 
     model: str = "fas8"
@@ -115,7 +117,7 @@ class RunConfig:
     warmup: int = 500
     draws: int = 500
     seed: int = 0
-    target_accept: float | None = None  # None: 0.75 for one posture, 0.85 (the earlier default) for "all"
+    target_accept: float | None = None  # None: one posture 0.7 in float32, 0.75 in float64; 0.85 for "all"
     max_tree_depth: int = 8
     dense_mass: bool = False
     dense_population: bool = True  # with dense_mass: a dense block over the population sites too (else diagonal)
@@ -134,7 +136,7 @@ class RunConfig:
     am_discrepancy_basis: int = 10
     am_discrepancy_sd: float = 0.25
     shear: bool | None = None  # None: on unless posture is "all"
-    precision: str = "float64"
+    precision: str | None = None  # None: "float32" for one posture, "float64" for "all"
     extra: dict = field(default_factory=dict)
     #: the options above that were left unset (None) and resolved for this posture; :meth:`for_job` redoes them
     defaulted: tuple[str, ...] = ()
@@ -142,13 +144,18 @@ class RunConfig:
     def __post_init__(self) -> None:
         single = self.posture != "all"  # the joint model keeps the earlier defaults (docstring)
         defaulted = set(self.defaulted)
-        for name, default in (("toe_resonance", single and "toes" not in self.exclude_areas),
-                              ("am_discrepancy", single and self.use_apparent_mass), ("shear", single),
-                              ("lsq_weighting", "noise" if single else "equal"),
-                              ("target_accept", 0.75 if single else 0.85)):
+
+        def use_default(name: str, value) -> None:
             if getattr(self, name) is None:
-                object.__setattr__(self, name, default)
+                object.__setattr__(self, name, value)
                 defaulted.add(name)
+
+        for name, value in (("precision", "float32" if single else "float64"),
+                            ("toe_resonance", single and "toes" not in self.exclude_areas),
+                            ("am_discrepancy", single and self.use_apparent_mass), ("shear", single),
+                            ("lsq_weighting", "noise" if single else "equal")):
+            use_default(name, value)
+        use_default("target_accept", (0.7 if self.precision == "float32" else 0.75) if single else 0.85)
         object.__setattr__(self, "defaulted", tuple(sorted(defaulted)))
         lo, hi = self.band_hz
         if not (0 < lo < hi):
@@ -207,6 +214,11 @@ class RunConfig:
             raise BayesfootError("--precision float32 is available for one posture, not --posture all")
         if self.init not in ("lsq", "prior"):
             raise BayesfootError(f"init must be 'lsq' or 'prior', got {self.init!r}")
+
+    def with_precision(self, precision: str) -> RunConfig:
+        """These settings in ``precision``, with the other options left unset resolved again for it."""
+        unset = {name: None for name in self.defaulted if name != "precision"}
+        return dataclasses.replace(self, precision=precision, defaulted=(), **unset)
 
     def for_job(self, posture: str, band_hz: tuple[float, float]) -> RunConfig:
         """These settings for another posture and band, with the options left unset resolved for that posture.

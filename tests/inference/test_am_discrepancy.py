@@ -96,7 +96,7 @@ def test_option_errors_and_joint_sites(dataset_factory):
 def test_run_stores_the_discrepancy_and_predicts_with_it(small_dataset):
     ds, _ = small_dataset
     cfg = RunConfig(chains=1, warmup=15, draws=10, predictive_draws=4, max_tree_depth=5, am_discrepancy=True,
-                    am_discrepancy_basis=6)
+                    am_discrepancy_basis=6, precision="float64")
     idata = calibrate(ds, cfg, source="test", progress=False, log=lambda s: None)
     post, pp = idata.posterior, idata.posterior_predictive
     assert post["am_delta"].dims == ("chain", "draw", "am_basis_hz", "part")

@@ -67,7 +67,7 @@ def test_outputs_and_manifest(finished):
         post = idata.posterior
         assert post.attrs["posture"] == job.posture and json.loads(post.attrs["band_hz"]) == [10.0, 100.0]
         assert post.attrs["synthetic"] == 1 and "max_rhat" in post.attrs["diagnostics"]
-        assert json.loads(post.attrs["run_config"]) == json.loads(job.run_config(BASE).to_json())
+        assert json.loads(post.attrs["run_config"]) == json.loads(job.run_config(plan.base).to_json())
         assert post["mu"].shape == (1, 20, 16)
         entry = ok[job.name]
         assert entry["output"] == str(plan.out / job.name) and entry["data_sha256"] == job.data_sha256
@@ -102,7 +102,7 @@ def test_batch_fit_equals_a_direct_calibrate(finished, data_dir):
 
     plan, *_ = finished
     job = plan.jobs[0]
-    direct = calibrate(load_measurements(job.data), job.run_config(BASE), progress=False, log=lambda s: None)
+    direct = calibrate(load_measurements(job.data), job.run_config(plan.base), progress=False, log=lambda s: None)
     batch = read_run(plan.out / job.name)
     np.testing.assert_allclose(batch.posterior["mu"].values, direct.posterior["mu"].values, rtol=1e-9, atol=0)
     np.testing.assert_allclose(batch.posterior["theta"].values, direct.posterior["theta"].values, rtol=1e-9)
@@ -120,8 +120,8 @@ def test_resume_skips_finished_fits(finished, data_dir):
     assert all(e["status"] == "ok" and e["resumed"] and e["diagnostics"]["min_ess_bulk"] > 0 for e in entries)
     assert json.loads((plan.out / MANIFEST_NAME).read_text())["fits"] == entries
     # the same settings chosen explicitly rather than left to their defaults: still the same fit
-    explicit = RunConfig(**(json.loads(BASE.to_json()) | {"defaulted": ()}))
-    assert explicit.defaulted == () and BASE.defaulted
+    explicit = RunConfig(**(json.loads(plan.base.to_json()) | {"defaulted": ()}))
+    assert explicit.defaulted == () and plan.base.defaulted and explicit.precision == "float64"
     assert plan_batch([data_dir / "two.nc"], ["neutral", "backward"], BAND, explicit, plan.out).todo == ()
 
 
@@ -188,9 +188,10 @@ def test_joint_posture_needs_two_postures(dataset_factory, tmp_path):
 
 def test_batch_refuses_the_float32_sampler(data_dir, tmp_path):
     """The float32 sampler is a process of its own; a Dask worker (a daemon process) cannot start one."""
-    import dataclasses
-
     with pytest.raises(BayesfootError, match="--precision float32 is for `bayesfoot sample`"):
-        plan_batch([data_dir / "two.nc"], ["neutral"], BAND, dataclasses.replace(BASE, precision="float32"),
-                   tmp_path / "out")
+        plan_batch([data_dir / "two.nc"], ["neutral"], BAND, BASE.with_precision("float32"), tmp_path / "out")
     assert not (tmp_path / "out").exists()
+    assert BASE.precision == "float32" and "precision" in BASE.defaulted  # one posture's default ...
+    plan = plan_batch([data_dir / "two.nc"], ["neutral"], BAND, BASE, tmp_path / "out")
+    job = plan.jobs[0].run_config(plan.base)  # ... a batch resolves to float64, with float64's target acceptance
+    assert (job.precision, job.target_accept) == ("float64", 0.75) and not (tmp_path / "out").exists()

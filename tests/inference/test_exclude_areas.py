@@ -79,7 +79,8 @@ def test_lsq_ignores_excluded_area_data(dataset_factory):
 @pytest.mark.timeout(600)
 def test_run_records_fitted_areas_and_still_predicts_them(small_dataset):
     ds, _ = small_dataset
-    cfg = RunConfig(chains=1, warmup=15, draws=10, predictive_draws=4, max_tree_depth=5, exclude_areas=("toes",))
+    cfg = RunConfig(chains=1, warmup=15, draws=10, predictive_draws=4, max_tree_depth=5, exclude_areas=("toes",),
+                    precision="float64")
     idata = calibrate(ds, cfg, source="test", progress=False, log=lambda s: None)
     fitted = idata.constant_data["area_fitted"]
     assert dict(zip(fitted["area"].values, fitted.values.tolist())) == {a: int(a != "toes") for a in AREAS}

@@ -125,6 +125,7 @@ def test_cli_precision_option():
     p = argparse.ArgumentParser()
     add_model_args(p)
     add_sampler_args(p)
-    assert run_config_from_args(p.parse_args([]), "backward", (10.0, 100.0)).precision == "float64"
-    cfg = run_config_from_args(p.parse_args(["--precision", "float32"]), "backward", (10.0, 100.0))
-    assert cfg.precision == "float32"
+    assert run_config_from_args(p.parse_args([]), "backward", (10.0, 100.0)).precision == "float32"  # one posture
+    assert run_config_from_args(p.parse_args([]), "all", (10.0, 100.0)).precision == "float64"
+    cfg = run_config_from_args(p.parse_args(["--precision", "float64"]), "backward", (10.0, 100.0))
+    assert cfg.precision == "float64"

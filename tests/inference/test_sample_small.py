@@ -15,7 +15,7 @@ from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import RunConfig, calibrate, diagnose, write_run
 from bayesfoot.models import get_model
 
-TINY = dict(chains=2, warmup=15, draws=10, predictive_draws=4, max_tree_depth=5)
+TINY = dict(chains=2, warmup=15, draws=10, predictive_draws=4, max_tree_depth=5, precision="float64")
 
 
 @pytest.fixture(scope="module")

@@ -67,7 +67,8 @@ def test_the_joint_model_keeps_the_earlier_defaults():
     joint = RunConfig(posture="all")
     assert not (joint.toe_resonance or joint.am_discrepancy or joint.shear)
     assert joint.lsq_weighting == "equal" and RunConfig().lsq_weighting == "noise"
-    assert joint.target_accept == 0.85 and RunConfig().target_accept == 0.75
+    assert joint.target_accept == 0.85 and RunConfig().target_accept == 0.7
+    assert joint.precision == "float64" and RunConfig().precision == "float32"
     assert RunConfig(posture="all", toe_resonance=True, shear=True).toe_resonance
     job = FitJob("data.nc", "0" * 64, "all", (10.0, 100.0))
     assert job.run_config(RunConfig()) == joint  # a batch resolves a joint fit's unset options as posture "all"
@@ -153,7 +154,7 @@ def test_run_with_per_subject_resonance_stores_and_predicts_with_it(small_datase
 
     ds, _ = small_dataset
     cfg = RunConfig(chains=1, warmup=15, draws=10, predictive_draws=4, max_tree_depth=5,
-                    toe_resonance_per_subject=True, shear=False)  # the shear's part: the test above
+                    toe_resonance_per_subject=True, shear=False, precision="float64")  # shear: the test above
     idata = calibrate(ds, cfg, source="test", progress=False, log=lambda s: None)
     post, pp = idata.posterior, idata.posterior_predictive
     n_sub = post.sizes["subject"]

@@ -10,7 +10,7 @@ import bayesfoot  # noqa: F401
 from bayesfoot.data.schema import AREAS, build_dataset
 from bayesfoot.models import POSTURES, get_model
 
-TINY = dict(chains=2, warmup=25, draws=25, predictive_draws=20, max_tree_depth=5)
+TINY = dict(chains=2, warmup=25, draws=25, predictive_draws=20, max_tree_depth=5, precision="float64")
 
 
 def make_dataset(n_subjects=3, posture="backward", noise=0.02, seed=0):
