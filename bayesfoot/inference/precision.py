@@ -12,8 +12,11 @@ log-likelihood are exact functions of its draws. Per draw, the difference betwee
 the sampler's float32 log-likelihood and the float64 one is kept in sample_stats
 (:data:`~bayesfoot.inference.sampling.LOGLIK_ERROR`), and the run's checks fail where it
 exceeds :data:`~bayesfoot.inference.sampling.LOGLIK_ERROR_MAX`: there the sampler followed a density visibly not the
-float64 one. Experimental: on the bundled SYNTHETIC cohort one chain of four never
-left its start, whose log-likelihood is 4 × 10⁵ below the posterior's (BENCHMARKS.md §5).
+float64 one. The default for one posture since target acceptance 0.7: on the bundled
+SYNTHETIC cohort the log-likelihood stayed within 0.091 nats and the posterior within
+0.14 sd of float64's (BENCHMARKS.md §5). At target 0.8 one chain of four once never left
+its start. The spawned process imports the caller's ``__main__`` again, so a script that
+calibrates needs an ``if __name__ == "__main__"`` guard.
 """
 
 from __future__ import annotations
