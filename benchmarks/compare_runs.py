@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
-import warnings
 
 import arviz as az
 import numpy as np
@@ -24,17 +23,13 @@ import numpy as np
 import bayesfoot  # noqa: F401
 from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.run import read_run
-from bayesfoot.inference.sampling import POPULATION_SITES, diagnose
+from bayesfoot.inference.sampling import diagnose, population_summary
 from bayesfoot.inference.summary import diagnostics_line
 
 
 def population_frame(idata: az.InferenceData):
     """ArviZ summary (mean, sd, MCSE) of the population-level quantities that have spread."""
-    names = [v for v in POPULATION_SITES if v in idata.posterior]
-    with warnings.catch_warnings():  # τ of pooled parameters is 0: R-hat 0/0
-        warnings.simplefilter("ignore", RuntimeWarning)
-        summ = az.summary(idata, var_names=names, stat_focus="mean", round_to="none")
-    return summ[summ["sd"] > 0]
+    return population_summary(idata, stat_focus="mean", round_to="none")
 
 
 def run_line(label: str, path: str, idata: az.InferenceData) -> str:

@@ -24,7 +24,7 @@ OPTIONAL_POPULATION_SITES = ("sigma_am", "gain_sd", "gain_slope_sd", "rho_t", "r
 #: − in float64| [nats]
 LOGLIK_ERROR = "float32_loglik_error"
 #: a float32 run fails its checks where that exceeds this at any draw: its draws may then not be the float64
-#: posterior's (on the bundled cohort: at most 0.08 nats in the chains that converged, BENCHMARKS.md §5)
+#: posterior's (on the bundled cohort: at most 0.09 nats in the runs that converged, BENCHMARKS.md §5)
 LOGLIK_ERROR_MAX = 1.0
 
 
@@ -106,14 +106,22 @@ class Diagnostics(NamedTuple):
         return not self.failures
 
 
-def diagnose(idata: az.InferenceData, cfg: RunConfig, rhat_max: float = 1.01, ess_min: float = 400.0) -> Diagnostics:
+def population_summary(idata: az.InferenceData, **summary_options):
+    """``az.summary`` of the population-level sites that vary over the draws (``summary_options`` passed on).
+
+    Pooled parameters have τ ≡ 0: their R-hat is 0/0, and there is nothing to diagnose or compare.
+    """
     post = idata.posterior
     names = [v for v in POPULATION_SITES if v in post]
-    with warnings.catch_warnings():  # pooled parameters have τ ≡ 0, whose R-hat is 0/0; dropped below
+    with warnings.catch_warnings():  # the 0/0 R-hats of τ ≡ 0, dropped below
         warnings.simplefilter("ignore", RuntimeWarning)
-        summ = az.summary(idata, var_names=names, kind="diagnostics")
+        summ = az.summary(idata, var_names=names, **summary_options)
     spread = np.concatenate([post[v].std(("chain", "draw")).values.ravel() for v in names])
-    summ = summ[spread > 0]  # pooled parameters have τ ≡ 0: nothing to diagnose
+    return summ[spread > 0]
+
+
+def diagnose(idata: az.InferenceData, cfg: RunConfig, rhat_max: float = 1.01, ess_min: float = 400.0) -> Diagnostics:
+    summ = population_summary(idata, kind="diagnostics")
     stats = idata.sample_stats
     div = int(stats["diverging"].sum())
     depth = np.log2(stats["n_steps"].values + 1)
