@@ -5,23 +5,30 @@ cohort, one posture, band 10-100 Hz, model fas8) with the same number of chains,
 warm-up and draws, and the same chain method:
 
   1. ``bayesfoot``  - what ``bayesfoot.inference.calibrate`` does (``prepare_sampler`` then
-     ``run_nuts``): least-squares start, subject random effects on the parameters the data
-     inform (centred), the others pooled, the package's default mass matrix (diagonal since
-     the ablation below; ``RunConfig.dense_mass``), target_accept 0.85, max_tree_depth 8.
+     ``sample_posterior``): least-squares start, subject random effects on the parameters the
+     data inform (centred), the others pooled, the package's default mass matrix (diagonal;
+     ``RunConfig.dense_mass``) and its default precision and target acceptance (for one
+     posture: NUTS in a float32 process of its own at target 0.7, the derived quantities
+     recomputed in float64; timed from the call to its return, so the process start and the
+     float64 pass are counted), max_tree_depth 8.
   2. ``numpyro``    - plain NumPyro NUTS defaults on the same model (same random effects),
      written non-centred, ``NUTS(model)`` with default arguments (diagonal mass,
      init_to_uniform, target_accept 0.8, max_tree_depth 10).
   3. ``blackjax``   - blackjax NUTS with Stan-style window adaptation on the *same* log
      density as 1 (same layout, same least-squares start, NumPyro's potential_fn),
-     target acceptance 0.85 and max_num_doublings 8 as in 1; blackjax has no block-dense
-     mass matrix, so it adapts a diagonal one (``--blackjax-mass dense`` for a full one).
+     the target acceptance of the float64 sampler (7) and max_num_doublings 8 as in 1; it
+     samples in float64; blackjax has no block-dense mass matrix, so it adapts a diagonal one
+     (``--blackjax-mass dense`` for a full one).
 
-Variants of 1 on the same model and layout (``--configs 1,4,5,6``), measured side by side:
+Variants on the same model and layout (``--configs 1,4,5,6,7``), measured side by side; 4-6 vary
+configuration 7, the float64 sampler in this process:
   4. ``dense-identity`` - dense mass blocks per subject and over the population sites,
                           adapted from the identity;
   5. ``dense-fisher``   - the same blocks started from the least-squares Gauss-Newton
                           information (``--dense-mass``; the default before the ablation);
-  6. ``median-init``    - as 1, but chains start at init_to_median: no least-squares start.
+  6. ``median-init``    - as 7, but chains start at init_to_median: no least-squares start.
+  7. ``bayesfoot-float64`` - as 1 in this (float64) process: ``--precision float64``, with that
+                          precision's default target acceptance (0.75).
 
 Score: the minimum bulk ESS (ArviZ) over mu, tau, sigma_t and sigma_am, divided by the
 sampler's wall time. The sampler wall time covers everything the sampler call does:
@@ -31,7 +38,7 @@ least-squares start of 1 and 3 is timed separately and counted in the "incl. sta
 Usage:
   python benchmarks/bench_sampler.py                      # full benchmark (4 chains x 500 + 500)
   python benchmarks/bench_sampler.py --subjects 3 --chains 1 --warmup 30 --draws 30   # smoke test
-  python benchmarks/bench_sampler.py --configs 1,4,5,6    # ablations
+  python benchmarks/bench_sampler.py --configs 1,4,5,6,7  # ablations
 """
 
 from __future__ import annotations
@@ -48,9 +55,9 @@ import traceback
 import warnings
 from dataclasses import dataclass, field
 
-CONFIGS = ("bayesfoot", "numpyro", "blackjax", "dense-identity", "dense-fisher", "median-init")
+CONFIGS = ("bayesfoot", "numpyro", "blackjax", "dense-identity", "dense-fisher", "median-init", "bayesfoot-float64")
 ALIASES = {"1": "bayesfoot", "2": "numpyro", "3": "blackjax", "4": "dense-identity", "5": "dense-fisher",
-           "6": "median-init"}
+           "6": "median-init", "7": "bayesfoot-float64"}
 DEFAULT_CONFIGS = CONFIGS[:3]
 POP_SITES = ("mu", "tau", "sigma_t", "sigma_am")
 
@@ -66,8 +73,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--band", type=float, nargs=2, default=(10.0, 100.0), metavar=("LO", "HI"))
     ap.add_argument("--subjects", type=int, default=None, help="use only the first N subjects (smoke tests)")
     ap.add_argument("--configs", default=",".join(DEFAULT_CONFIGS),
-                    help="comma-separated subset of " + ",".join(CONFIGS) + " (or 1-6); default 1,2,3. "
-                         "4-6 are variants of 1 on the same model (mass matrix, start)")
+                    help="comma-separated subset of " + ",".join(CONFIGS) + " (or 1-7); default 1,2,3. "
+                         "4-7 are variants of 1 on the same model (mass matrix, start, precision)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--chain-method", choices=("sequential", "parallel"), default="sequential",
                     help="run chains one after another (default) or one per XLA host device; the same for all "
@@ -82,7 +89,7 @@ def parse_args(argv=None) -> argparse.Namespace:
             continue
         name = ALIASES.get(tok, tok)
         if name not in CONFIGS:
-            ap.error(f"--configs: unknown configuration {tok!r}; choose from {', '.join(CONFIGS)} or 1-6")
+            ap.error(f"--configs: unknown configuration {tok!r}; choose from {', '.join(CONFIGS)} or 1-7")
         if name not in names:
             names.append(name)
     if not names:
@@ -150,7 +157,7 @@ def main(argv=None) -> int:
     from bayesfoot.inference.config import RunConfig
     from bayesfoot.inference.hierarchical import make_numpyro_model, model_inputs
     from bayesfoot.inference.observations import observations_from_dataset
-    from bayesfoot.inference.run import prepare_sampler
+    from bayesfoot.inference.run import prepare_sampler, sample_posterior
     from bayesfoot.inference.sampling import run_nuts
     from bayesfoot.models import get_model
 
@@ -218,14 +225,21 @@ def main(argv=None) -> int:
         res.worst = str(ess.idxmin())
         res.max_rhat = float(summ["r_hat"].astype(float).max())
 
-    def numpyro_stats(res: Result, mcmc: MCMC, max_depth: int) -> None:
-        extra = mcmc.get_extra_fields(group_by_chain=True)
-        steps = np.asarray(extra["num_steps"], dtype=float)
-        res.divergences = int(np.asarray(extra["diverging"]).sum())
+    def sampler_stats(res: Result, stats: dict, max_depth: int) -> None:
+        """Divergences, steps, depth share, acceptance and final step size from per-draw statistics (chain, draw)."""
+        steps = np.asarray(stats["n_steps"], dtype=float)
+        res.divergences = int(np.asarray(stats["diverging"]).sum())
         res.steps_per_draw = float(steps.mean())
         res.total_steps = float(steps.sum())
         res.max_depth_share = float(np.mean(steps >= 2**max_depth - 1))
-        res.accept = float(np.asarray(extra["accept_prob"]).mean())
+        res.accept = float(np.asarray(stats["acceptance_rate"]).mean())
+        if "step_size" in stats:
+            res.step_size = float(np.mean(np.asarray(stats["step_size"])[:, -1]))
+
+    def numpyro_stats(res: Result, mcmc: MCMC, max_depth: int) -> None:
+        extra = mcmc.get_extra_fields(group_by_chain=True)
+        sampler_stats(res, {"n_steps": extra["num_steps"], "diverging": extra["diverging"],
+                            "acceptance_rate": extra["accept_prob"]}, max_depth)
         try:
             res.step_size = float(np.mean(np.asarray(mcmc.last_state.adapt_state.step_size)))
         except AttributeError:
@@ -233,6 +247,7 @@ def main(argv=None) -> int:
 
     results: list[Result] = []
     lsq_cache: dict = {}
+    cfg64 = cfg.with_precision("float64")
 
     def lsq_start():
         """prepare_sampler as calibrate calls it: LSQ start, random-effect layout, model (timed once)."""
@@ -249,20 +264,19 @@ def main(argv=None) -> int:
         return lsq_cache
 
     def run_bayesfoot() -> Result:
+        """The package's default sampler call, in its default precision."""
         mass = "dense mass blocks per subject and population" if cfg.dense_mass else "diagonal mass"
         res = Result("1 bayesfoot", f"LSQ init, random effects on informed parameters (centred), {mass}, "
-                     f"target {cfg.target_accept}, depth {cfg.max_tree_depth}")
+                     f"{cfg.precision} sampler, target {cfg.target_accept}, depth {cfg.max_tree_depth}")
         start = lsq_start()
         res.start_s = start["seconds"]
         setup = start["setup"]
+        if not cfg.dense_mass:
+            setup = setup._replace(inverse_mass=None)  # lsq_start computed the Gauss-Newton one for config 5
         t0 = time.perf_counter()
-        mcmc = run_nuts(setup.model_fn, cfg, init_values=setup.init,
-                        inverse_mass=setup.inverse_mass if cfg.dense_mass else None, progress=False)
-        samples = jax.block_until_ready(mcmc.get_samples(group_by_chain=True))
+        samples, stats, _ = sample_posterior(setup, cfg, progress=False)
         res.sampler_s = time.perf_counter() - t0
-        if args.chains > 1 and mcmc.chain_method != chain_method:
-            res.notes.append(f"run_nuts used chain_method={mcmc.chain_method}")
-        numpyro_stats(res, mcmc, cfg.max_tree_depth)
+        sampler_stats(res, stats, cfg.max_tree_depth)
         score(res, samples)
         return res
 
@@ -281,10 +295,14 @@ def main(argv=None) -> int:
         score(res, samples)
         return res
 
-    dense_cfg = dataclasses.replace(cfg, dense_mass=True)
+    dense_cfg = dataclasses.replace(cfg64, dense_mass=True)
+
+    def run_bayesfoot_float64() -> Result:
+        return run_ablation("7 bayesfoot float64", f"as 1, sampled in this float64 process (--precision float64), "
+                            f"target {cfg64.target_accept}", cfg64, True, False)
 
     def run_dense_identity() -> Result:
-        return run_ablation("4 dense, identity", "as 1, but dense mass blocks per subject and over the population "
+        return run_ablation("4 dense, identity", "as 7, but dense mass blocks per subject and over the population "
                             "sites, adapted from the identity", dense_cfg, True, False)
 
     def run_dense_fisher() -> Result:
@@ -292,8 +310,8 @@ def main(argv=None) -> int:
                             "information (--dense-mass)", dense_cfg, True, True)
 
     def run_median_init() -> Result:
-        return run_ablation("6 median init", "as 1, but chains start at init_to_median: no least-squares start",
-                            cfg, False, False)
+        return run_ablation("6 median init", "as 7, but chains start at init_to_median: no least-squares start",
+                            cfg64, False, False)
 
     def run_numpyro_defaults() -> Result:
         res = Result("2 numpyro defaults", "same model as 1 (same random effects), written non-centred, "
@@ -316,7 +334,7 @@ def main(argv=None) -> int:
         from blackjax.adaptation.base import get_filter_adapt_info_fn
 
         dense = args.blackjax_mass == "dense"
-        target, doublings = cfg.target_accept, cfg.max_tree_depth
+        target, doublings = cfg64.target_accept, cfg64.max_tree_depth  # blackjax samples in float64
         res = Result("3 blackjax", f"same log density, centring and LSQ start as 1; window adaptation, "
                      f"{'dense' if dense else 'diagonal'} mass, target {target}, max_num_doublings {doublings}")
         start = lsq_start()
@@ -374,7 +392,8 @@ def main(argv=None) -> int:
         return res
 
     runners = {"bayesfoot": run_bayesfoot, "numpyro": run_numpyro_defaults, "blackjax": run_blackjax,
-               "dense-identity": run_dense_identity, "dense-fisher": run_dense_fisher, "median-init": run_median_init}
+               "dense-identity": run_dense_identity, "dense-fisher": run_dense_fisher, "median-init": run_median_init,
+               "bayesfoot-float64": run_bayesfoot_float64}
     for name in args.configs:
         print(f"running {name} ...", flush=True)
         t0 = time.perf_counter()
@@ -382,8 +401,8 @@ def main(argv=None) -> int:
             res = runners[name]()
         except Exception as exc:  # report a failed configuration and go on with the others
             traceback.print_exc()
-            res = Result({"bayesfoot": "1 bayesfoot", "numpyro": "2 numpyro defaults",
-                          "blackjax": "3 blackjax"}[name], "", error=f"{type(exc).__name__}: {exc}")
+            number = next(k for k, v in ALIASES.items() if v == name)
+            res = Result(f"{number} {name}", "", error=f"{type(exc).__name__}: {exc}")
         results.append(res)
         print(f"  done in {time.perf_counter() - t0:.1f} s", flush=True)
 
@@ -415,7 +434,7 @@ def main(argv=None) -> int:
 
     ok = {r.name[0]: r for r in results if not r.error}
     if "1" in ok:
-        for other in "23456":
+        for other in "234567":
             if other in ok:
                 r1, r2 = ok["1"], ok[other]
                 print(f"ratio ESS/s  {r1.name} vs {r2.name}: {r1.ess_per_s / r2.ess_per_s:.2f}x "
