@@ -25,14 +25,14 @@ _CACHE_ROOT_VAR = "BAYESFOOT_TEST_JAX_CACHE_ROOT"
 
 
 def pytest_configure(config) -> None:
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_force_host_platform_device_count" not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={TEST_HOST_DEVICES}".strip()
+    import jax
+
+    from bayesfoot.inference.sampling import configure_host_devices
+
+    configure_host_devices(TEST_HOST_DEVICES)  # importing JAX does not start its backend; this precedes that
     worker = getattr(config, "workerinput", {}).get("workerid")
     if worker is None:  # the controller, or a run without xdist: it owns the folder (workers inherit its name)
         os.environ[_CACHE_ROOT_VAR] = tempfile.mkdtemp(prefix="bayesfoot-test-jax-cache-")
-    import jax
-
     jax.config.update("jax_compilation_cache_dir", str(Path(os.environ[_CACHE_ROOT_VAR]) / (worker or "main")))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
