@@ -25,6 +25,7 @@ log-likelihood is recorded for PSIS-LOO.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import jax
@@ -138,7 +139,9 @@ def ar1_complex_noise(key, shape: tuple[int, ...], sigma, rho, axis: int = 1):
 
     The generative counterpart of :func:`ar1_loglik` (ρ = 0 gives white noise).
     """
-    w = jax.random.normal(key, (2,) + shape)
+    # drawn flat and reshaped: the same numbers as a draw of shape (2, *shape), but XLA compiles the flat draw
+    # in a fraction of the time (0.34 s against 3.0 s on this CPU for (2, 3, 19, 5); BENCHMARKS.md §6)
+    w = jax.random.normal(key, (2 * math.prod(shape),)).reshape((2,) + tuple(shape))
     w = jnp.moveaxis(w, axis + 1, 0)  # frequency first
 
     def step(prev, wf):

@@ -151,7 +151,7 @@ def _one_fit(resid, jac, fn, theta0, lo, hi, names, mass, t_obs, am_obs, freqs, 
             lambda th, *a: np.asarray(resid(th, *a)),
             np.clip(x, lo + 1e-9, hi - 1e-9),
             jac=lambda th, *a: np.asarray(jac(th, *a)),
-            args=(mass, t_obs, am_obs, w_area, w_am),
+            args=(mass, t_obs, am_obs, w_area, np.float64(w_am)),  # one dtype for every pass: one compile
             bounds=(lo, hi),
             method="trf",
             x_scale="jac",
