@@ -7,10 +7,11 @@ from scipy.interpolate import make_lsq_spline
 from scipy.stats import norm
 
 from bayesfoot.errors import BayesfootError
-from bayesfoot.inference import RunConfig, calibrate
+from bayesfoot.inference import RunConfig
 from bayesfoot.inference import am_discrepancy as amd
 from bayesfoot.inference.hierarchical import model_inputs, posture_loglik
 from bayesfoot.inference.observations import observations_from_dataset
+from bayesfoot.inference.run import read_run
 from bayesfoot.models import get_model
 
 AREAS = get_model("fas8").outputs
@@ -92,12 +93,11 @@ def test_option_errors_and_joint_sites(dataset_factory):
     assert setup.init["am_delta"].shape == (2, 6, 2) and not setup.init["am_delta"].any()
 
 
-@pytest.mark.timeout(600)
-def test_run_stores_the_discrepancy_and_predicts_with_it(small_dataset):
-    ds, _ = small_dataset
-    cfg = RunConfig(chains=1, warmup=15, draws=10, predictive_draws=4, max_tree_depth=5, am_discrepancy=True,
-                    am_discrepancy_basis=6, precision="float64")
-    idata = calibrate(ds, cfg, source="test", progress=False, log=lambda s: None)
+def test_run_stores_the_discrepancy_and_predicts_with_it(tiny_run_file):
+    """The shared tiny run (tests/shared_runs.py) has the discrepancy by default."""
+    idata = read_run(tiny_run_file)
+    cfg = RunConfig.from_json(idata.posterior.attrs["run_config"])
+    assert cfg.am_discrepancy
     post, pp = idata.posterior, idata.posterior_predictive
     assert post["am_delta"].dims == ("chain", "draw", "am_basis_hz", "part")
     assert list(post["part"].values) == ["re", "im"]
@@ -107,8 +107,8 @@ def test_run_stores_the_discrepancy_and_predicts_with_it(small_dataset):
     _, am = get_model("fas8").response_function("backward")(theta, float(idata.constant_data["body_mass_kg"][0]), fam)
     w = post["am_delta"].sel(chain=0, draw=d).values
     got = (pp["am_subject_re"] + 1j * pp["am_subject_im"]).sel(chain=0, draw=d).values[0]
-    np.testing.assert_allclose(got, np.asarray(am) * np.asarray(amd.factor(amd.spline_basis(fam, 6), w)),
-                               rtol=2e-4, atol=2e-5)
+    basis = amd.spline_basis(fam, cfg.am_discrepancy_basis)
+    np.testing.assert_allclose(got, np.asarray(am) * np.asarray(amd.factor(basis, w)), rtol=2e-4, atol=2e-5)
     from bayesfoot.inference.sampling import diagnose
     from bayesfoot.inference.summary import format_summary
 
@@ -120,16 +120,15 @@ def test_run_stores_the_discrepancy_and_predicts_with_it(small_dataset):
     assert "fitted discrepancy" in fig._suptitle.get_text()
 
 
-@pytest.mark.timeout(600)
-def test_joint_run_has_a_discrepancy_per_posture(dataset_factory):
-    """--posture all with --am-discrepancy and --toe-resonance: per-posture sites, predictive and summary."""
+def test_joint_run_has_a_discrepancy_per_posture(joint_cli_run_file):
+    """--posture all with --am-discrepancy and --toe-resonance (the shared CLI run): per-posture sites,
+    predictive and summary."""
     from bayesfoot.inference.sampling import diagnose
     from bayesfoot.inference.summary import format_summary
 
-    ds, _ = dataset_factory(n_subjects=2, postures=["neutral", "backward"], seed=5)
-    cfg = RunConfig(posture="all", chains=1, warmup=10, draws=8, predictive_draws=4, max_tree_depth=4,
-                    am_discrepancy=True, am_discrepancy_basis=5, toe_resonance=True)
-    idata = calibrate(ds, cfg, source="test", progress=False, log=lambda s: None)
+    idata = read_run(joint_cli_run_file)
+    cfg = RunConfig.from_json(idata.posterior.attrs["run_config"])
+    assert cfg.am_discrepancy and cfg.toe_resonance
     post, pp = idata.posterior, idata.posterior_predictive
     assert post["am_delta"].dims == ("chain", "draw", "posture", "am_basis_hz", "part")
     p, d = "backward", int(pp["draw"].values[0])
@@ -138,6 +137,7 @@ def test_joint_run_has_a_discrepancy_per_posture(dataset_factory):
     _, am = get_model("fas8").response_function(p)(theta, float(idata.constant_data["body_mass_kg"][1]), fam)
     w = post["am_delta"].sel(posture=p, chain=0, draw=d).values
     got = (pp["am_subject_re"] + 1j * pp["am_subject_im"]).sel(posture=p, chain=0, draw=d).values[1]
-    np.testing.assert_allclose(got, np.asarray(am) * np.asarray(amd.factor(amd.spline_basis(fam, 5), w)),
-                               rtol=2e-4, atol=2e-5)
-    assert format_summary(idata, diagnose(idata, cfg)).count("apparent-mass discrepancy: model gain") == 2
+    basis = amd.spline_basis(fam, cfg.am_discrepancy_basis)
+    np.testing.assert_allclose(got, np.asarray(am) * np.asarray(amd.factor(basis, w)), rtol=2e-4, atol=2e-5)
+    n_postures = post.sizes["posture"]
+    assert format_summary(idata, diagnose(idata, cfg)).count("apparent-mass discrepancy: model gain") == n_postures

@@ -17,7 +17,8 @@ def test_default_is_diagonal():
 @pytest.mark.parametrize("toe_per_subject", [False, True])
 def test_dense_blocks_match_the_sites_and_sample(small_dataset, toe_per_subject):
     """One block over the population sites and one per subject; with ``--toe-resonance-per-subject`` a
-    subject's block also holds that subject's toe log-values (and the population block none of them)."""
+    subject's block also holds that subject's toe log-values (and the population block none of them).
+    NUTS runs once, with the larger blocks (a minute of compilation each)."""
     ds, _ = small_dataset
     cfg = RunConfig(dense_mass=True, chains=1, warmup=10, draws=5, max_tree_depth=4,
                     toe_resonance_per_subject=toe_per_subject)
@@ -36,6 +37,8 @@ def test_dense_blocks_match_the_sites_and_sample(small_dataset, toe_per_subject)
         assert block == ((subject_site(s), toe_subject_site(s)) if toe_per_subject else (subject_site(s),))
         assert setup.inverse_mass[block].shape == (n_var + 2 * toe_per_subject,) * 2
     assert not any(k.startswith("toe_log") for k in blocks[0])
+    if not toe_per_subject:
+        return
     mcmc = run_nuts(setup.model_fn, cfg, init_values=setup.init, inverse_mass=setup.inverse_mass, progress=False)
     assert mcmc.get_samples()["mu"].shape == (5, 16)
 

@@ -1,15 +1,18 @@
 """Areas left out of the likelihood (``--exclude-areas``): they do not enter the fit, and are still predicted."""
 
+import json
+
 import numpy as np
 import pytest
 from scipy.stats import norm
 
 from bayesfoot.cli import main
 from bayesfoot.errors import BayesfootError
-from bayesfoot.inference import RunConfig, calibrate
+from bayesfoot.inference import RunConfig
 from bayesfoot.inference.hierarchical import model_inputs, posture_loglik
 from bayesfoot.inference.lsq import fit_lsq
 from bayesfoot.inference.observations import fitted_area_mask, observations_from_dataset
+from bayesfoot.inference.run import read_run
 from bayesfoot.models import get_model
 
 AREAS = get_model("fas8").outputs
@@ -76,12 +79,10 @@ def test_lsq_ignores_excluded_area_data(dataset_factory):
     assert not np.allclose(full.subjects[0].theta, b.subjects[0].theta, atol=1e-3)
 
 
-@pytest.mark.timeout(600)
-def test_run_records_fitted_areas_and_still_predicts_them(small_dataset):
-    ds, _ = small_dataset
-    cfg = RunConfig(chains=1, warmup=15, draws=10, predictive_draws=4, max_tree_depth=5, exclude_areas=("toes",),
-                    precision="float64")
-    idata = calibrate(ds, cfg, source="test", progress=False, log=lambda s: None)
+def test_run_records_fitted_areas_and_still_predicts_them(cli_run_file):
+    """The shared command-line run (tests/shared_runs.py) leaves the toes out with --exclude-areas."""
+    idata = read_run(cli_run_file)
+    assert json.loads(idata.posterior.attrs["run_config"])["exclude_areas"] == ["toes"]
     fitted = idata.constant_data["area_fitted"]
     assert dict(zip(fitted["area"].values, fitted.values.tolist())) == {a: int(a != "toes") for a in AREAS}
     pp = idata.posterior_predictive["t_subject_re"]

@@ -5,11 +5,13 @@ import numpy as np
 import pytest
 from numpyro import handlers
 from scipy.stats import norm
+from shared_runs import cli_output, joint_dataset
 
 from bayesfoot.cli import main
 from bayesfoot.errors import BayesfootError
-from bayesfoot.inference import RunConfig, calibrate, diagnose, write_run
+from bayesfoot.inference import RunConfig, diagnose, write_run
 from bayesfoot.inference.joint import joint_postures, prepare_joint_sampler
+from bayesfoot.inference.run import read_run
 from bayesfoot.inference.summary import change_table, format_summary
 from bayesfoot.models import POSTURES, response
 
@@ -17,15 +19,15 @@ TINY = dict(chains=1, warmup=10, draws=8, predictive_draws=4, max_tree_depth=4)
 
 
 @pytest.fixture(scope="module")
-def joint_data(dataset_factory):
-    return dataset_factory(n_subjects=2, postures=list(POSTURES), seed=3)
+def joint_data():
+    return joint_dataset()
 
 
 @pytest.fixture(scope="module")
-def joint_run(joint_data):
-    ds, _ = joint_data
-    cfg = RunConfig(posture="all", **TINY)
-    return calibrate(ds, cfg, source="test", progress=False, log=lambda s: None), cfg
+def joint_run(joint_cli_run_file):
+    """The shared ``bayesfoot sample --posture all`` run of ``joint_data`` (tests/shared_runs.py), read back."""
+    idata = read_run(joint_cli_run_file)
+    return idata, RunConfig.from_json(idata.posterior.attrs["run_config"])
 
 
 def test_joint_layout(joint_run):
@@ -122,15 +124,8 @@ def test_joint_postures_orders_reference_first(joint_data):
         joint_postures(ds.sel(posture=["forward"]), "x")
 
 
-@pytest.mark.timeout(600)
-def test_cli_sample_all_end_to_end(joint_data, tmp_path, capsys):
-    from bayesfoot.data import save_measurements
-
-    data = save_measurements(joint_data[0], tmp_path / "three.nc")
-    out = tmp_path / "run_all.nc"
-    rc = main(["sample", "--data", str(data), "--posture", "all", "--chains", "1", "--warmup", "5", "--draws", "4",
-               "--predictive-draws", "2", "--max-tree-depth", "3", "--init", "prior", "--no-progress",
-               "--out", str(out)])
+def test_cli_sample_all_end_to_end(joint_cli_run_file):
+    rc, text = cli_output(joint_cli_run_file)
     assert rc == 0
-    assert "% change vs neutral" in capsys.readouterr().out
-    assert az.from_netcdf(out).posterior.attrs["posture"] == "all"
+    assert "% change vs neutral" in text and "SYNTHETIC" in text
+    assert az.from_netcdf(joint_cli_run_file).posterior.attrs["posture"] == "all"

@@ -10,10 +10,10 @@ from numpyro import handlers
 from numpyro.infer.util import log_density
 
 from bayesfoot.errors import BayesfootError
-from bayesfoot.inference import RunConfig, calibrate, diagnose
+from bayesfoot.inference import RunConfig, diagnose
 from bayesfoot.inference.hierarchical import make_numpyro_model
 from bayesfoot.inference.precision import host_arrays, with_float64_derived
-from bayesfoot.inference.run import prepare_sampler
+from bayesfoot.inference.run import prepare_sampler, read_run
 from bayesfoot.inference.sampling import LOGLIK_ERROR, LOGLIK_ERROR_MAX
 from bayesfoot.models import get_model
 
@@ -25,10 +25,9 @@ def representable_in_float32(x: np.ndarray) -> bool:
 
 
 @pytest.fixture(scope="module")
-def float32_run(small_dataset):
-    ds, _ = small_dataset
-    cfg = RunConfig(posture="backward", precision="float32", **TINY)
-    return calibrate(ds, cfg, source="test", progress=False, log=lambda s: None)
+def float32_run(cli_run_file):
+    """The shared command-line run (tests/shared_runs.py): the default precision, float32, 2 chains x 10 draws."""
+    return read_run(cli_run_file)
 
 
 def test_float32_run_samples_in_float32_and_derives_in_float64(float32_run):
@@ -90,7 +89,8 @@ def test_float32_log_likelihood_is_checked_against_float64(float32_run):
     err = float32_run.sample_stats[LOGLIK_ERROR]
     assert err.shape == (2, 10) and np.all(np.isfinite(err.values))
     assert float(err.max()) < LOGLIK_ERROR_MAX  # on this small, well-fitted cohort float32 is close
-    cfg = RunConfig(posture="backward", precision="float32", **TINY)
+    cfg = RunConfig.from_json(float32_run.posterior.attrs["run_config"])
+    assert cfg.precision == "float32"
     assert not any("float32" in f for f in diagnose(float32_run, cfg).failures)
     spoiled = float32_run.copy()
     spoiled.sample_stats[LOGLIK_ERROR][0, 3] = 50.0

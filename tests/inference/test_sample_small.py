@@ -9,20 +9,21 @@ import json
 import arviz as az
 import numpy as np
 import pytest
+from shared_runs import TINY as SHARED
+from shared_runs import cli_output
 
 from bayesfoot.cli import main
 from bayesfoot.errors import BayesfootError
-from bayesfoot.inference import RunConfig, calibrate, diagnose, write_run
+from bayesfoot.inference import RunConfig, diagnose, write_run
+from bayesfoot.inference.run import read_run
 from bayesfoot.models import get_model
-
-TINY = dict(chains=2, warmup=15, draws=10, predictive_draws=4, max_tree_depth=5, precision="float64")
 
 
 @pytest.fixture(scope="module")
-def tiny_run(small_dataset):
-    ds, _ = small_dataset
-    cfg = RunConfig(posture="backward", band_hz=(10.0, 100.0), **TINY)
-    return calibrate(ds, cfg, source="test", progress=False, log=lambda s: None), cfg
+def tiny_run(tiny_run_file):
+    """The shared tiny run (tests/shared_runs.py: the default model, backward, 2 chains x (25 + 25)), read back."""
+    idata = read_run(tiny_run_file)
+    return idata, RunConfig.from_json(idata.posterior.attrs["run_config"])
 
 
 def test_run_groups_and_names(tiny_run):
@@ -36,11 +37,11 @@ def test_run_groups_and_names(tiny_run):
     assert post["tau"].dims == ("chain", "draw", "parameter")
     assert post["theta"].dims == ("chain", "draw", "subject", "parameter")
     assert list(post["parameter"].values) == names
-    assert post["mu"].shape == (2, 10, 16)
-    assert post["theta"].shape == (2, 10, 3, 16)
+    assert post["mu"].shape == (2, SHARED["draws"], 16)
+    assert post["theta"].shape == (2, SHARED["draws"], 3, 16)
     assert np.all(post["tau"].values >= 0)
     assert idata.log_likelihood["log_lik"].dims == ("chain", "draw", "subject")
-    assert json.loads(post.attrs["run_config"])["draws"] == 10
+    assert json.loads(post.attrs["run_config"])["draws"] == SHARED["draws"]
     assert post.attrs["synthetic"] == 1
 
 
@@ -80,7 +81,7 @@ def test_predictive_is_thinned_float32(tiny_run):
     idata, _ = tiny_run
     pp = idata.posterior_predictive
     assert pp["t_subject_re"].dtype == np.float32
-    assert pp.sizes["chain"] * pp.sizes["draw"] <= 4
+    assert pp.sizes["chain"] * pp.sizes["draw"] <= SHARED["predictive_draws"]
     assert pp["t_subject_re"].dims == ("chain", "draw", "subject", "frequency_full", "area")
     # noise-free cohort mean is the mean of the subject curves
     np.testing.assert_allclose(pp["t_cohort_mean_re"].values, pp["t_subject_re"].mean("subject").values,
@@ -110,7 +111,7 @@ def test_predictive_matches_physics(tiny_run, small_dataset):
 def test_diagnostics_flag_a_short_run(tiny_run):
     idata, cfg = tiny_run
     diag = diagnose(idata, cfg)
-    assert not diag.ok  # 10 draws cannot give bulk ESS >= 400
+    assert not diag.ok  # 2 x 25 draws cannot give bulk ESS >= 400
     assert any("ESS" in f for f in diag.failures)
 
 
@@ -122,19 +123,16 @@ def test_write_and_reload(tiny_run, tmp_path):
     assert list(tmp_path.iterdir()) == [out]  # no temporary file left behind
 
 
-def test_cli_sample_end_to_end(small_data_file, tmp_path, capsys):
-    out = tmp_path / "cli_run.nc"
-    rc = main(["sample", "--data", str(small_data_file), "--out", str(out), "--chains", "1", "--warmup", "10",
-               "--draws", "8", "--predictive-draws", "4", "--max-tree-depth", "4", "--no-progress", "--strict",
-               "--discrepancy", "gain"])
-    text = capsys.readouterr().out
+def test_cli_sample_end_to_end(cli_run_file):
+    """The shared command-line run (tests/shared_runs.py): float32 default, --strict, the gain discrepancy."""
+    rc, text = cli_output(cli_run_file)
     assert rc == 3  # --strict: a run this short fails the convergence checks, and says so
     assert "CONVERGENCE CHECKS FAILED" in text and "SYNTHETIC" in text
-    assert out.exists()
     assert "k_e" in text and "thesis" in text
-    run = az.from_netcdf(out)
+    run = az.from_netcdf(cli_run_file)
     assert run.posterior["gain_sd"].dims == ("chain", "draw", "area")
-    assert json.loads(run.posterior.attrs["run_config"])["discrepancy"] == "gain"
+    config = json.loads(run.posterior.attrs["run_config"])
+    assert config["discrepancy"] == "gain" and config["precision"] == "float32"
 
 
 @pytest.mark.parametrize(
@@ -174,11 +172,11 @@ def test_config_rejects_bad_values():
         RunConfig(prior_n=1.0)
 
 
-def test_ar1_discrepancy_run(small_dataset):
-    """The AR(1) residual model samples its correlations and uses them in the predictive noise."""
-    ds, _ = small_dataset
-    cfg = RunConfig(posture="backward", discrepancy="ar1", **TINY)
-    idata = calibrate(ds, cfg, source="test", progress=False, log=lambda s: None)
+def test_ar1_discrepancy_run(options_run_file):
+    """The AR(1) residual model samples its correlations and uses them in the predictive noise (the shared
+    options run, tests/shared_runs.py)."""
+    idata = read_run(options_run_file)
+    assert json.loads(idata.posterior.attrs["run_config"])["discrepancy"] == "ar1"
     rho = idata.posterior["rho_t"]
     assert rho.dims == ("chain", "draw", "area") and float(rho.min()) > 0 and float(rho.max()) < 1
     assert idata.posterior["rho_am"].dims == ("chain", "draw")

@@ -7,7 +7,7 @@ from scipy.stats import norm
 
 from bayesfoot.data.synthetic import _sdof
 from bayesfoot.errors import BayesfootError
-from bayesfoot.inference import RunConfig, calibrate
+from bayesfoot.inference import RunConfig
 from bayesfoot.inference.hierarchical import model_inputs, posture_loglik
 from bayesfoot.inference.observations import observations_from_dataset
 from bayesfoot.models import get_model
@@ -145,17 +145,17 @@ def test_mode_search_holds_the_toe_spread(dataset_factory):
     assert not np.allclose(shear.mode[own], x0[own])
 
 
-@pytest.mark.timeout(600)
-def test_run_with_per_subject_resonance_stores_and_predicts_with_it(small_dataset, tmp_path):
+def test_run_with_per_subject_resonance_stores_and_predicts_with_it(options_run_file, tmp_path):
+    """The shared options run (tests/shared_runs.py: per-subject toes with AR(1) residuals, no shear: the test
+    above covers the shear)."""
     from bayesfoot.design.population import load_run_posterior
-    from bayesfoot.inference.run import write_run
+    from bayesfoot.inference.run import read_run, write_run
     from bayesfoot.inference.sampling import diagnose
     from bayesfoot.inference.summary import format_summary
 
-    ds, _ = small_dataset
-    cfg = RunConfig(chains=1, warmup=15, draws=10, predictive_draws=4, max_tree_depth=5,
-                    toe_resonance_per_subject=True, shear=False, precision="float64")  # shear: the test above
-    idata = calibrate(ds, cfg, source="test", progress=False, log=lambda s: None)
+    idata = read_run(options_run_file)
+    cfg = RunConfig.from_json(idata.posterior.attrs["run_config"])
+    assert cfg.toe_resonance_per_subject
     post, pp = idata.posterior, idata.posterior_predictive
     n_sub = post.sizes["subject"]
     assert post["toe_fr_subject_hz"].dims == ("chain", "draw", "subject") and float(post["toe_fr_sd"].min()) > 0

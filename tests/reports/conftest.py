@@ -1,56 +1,18 @@
-"""Small run files for report tests: one tiny calibration per session (labelled SYNTHETIC), and a
-hand-built ``--posture all`` run following the joint layout (docs: helper brief / run.py)."""
+"""Small run files for report tests: the shared tiny calibration (``tiny_run_file``, tests/shared_runs.py;
+labelled SYNTHETIC), and a hand-built ``--posture all`` run following the joint layout (docs: helper brief /
+run.py)."""
 
 import numpy as np
 import pandas as pd
 import pytest
 import xarray as xr
 
-import bayesfoot  # noqa: F401
-from bayesfoot.data.schema import AREAS, build_dataset
-from bayesfoot.models import POSTURES, get_model
-
-TINY = dict(chains=2, warmup=25, draws=25, predictive_draws=20, max_tree_depth=5, precision="float64")
-
-
-def make_dataset(n_subjects=3, posture="backward", noise=0.02, seed=0):
-    """Area-level data from fas8 with subject effects and complex noise (copied from tests/inference)."""
-    rng = np.random.default_rng(seed)
-    m = get_model("fas8")
-    f = np.arange(10.0, 121.0, 5.0)
-    fam = np.arange(1.0, 20.01, 1.0)
-    mass = 70.0 + 10.0 * rng.standard_normal(n_subjects)
-    truth = m.default_log_params(posture) + 0.1 * rng.standard_normal((n_subjects, m.n_params))
-    fn = m.response_function(posture)
-    t = np.zeros((n_subjects, 1, len(AREAS), len(f)), complex)
-    am = np.zeros((n_subjects, 1, len(fam)), complex)
-    for s in range(n_subjects):
-        tt, aa = fn(truth[s], mass[s], np.concatenate([f, fam]))
-        t[s, 0] = np.asarray(tt[: len(f)]).T
-        am[s, 0] = np.asarray(aa[len(f):])
-    t += noise * (rng.standard_normal(t.shape) + 1j * rng.standard_normal(t.shape))
-    am += noise * (rng.standard_normal(am.shape) + 1j * rng.standard_normal(am.shape))
-    return build_dataset(
-        transmissibility=t, coherence=np.full(t.shape, 0.99), frequency=f,
-        subjects=[f"S{i + 1:02d}" for i in range(n_subjects)], postures=[posture], locations=list(AREAS),
-        anthropometry={"body_mass_kg": mass}, apparent_mass=am, frequency_am=fam,
-        attrs={"synthetic": 1, "title": "SYNTHETIC test data"},
-    )
-
-
-def _calibrate(seed=0, model="fas8"):
-    from bayesfoot.inference import RunConfig, calibrate
-
-    cfg = RunConfig(posture="backward", model=model, band_hz=(10.0, 100.0), seed=seed, **TINY)
-    return calibrate(make_dataset(), cfg, source="test", data_sha256="test-sha", progress=False,
-                     log=lambda s: None)
+from bayesfoot.models import POSTURES
 
 
 @pytest.fixture(scope="session")
-def run_file(tmp_path_factory):
-    from bayesfoot.inference import write_run
-
-    return write_run(_calibrate(), tmp_path_factory.mktemp("runs") / "tiny_run.nc")
+def run_file(tiny_run_file):
+    return tiny_run_file
 
 
 @pytest.fixture(scope="session")
