@@ -1,0 +1,126 @@
+"""Benchmark: XLA compilation time, the start-up cost of every run and most of the test suite's time.
+
+Two measurements, in one process:
+  1. Compiling a standard-normal draw of one size laid out in several shapes, side by side:
+     ``jax.random.normal(key, shape)`` against the same numbers drawn flat and reshaped (identical values,
+     checked). ``ar1_complex_noise`` (the posterior predictive's replicated noise) draws flat.
+  2. One tiny calibration (the tests' size by default: 3 SYNTHETIC subjects, 2 chains x (15 + 10), float64),
+     timed per stage, with the XLA compile time and the number of compiled programs of each stage, from JAX's
+     compile events and log.
+
+Usage: python benchmarks/bench_compile.py [--subjects 3] [--skip-run]
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import platform
+import re
+import time
+
+import jax
+import numpy as np
+
+import bayesfoot  # noqa: F401  (enables float64)
+
+SHAPES = [(2, 3, 19, 5), (2, 3, 95), (2, 285), (570,)]
+
+
+def compile_seconds(fn, *args) -> float:
+    """Wall time [s] to lower and compile ``jax.jit(fn)`` for ``args`` (no execution)."""
+    t0 = time.perf_counter()
+    jax.jit(fn).lower(*args).compile()
+    return time.perf_counter() - t0
+
+
+def random_normal_table() -> list[str]:
+    key = jax.random.PRNGKey(0)
+    rows = ["| shape of the draw | shaped draw: compile s | flat draw, reshaped: compile s | same values |",
+            "|---|---|---|---|"]
+    for shape in SHAPES:
+        n = math.prod(shape)
+        shaped = compile_seconds(lambda k, s=shape: jax.random.normal(k, s), key)
+        flat = compile_seconds(lambda k, s=shape, n=n: jax.random.normal(k, (n,)).reshape(s), key)
+        same = np.array_equal(jax.random.normal(key, shape), jax.random.normal(key, (n,)).reshape(shape))
+        rows.append(f"| {shape} | {shaped:.2f} | {flat:.2f} | {same} |")
+    return rows
+
+
+class CompileLog(logging.Handler):
+    """Counts the programs JAX compiles (its ``jax_log_compiles`` messages) and their compile seconds."""
+
+    PATTERN = re.compile(r"Finished XLA compilation of (.+?) in ([\d.e-]+) sec")
+
+    def __init__(self):
+        super().__init__()
+        self.programs: list[tuple[str, float]] = []
+
+    def emit(self, record):
+        m = self.PATTERN.search(record.getMessage())
+        if m:
+            self.programs.append((m.group(1), float(m.group(2))))
+
+
+def tiny_calibration_table(n_subjects: int) -> list[str]:
+    """Stages of one tiny calibration: wall time, compile time and programs compiled in each."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from shared_runs import make_dataset  # the tests' SYNTHETIC data
+
+    from bayesfoot.inference import RunConfig, calibrate
+
+    ds, _ = make_dataset(n_subjects=n_subjects)
+    handler = CompileLog()
+    logger = logging.getLogger("jax")
+    logger.addHandler(handler)
+    logger.setLevel(logging.WARNING)
+    logger.propagate = False
+    jax.config.update("jax_log_compiles", True)
+    cfg = RunConfig(posture="backward", band_hz=(10.0, 100.0), chains=2, warmup=15, draws=10, predictive_draws=4,
+                    max_tree_depth=5, precision="float64")
+    marks = []  # (stage that starts, time, programs so far)
+    t0 = time.perf_counter()
+
+    def log(message: str) -> None:
+        stage = message.split(":")[0] if ":" in message else " ".join(message.split()[:2])
+        marks.append((stage, time.perf_counter() - t0, len(handler.programs)))
+
+    calibrate(ds, cfg, source="benchmark", progress=False, log=log)
+    marks.append(("end", time.perf_counter() - t0, len(handler.programs)))
+    jax.config.update("jax_log_compiles", False)
+    stages: dict[str, list[float]] = {}  # stage -> [wall s, compile s, programs], consecutive messages merged
+    begin = [("set-up (observations, priors)", 0.0, 0)] + marks[:-1]
+    for (stage, t_a, n_a), (_, t_b, n_b) in zip(begin, marks):
+        row = stages.setdefault(stage, [0.0, 0.0, 0])
+        row[0] += t_b - t_a
+        row[1] += sum(t for _, t in handler.programs[n_a:n_b])
+        row[2] += n_b - n_a
+    rows = ["| stage (from the run's log) | wall s | XLA compile s | programs compiled |", "|---|---|---|---|"]
+    rows += [f"| {stage} | {w:.1f} | {c:.1f} | {n} |" for stage, (w, c, n) in stages.items() if w >= 0.05 or n]
+    total = sum(t for _, t in handler.programs)
+    rows.append(f"| **total** | **{marks[-1][1]:.1f}** | **{total:.1f}** | **{len(handler.programs)}** |")
+    return rows
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--subjects", type=int, default=3)
+    parser.add_argument("--skip-run", action="store_true", help="only the random-draw table")
+    args = parser.parse_args(argv)
+    from bayesfoot.inference.sampling import configure_host_devices
+
+    configure_host_devices(2)  # as `bayesfoot sample` and the tests: one device per chain
+    print(f"# {platform.processor() or platform.machine()}, jax {jax.__version__}, {len(jax.devices())} devices")
+    print("\n".join(random_normal_table()))
+    if not args.skip_run:
+        print()
+        print("\n".join(tiny_calibration_table(args.subjects)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
