@@ -79,21 +79,13 @@ def joint_dataset():
     return make_dataset(n_subjects=2, postures=list(POSTURES), seed=3)
 
 
-def _tiny_backward(path: Path) -> None:
-    """The default single-posture model (backward, 10-100 Hz) on 3 subjects, in float64."""
+def _calibrate(path: Path, data_sha256: str = "", **config) -> None:
+    """``calibrate`` with ``RunConfig(posture="backward", **config)`` on the 3 subjects of ``make_dataset()``,
+    written to ``path``."""
     from bayesfoot.inference import RunConfig, calibrate, write_run
 
-    cfg = RunConfig(posture="backward", band_hz=(10.0, 100.0), seed=0, **TINY)
-    write_run(calibrate(make_dataset()[0], cfg, source="test", data_sha256="test-sha", progress=False,
-                        log=lambda s: None), path)
-
-
-def _options_run(path: Path) -> None:
-    """OPTIONS on the same 3 subjects (no shear: its own tests cover it with these options)."""
-    from bayesfoot.inference import RunConfig, calibrate, write_run
-
-    write_run(calibrate(make_dataset()[0], RunConfig(posture="backward", **OPTIONS), source="test", progress=False,
-                        log=lambda s: None), path)
+    write_run(calibrate(make_dataset()[0], RunConfig(posture="backward", **config), source="test",
+                        data_sha256=data_sha256, progress=False, log=lambda s: None), path)
 
 
 def _cli_sample(path: Path, ds, args: list[str]) -> None:
@@ -110,8 +102,10 @@ def _cli_sample(path: Path, ds, args: list[str]) -> None:
 
 
 BUILDERS: dict[str, Callable[[Path], None]] = {
-    "tiny_run": _tiny_backward,
-    "options_run": _options_run,
+    # the default single-posture model (10-100 Hz) in float64
+    "tiny_run": lambda path: _calibrate(path, "test-sha", band_hz=(10.0, 100.0), seed=0, **TINY),
+    # OPTIONS (no shear: its own tests cover it with these options)
+    "options_run": lambda path: _calibrate(path, **OPTIONS),
     "cli_run": lambda path: _cli_sample(path, make_dataset()[0], CLI_ARGS),
     "joint_cli_run": lambda path: _cli_sample(path, joint_dataset()[0], ["--posture", "all", *JOINT_ARGS]),
 }
@@ -121,6 +115,15 @@ def cli_output(run_file: Path) -> tuple[int, str]:
     """(exit code, console output) of a shared command-line run."""
     rc, text = run_file.with_suffix(".out").read_text().split("\n", 1)
     return int(rc), text
+
+
+def read_with_config(run_file: Path):
+    """(InferenceData, RunConfig) of a shared run file: the run and the configuration it was made with."""
+    from bayesfoot.inference import RunConfig
+    from bayesfoot.inference.run import read_run
+
+    idata = read_run(run_file)
+    return idata, RunConfig.from_json(idata.posterior.attrs["run_config"])
 
 
 def shared_run(name: str) -> Path:

@@ -5,13 +5,13 @@ import pytest
 from numpyro import handlers
 from scipy.interpolate import make_lsq_spline
 from scipy.stats import norm
+from shared_runs import read_with_config
 
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import RunConfig
 from bayesfoot.inference import am_discrepancy as amd
 from bayesfoot.inference.hierarchical import model_inputs, posture_loglik
 from bayesfoot.inference.observations import observations_from_dataset
-from bayesfoot.inference.run import read_run
 from bayesfoot.models import get_model
 
 AREAS = get_model("fas8").outputs
@@ -95,8 +95,7 @@ def test_option_errors_and_joint_sites(dataset_factory):
 
 def test_run_stores_the_discrepancy_and_predicts_with_it(tiny_run_file):
     """The shared tiny run (tests/shared_runs.py) has the discrepancy by default."""
-    idata = read_run(tiny_run_file)
-    cfg = RunConfig.from_json(idata.posterior.attrs["run_config"])
+    idata, cfg = read_with_config(tiny_run_file)
     assert cfg.am_discrepancy
     post, pp = idata.posterior, idata.posterior_predictive
     assert post["am_delta"].dims == ("chain", "draw", "am_basis_hz", "part")
@@ -126,8 +125,7 @@ def test_joint_run_has_a_discrepancy_per_posture(joint_cli_run_file):
     from bayesfoot.inference.sampling import diagnose
     from bayesfoot.inference.summary import format_summary
 
-    idata = read_run(joint_cli_run_file)
-    cfg = RunConfig.from_json(idata.posterior.attrs["run_config"])
+    idata, cfg = read_with_config(joint_cli_run_file)
     assert cfg.am_discrepancy and cfg.toe_resonance
     post, pp = idata.posterior, idata.posterior_predictive
     assert post["am_delta"].dims == ("chain", "draw", "posture", "am_basis_hz", "part")

@@ -5,13 +5,12 @@ import numpy as np
 import pytest
 from numpyro import handlers
 from scipy.stats import norm
-from shared_runs import cli_output, joint_dataset
+from shared_runs import cli_output, joint_dataset, read_with_config
 
 from bayesfoot.cli import main
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import RunConfig, diagnose, write_run
 from bayesfoot.inference.joint import joint_postures, prepare_joint_sampler
-from bayesfoot.inference.run import read_run
 from bayesfoot.inference.summary import change_table, format_summary
 from bayesfoot.models import POSTURES, response
 
@@ -26,8 +25,7 @@ def joint_data():
 @pytest.fixture(scope="module")
 def joint_run(joint_cli_run_file):
     """The shared ``bayesfoot sample --posture all`` run of ``joint_data`` (tests/shared_runs.py), read back."""
-    idata = read_run(joint_cli_run_file)
-    return idata, RunConfig.from_json(idata.posterior.attrs["run_config"])
+    return read_with_config(joint_cli_run_file)
 
 
 def test_joint_layout(joint_run):

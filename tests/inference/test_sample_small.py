@@ -10,7 +10,7 @@ import arviz as az
 import numpy as np
 import pytest
 from shared_runs import TINY as SHARED
-from shared_runs import cli_output
+from shared_runs import cli_output, read_with_config
 
 from bayesfoot.cli import main
 from bayesfoot.errors import BayesfootError
@@ -22,8 +22,7 @@ from bayesfoot.models import get_model
 @pytest.fixture(scope="module")
 def tiny_run(tiny_run_file):
     """The shared tiny run (tests/shared_runs.py: the default model, backward, 2 chains x (25 + 25)), read back."""
-    idata = read_run(tiny_run_file)
-    return idata, RunConfig.from_json(idata.posterior.attrs["run_config"])
+    return read_with_config(tiny_run_file)
 
 
 def test_run_groups_and_names(tiny_run):

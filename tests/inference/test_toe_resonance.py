@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from numpyro import handlers
 from scipy.stats import norm
+from shared_runs import read_with_config
 
 from bayesfoot.data.synthetic import _sdof
 from bayesfoot.errors import BayesfootError
@@ -149,12 +150,11 @@ def test_run_with_per_subject_resonance_stores_and_predicts_with_it(options_run_
     """The shared options run (tests/shared_runs.py: per-subject toes with AR(1) residuals, no shear: the test
     above covers the shear)."""
     from bayesfoot.design.population import load_run_posterior
-    from bayesfoot.inference.run import read_run, write_run
+    from bayesfoot.inference.run import write_run
     from bayesfoot.inference.sampling import diagnose
     from bayesfoot.inference.summary import format_summary
 
-    idata = read_run(options_run_file)
-    cfg = RunConfig.from_json(idata.posterior.attrs["run_config"])
+    idata, cfg = read_with_config(options_run_file)
     assert cfg.toe_resonance_per_subject
     post, pp = idata.posterior, idata.posterior_predictive
     n_sub = post.sizes["subject"]
