@@ -106,13 +106,13 @@ class Diagnostics(NamedTuple):
         return not self.failures
 
 
-def population_summary(idata: az.InferenceData, **summary_options):
-    """``az.summary`` of the population-level sites that vary over the draws (``summary_options`` passed on).
+def population_summary(idata: az.InferenceData, sites: tuple[str, ...] = POPULATION_SITES, **summary_options):
+    """``az.summary`` of those of ``sites`` the run holds that vary over the draws (``summary_options`` passed on).
 
     Pooled parameters have τ ≡ 0: their R-hat is 0/0, and there is nothing to diagnose or compare.
     """
     post = idata.posterior
-    names = [v for v in POPULATION_SITES if v in post]
+    names = [v for v in sites if v in post]
     with warnings.catch_warnings():  # the 0/0 R-hats of τ ≡ 0, dropped below
         warnings.simplefilter("ignore", RuntimeWarning)
         summ = az.summary(idata, var_names=names, **summary_options)

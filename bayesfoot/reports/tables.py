@@ -14,6 +14,7 @@ import pandas as pd
 
 from bayesfoot.inference.lsq import thesis_epsilon
 from bayesfoot.inference.sampling import POPULATION_SITES as INFERENCE_POPULATION_SITES
+from bayesfoot.inference.sampling import population_summary
 from bayesfoot.models import get_model
 from bayesfoot.reports.runfile import SAMPLE_DIMS, PostureView, band_index, complex_var, draws
 
@@ -122,19 +123,10 @@ def change_table(idata: az.InferenceData) -> pd.DataFrame | None:
     return pd.DataFrame(rows)
 
 
-def _spread_ok(idata: az.InferenceData, names: list[str]) -> np.ndarray:
-    post = idata.posterior
-    return np.concatenate([post[v].std(SAMPLE_DIMS).values.ravel() > 0 for v in names])
-
-
 def diagnostics_table(idata: az.InferenceData) -> pd.DataFrame:
     """R-hat, bulk/tail ESS and MCSE of every population-level quantity (pooled τ ≡ 0 left out),
     worst first (highest R-hat)."""
-    names = [v for v in POPULATION_SITES if v in idata.posterior]
-    with warnings.catch_warnings():  # constant quantities have R-hat 0/0; dropped below
-        warnings.simplefilter("ignore", RuntimeWarning)
-        summ = az.summary(idata, var_names=names, kind="diagnostics", round_to="none")
-    summ = summ[_spread_ok(idata, names)]
+    summ = population_summary(idata, POPULATION_SITES, kind="diagnostics", round_to="none")
     summ = summ.rename(columns={"r_hat": "R-hat", "ess_bulk": "ESS bulk", "ess_tail": "ESS tail",
                                 "mcse_mean": "MCSE mean", "mcse_sd": "MCSE sd"})
     summ.index.name = "quantity"
