@@ -15,6 +15,10 @@ log-parameters. It differs from the population median by the luck of the draw (i
 sd is about τ/√21 ≈ 0.04 log units), and a hierarchical posterior of μ centres on
 it when the subjects' values are well determined. It is printed to tell a biased
 posterior from an unlucky cohort; the recovery criterion stays the population truth.
+"z" is that luck in standard errors: (cohort mean − population median) / (sd of the
+subjects' true values / √subjects). Where |z| > 1.645 the cohort itself lies outside the
+central 90 % of cohorts drawn from the population, and a posterior of μ that centres on
+the cohort, as it should, is likely to leave the population median outside its interval.
 "subj. rms" is the root mean square over subjects of (posterior median of θ_s − true θ_s):
 how well each subject's own value is recovered (pooled parameters share one value).
 
@@ -32,6 +36,17 @@ import numpy as np
 import bayesfoot  # noqa: F401
 from bayesfoot.data import default_cohort_path, load_measurements, read_truth
 
+#: z of the central 90 % interval of a normal distribution.
+Z90 = 1.6448536269514722
+
+
+def cohort_luck_z(true_theta: np.ndarray, true_mu: np.ndarray) -> np.ndarray:
+    """(P,) how far the realised cohort's mean of the true log-parameters (S, P) lies from the population
+    median, in standard errors of a cohort mean (the subjects' own sd, ddof = 1, over √S); 0 where they agree."""
+    se = true_theta.std(axis=0, ddof=1) / np.sqrt(true_theta.shape[0])
+    diff = true_theta.mean(axis=0) - true_mu
+    return np.divide(diff, se, out=np.zeros_like(diff), where=se > 0)
+
 
 def recovery_table(mu: np.ndarray, prior_sd: np.ndarray, true_mu: np.ndarray, names: list[str],
                    true_theta: np.ndarray, theta_median: np.ndarray, varies: np.ndarray | None = None,
@@ -40,9 +55,10 @@ def recovery_table(mu: np.ndarray, prior_sd: np.ndarray, true_mu: np.ndarray, na
     ``varies`` (P,): the run's random-effect layout (True: a subject random effect; False: pooled);
     ``data_informed`` (P,): the run's ``mu_informed`` (None: judge by contraction > 0.5)."""
     cohort_mean = true_theta.mean(axis=0)
+    cohort_z = cohort_luck_z(true_theta, true_mu)
     subject_rms = np.sqrt(np.mean((theta_median - true_theta) ** 2, axis=0))
     print(f"{'param':6s} {'truth':>9s} {'median':>9s} {'90% interval (log)':>22s} {'inside':>6s} "
-          f"{'contr.':>7s} informed {'cohort':>8s} inside subj. rms")
+          f"{'contr.':>7s} informed {'cohort':>8s} {'z':>5s} inside subj. rms")
     inside_informed, n_informed, inside_all = 0, 0, 0
     for j, n in enumerate(names):
         lo, med, hi = np.quantile(mu[j], [0.05, 0.5, 0.95])
@@ -55,13 +71,15 @@ def recovery_table(mu: np.ndarray, prior_sd: np.ndarray, true_mu: np.ndarray, na
             inside_informed += inside
         c_inside = "yes" if lo <= cohort_mean[j] <= hi else "NO"
         print(f"{n:6s} {true_mu[j]:9.3f} {med:9.3f} [{lo:9.3f}, {hi:9.3f}] {'yes' if inside else 'NO':>6s} "
-              f"{contraction:7.2f} {'yes' if informed else 'no':8s} {cohort_mean[j]:8.3f} {c_inside:6s} "
-              f"{subject_rms[j]:9.3f}")
+              f"{contraction:7.2f} {'yes' if informed else 'no':8s} {cohort_mean[j]:8.3f} {cohort_z[j]:+5.1f} "
+              f"{c_inside:6s} {subject_rms[j]:9.3f}")
     basis = "contraction > 0.5" if data_informed is None else "the data inform mu, by the run's least-squares start"
     print(f"informed: {basis}")
     print(f"truth inside the 90% interval: {inside_informed}/{n_informed} informed parameters, "
           f"{inside_all}/{len(names)} overall; posterior tighter than prior for "
           f"{int(np.sum(mu.var(axis=1) < prior_sd**2))}/{len(names)}")
+    unlucky = [f"{n} ({z:+.1f})" for n, z in zip(names, cohort_z) if abs(z) > Z90]
+    print("realised cohort outside the central 90% of cohorts (|z| > 1.645): " + (", ".join(unlucky) or "none"))
     if varies is not None:
         lo, hi = np.quantile(mu, [0.05, 0.95], axis=1)
         inside = (lo <= true_mu) & (true_mu <= hi)
