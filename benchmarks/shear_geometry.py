@@ -12,7 +12,8 @@ prints, per coordinate system:
   coordinates (μ, log τ, the subject sites, the noise and other population sites),
   which is what a diagonal mass matrix leaves for NUTS to cope with.
 The model is the same in every coordinate system; only the geometry changes.
-(Centred random effects only: there θ̃_s = θ_s.)
+(Centred random effects only: there θ̃_s = θ_s. With ``--toe-resonance-per-subject`` each subject's
+toe log f_r and log ζ are counted among its coordinates, in its dense block, as the sampler's layout has them.)
 
 With ``--curvature N`` it also takes the Hessian of the sampler's potential, in the
 sheared coordinates, at N of the run's draws, and whitens it by the draws' covariance
@@ -43,11 +44,13 @@ from recovery_replicates import run_data_path
 import bayesfoot  # noqa: F401
 from bayesfoot.data import load_measurements
 from bayesfoot.inference import RunConfig
-from bayesfoot.inference.hierarchical import shear_shift, subject_site
+from bayesfoot.inference.hierarchical import shear_shift, subject_site, toe_subject_site
 from bayesfoot.inference.run import prepare_sampler
 from bayesfoot.inference.shear import shear_slopes
 
-LOG_SCALE = ("tau", "sigma_t", "sigma_am", "toe_fr_hz", "toe_zeta")
+LOG_SCALE = ("tau", "sigma_t", "sigma_am", "toe_fr_hz", "toe_zeta", "toe_fr_sd", "toe_zeta_sd")
+#: With ``--toe-resonance-per-subject``: each subject's (log f_r, log ζ), the sampler's site ``toe_log_subject_S``.
+TOE_SUBJECT = ("toe_fr_subject_hz", "toe_zeta_subject")
 
 
 def linear_shift(slopes: np.ndarray, pooled_mu: np.ndarray, reference: np.ndarray) -> np.ndarray:
@@ -70,6 +73,8 @@ def sampled_coordinates(post, varying: np.ndarray, slopes: np.ndarray | None, re
             if name == "tau":
                 x = x[:, varying]
             cols.append(np.log(x) if name in LOG_SCALE else x)
+    if TOE_SUBJECT[0] in post:  # (N, S, 2) -> subject-major columns, as column_sites lists them
+        cols.append(np.log(np.stack([post[k].values.reshape(n, -1) for k in TOE_SUBJECT], axis=-1)).reshape(n, -1))
     return np.concatenate(cols, axis=1), mu[:, pooled], u
 
 
@@ -96,7 +101,14 @@ def column_sites(post, n_sub: int, varying: np.ndarray) -> list[tuple[str, list[
             out.append(("tau_re", [f"tau[{names[v]}]" for v in varying]))
         else:
             out.append((name, [f"{name}[{i}]" for i in range(int(np.prod(post[name].shape[2:])))]))
+    if TOE_SUBJECT[0] in post:  # labelled as the subject's coordinates, so that its dense block holds them
+        out += [(toe_subject_site(s), [f"u[{s}][toe log f_r]", f"u[{s}][toe log zeta]"]) for s in range(n_sub)]
     return out
+
+
+def _carrier(label: str) -> str:
+    """``u[3][k_f]`` -> ``subject's k_f`` (any subject); population labels as they are."""
+    return "subject's " + label.split("][")[1].rstrip("]") if label.startswith("u[") else label
 
 
 def whitenings(cov: np.ndarray, labels: list[str]) -> dict[str, np.ndarray]:
@@ -147,8 +159,7 @@ def curvature_report(post, setup, cfg: RunConfig, shear, varying: np.ndarray, po
             w, v = np.linalg.eigh(r @ h @ r)
             spectra[k].append((w[0], w[-1]))
             direction = r @ v[:, -1]
-            carriers[k].update(labels[j].split("[")[0] if labels[j].startswith("u[") else labels[j]
-                               for j in np.argsort(-np.abs(direction))[:2])
+            carriers[k].update(_carrier(labels[j]) for j in np.argsort(-np.abs(direction))[:2])
     print(f"\nwhitened Hessian of the potential at {n_points} draws (sheared coordinates; Gaussian: all 1)")
     print(f"{'mass matrix':40s} {'median max':>10s} {'largest max':>11s} {'median min':>10s}  largest eigenvector")
     for k, sp in spectra.items():
