@@ -60,7 +60,7 @@ def finished(tmp_path_factory, data_dir, dataset_factory):
     cluster = local_cluster(2)
     with distributed.Client(cluster) as client:
         entries = run_batch(plan, client=client, log=messages.append)
-        direct = client.submit(direct_fit, plan.jobs[0], pure=False).result()  # same worker settings: cached
+        direct = client.submit(direct_fit, plan.jobs[0], pure=False).result()  # on a worker, as the fits ran
     cluster.close()
     manifest = json.loads((plan.out / MANIFEST_NAME).read_text())
     return plan, entries, messages, manifest, direct
