@@ -42,6 +42,11 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                    help="NUTS target acceptance probability (default for one posture 0.7 in float32, 0.75 in "
                         "float64; 0.85 for --posture all)")
     p.add_argument("--max-tree-depth", type=int, default=8)
+    p.add_argument("--mass-regularization", dest="regularize_mass", action=argparse.BooleanOptionalAction,
+                   default=True,
+                   help="shrink the warm-up's covariance estimate towards 1e-3 I, as NumPyro and Stan do (default "
+                        "on). --no-mass-regularization uses it as estimated: on the bundled synthetic cohort the "
+                        "steps were three times longer (experimental; BENCHMARKS.md section 5)")
     p.add_argument("--random-effects", choices=("informed", "all"), default="informed",
                    help="subject random effects on the parameters the data inform (default) or on all")
     p.add_argument("--informed-threshold", type=float, default=INFORMED_THRESHOLD,
@@ -112,6 +117,7 @@ def run_config_from_args(args: argparse.Namespace, posture: str, band_hz: tuple[
         tau_scale_uninformed=args.tau_scale_uninformed, exclude_areas=tuple(args.exclude_areas),
         toe_resonance=args.toe_resonance, toe_resonance_per_subject=args.toe_resonance_per_subject,
         dense_mass=args.dense_mass is not None, dense_population=args.dense_mass != "subjects",
+        regularize_mass=args.regularize_mass,
         am_discrepancy=args.am_discrepancy,
         shear=args.shear, precision=args.precision,
     )

@@ -80,6 +80,13 @@ class RunConfig:
     least-squares Gauss–Newton information. Side by side at full size the diagonal
     one gave 1.6–1.7× the ESS per second of the dense blocks (BENCHMARKS.md §5).
     ``dense_population`` False keeps the subject blocks dense and the population sites diagonal.
+    ``regularize_mass`` (default True, NumPyro's and Stan's): the warm-up's covariance estimate from a window of n
+    draws becomes (n/(n+5))·C + 10⁻³·(5/(n+5))·I, which puts a floor of about 2.4·10⁻⁵ (an sd of 0.005) under
+    every variance. The subjects' best-determined log-parameters have posterior sds of 0.001–0.004 on the bundled
+    SYNTHETIC cohort, so their mass is far too light and the step shrinks to fit them. False uses the window's
+    covariance as it is: in float64 the step rose from about 0.03 to 0.096 and the steps per draw fell from 127
+    to 63 (BENCHMARKS.md §5, "The mass matrix's regularisation"). Not yet the default: not yet run on the other
+    postures, cohorts or the joint model.
     ``lsq_weighting`` (default "noise" for one posture): the least-squares start weights each area and the
     apparent mass by its estimated noise, as the likelihood does (inference.lsq). "equal" weights every
     residual alike, as the thesis did: then the normalised apparent mass, whose misfit is tens of times the
@@ -121,6 +128,7 @@ class RunConfig:
     max_tree_depth: int = 8
     dense_mass: bool = False
     dense_population: bool = True  # with dense_mass: a dense block over the population sites too (else diagonal)
+    regularize_mass: bool = True  # NumPyro's shrinkage of the adapted covariance towards 1e-3 I
     predictive_draws: int = 200
     init: str = "lsq"
     lsq_weighting: str | None = None  # None: "noise" for one posture, "equal" (the earlier start) for "all"

@@ -73,6 +73,7 @@ def run_nuts(
         target_accept_prob=cfg.target_accept,
         max_tree_depth=cfg.max_tree_depth,
         dense_mass=dense,
+        regularize_mass_matrix=cfg.regularize_mass,
         init_strategy=init,
     )
     parallel = jax.local_device_count() >= cfg.chains

@@ -13,6 +13,35 @@ def test_default_is_diagonal():
     assert RunConfig().dense_mass is False
 
 
+@pytest.mark.parametrize("flag, expected", [([], True), (["--no-mass-regularization"], False)])
+def test_mass_regularization_reaches_the_kernel(monkeypatch, flag, expected):
+    """``--[no-]mass-regularization`` -> ``RunConfig.regularize_mass`` -> ``NUTS(regularize_mass_matrix=)``."""
+    import inspect
+
+    import numpyro.infer
+
+    import bayesfoot.inference.sampling as sampling
+    from bayesfoot.cli import build_parser
+    from bayesfoot.cli.sample_cmd import run_config_from_args
+
+    cfg = run_config_from_args(build_parser().parse_args(["sample", *flag]), "backward", (10.0, 100.0))
+    seen = {}
+
+    class Built(Exception):
+        pass
+
+    def kernel(model_fn, **kwargs):
+        seen.update(kwargs)
+        raise Built
+
+    monkeypatch.setattr(sampling, "NUTS", kernel)
+    with pytest.raises(Built):
+        run_nuts(lambda: None, cfg)
+    assert cfg.regularize_mass is expected and seen["regularize_mass_matrix"] is expected
+    assert "regularize_mass_matrix" in inspect.signature(numpyro.infer.NUTS).parameters
+    assert RunConfig.from_json(cfg.to_json()) == cfg
+
+
 @pytest.mark.timeout(600)
 @pytest.mark.parametrize("toe_per_subject", [False, True])
 def test_dense_blocks_match_the_sites_and_sample(small_dataset, toe_per_subject):
