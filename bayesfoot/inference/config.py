@@ -85,8 +85,9 @@ class RunConfig:
     every variance. The subjects' best-determined log-parameters have posterior sds of 0.001–0.004 on the bundled
     SYNTHETIC cohort, so their mass is far too light and the step shrinks to fit them. False uses the window's
     covariance as it is: in float64 the step rose from about 0.03 to 0.096 and the steps per draw fell from 127
-    to 63 (BENCHMARKS.md §5, "The mass matrix's regularisation"). Not yet the default: not yet run on the other
-    postures, cohorts or the joint model.
+    to 63 (BENCHMARKS.md §5, "The mass matrix's regularisation"). Not yet the default: it has not been run on the
+    other cohorts or the joint model, a short warm-up's windows are too few draws to estimate a covariance without
+    it, and with dense blocks in float32 every transition diverged (so that combination is refused).
     ``lsq_weighting`` (default "noise" for one posture): the least-squares start weights each area and the
     apparent mass by its estimated noise, as the likelihood does (inference.lsq). "equal" weights every
     residual alike, as the thesis did: then the normalised apparent mass, whose misfit is tens of times the
@@ -211,6 +212,9 @@ class RunConfig:
                                                 or self.pool_threshold <= self.informed_threshold):
             raise BayesfootError(f"--pool-threshold needs --random-effects all and a value above --informed-threshold "
                                  f"({self.informed_threshold:g}), got {self.pool_threshold:g}")
+        if not self.regularize_mass and self.dense_mass and self.precision == "float32":
+            raise BayesfootError("--no-mass-regularization with --dense-mass needs --precision float64 (in float32 "
+                                 "every transition diverged on the synthetic cohort: BENCHMARKS.md section 5)")
         if not 0 < self.target_accept < 1:
             raise BayesfootError(f"--target-accept must lie between 0 and 1, got {self.target_accept:g}")
         if self.lsq_weighting not in LSQ_WEIGHTINGS:

@@ -42,6 +42,15 @@ def test_mass_regularization_reaches_the_kernel(monkeypatch, flag, expected):
     assert RunConfig.from_json(cfg.to_json()) == cfg
 
 
+def test_unregularised_dense_mass_needs_float64():
+    from bayesfoot.errors import BayesfootError
+
+    with pytest.raises(BayesfootError, match="--no-mass-regularization with --dense-mass needs --precision float64"):
+        RunConfig(regularize_mass=False, dense_mass=True)  # one posture: float32 by default
+    assert RunConfig(regularize_mass=False, dense_mass=True, precision="float64").precision == "float64"
+    assert RunConfig(regularize_mass=False).precision == "float32"  # diagonal: allowed in float32
+
+
 @pytest.mark.timeout(600)
 @pytest.mark.parametrize("toe_per_subject", [False, True])
 def test_dense_blocks_match_the_sites_and_sample(small_dataset, toe_per_subject):
