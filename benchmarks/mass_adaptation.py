@@ -11,9 +11,9 @@ Per block kind (the subjects' dense blocks pooled), it prints the median and the
 extreme of the smallest and largest eigenvalue over blocks and chains, with the
 blocks' sizes and the final step sizes.
 
-``--no-regularize`` (this script's own flag) turns off NumPyro's Stan-style regularisation
-of the adapted covariance, (n/(n+5))·C + 10⁻³·(5/(n+5))·I, which for a window of n = 200
-draws puts a floor of about 2.4·10⁻⁵ under every variance (an sd of 0.005): parameters
+``--no-regularize`` (the same as ``sample``'s ``--no-mass-regularization``) turns off
+NumPyro's Stan-style regularisation of the adapted covariance, (n/(n+5))·C + 10⁻³·(5/(n+5))·I,
+which for a window of n = 200 draws puts a floor of about 2.4·10⁻⁵ under every variance (an sd of 0.005): parameters
 whose posterior sd is far below it get a mass far too light for them, and the step
 shrinks to fit them. It also prints R-hat and bulk ESS of μ and τ (numpyro.diagnostics).
 
@@ -64,14 +64,7 @@ def main(argv: list[str]) -> int:
     from bayesfoot.inference.run import prepare_sampler
     from bayesfoot.inference.sampling import run_nuts
 
-    regularize = "--no-regularize" not in argv
-    if not regularize:
-        import functools
-
-        import bayesfoot.inference.sampling as sampling
-
-        sampling.NUTS = functools.partial(sampling.NUTS, regularize_mass_matrix=False)
-    argv = [a for a in argv if a != "--no-regularize"]
+    argv = ["--no-mass-regularization" if a == "--no-regularize" else a for a in argv]
     args = build_parser().parse_args(["sample", *argv, "--precision", "float64"])
     cfg = run_config_from_args(args, args.posture, args.band)
     ds = load_measurements(args.data) if args.data else load_default_cohort()
@@ -80,7 +73,8 @@ def main(argv: list[str]) -> int:
     samples = {k: np.asarray(v) for k, v in mcmc.get_samples(group_by_chain=True).items()}
     state = mcmc.last_state.adapt_state
     steps = np.asarray(mcmc.get_extra_fields(group_by_chain=True)["num_steps"])
-    print(f"regularised mass matrix: {regularize}; final step sizes {np.round(np.asarray(state.step_size), 4)}, "
+    print(f"regularised mass matrix: {cfg.regularize_mass}; "
+          f"final step sizes {np.round(np.asarray(state.step_size), 4)}, "
           f"mean steps per draw {steps.mean():.1f}, at the maximum depth "
           f"{np.mean(steps >= 2**cfg.max_tree_depth - 1):.1%}")
     from numpyro.diagnostics import summary

@@ -46,7 +46,8 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                    default=True,
                    help="shrink the warm-up's covariance estimate towards 1e-3 I, as NumPyro and Stan do (default "
                         "on). --no-mass-regularization uses it as estimated: on the bundled synthetic cohort the "
-                        "steps were three times longer (experimental; BENCHMARKS.md section 5)")
+                        "leapfrog step grew threefold and the steps per draw halved, with the same posterior "
+                        "(experimental; with --dense-mass it needs --precision float64; BENCHMARKS.md section 5)")
     p.add_argument("--random-effects", choices=("informed", "all"), default="informed",
                    help="subject random effects on the parameters the data inform (default) or on all")
     p.add_argument("--informed-threshold", type=float, default=INFORMED_THRESHOLD,
