@@ -31,8 +31,6 @@ import scipy.linalg
 from bayesfoot.inference.hierarchical import SUBJECT_SITE_PREFIX
 from bayesfoot.inference.sampling import configure_host_devices
 
-CHAINS = 4
-
 
 def generalised_spectrum(inverse_mass: np.ndarray, cov: np.ndarray) -> np.ndarray:
     """Eigenvalues of M⁻¹C for one block: ``inverse_mass`` (d, d) or its diagonal (d,), ``cov`` (d, d)."""
@@ -40,32 +38,39 @@ def generalised_spectrum(inverse_mass: np.ndarray, cov: np.ndarray) -> np.ndarra
     return scipy.linalg.eigh(cov, m, eigvals_only=True)
 
 
-def unconstrained_draws(model_fn, samples: dict, names: tuple[str, ...]) -> np.ndarray:
-    """(chains, draws, d): the block's sites mapped to the sampler's unconstrained space, raveled in order."""
+def site_supports(model_fn) -> dict:
+    """Each sample site's support, from one trace of the model."""
     from numpyro import handlers
-    from numpyro.distributions.transforms import biject_to
 
     trace = handlers.trace(handlers.seed(model_fn, 0)).get_trace()
+    return {name: site["fn"].support for name, site in trace.items() if site["type"] == "sample"}
+
+
+def unconstrained_draws(supports: dict, samples: dict, names: tuple[str, ...]) -> np.ndarray:
+    """(chains, draws, d): the block's sites mapped to the sampler's unconstrained space, raveled in order."""
+    from numpyro.distributions.transforms import biject_to
+
     cols = []
     for name in names:
-        v = np.asarray(biject_to(trace[name]["fn"].support).inv(samples[name]))
+        v = np.asarray(biject_to(supports[name]).inv(samples[name]))
         cols.append(v.reshape(v.shape[0], v.shape[1], -1))
     return np.concatenate(cols, axis=-1)
 
 
 def main(argv: list[str]) -> int:
-    configure_host_devices(CHAINS)
+    from bayesfoot.cli import build_parser
+
+    argv = ["--no-mass-regularization" if a == "--no-regularize" else a for a in argv]
+    args = build_parser().parse_args(["sample", *argv, "--precision", "float64"])
+    configure_host_devices(args.chains)  # before JAX's backend starts
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from bayesfoot.cli import build_parser
     from bayesfoot.cli.sample_cmd import run_config_from_args
     from bayesfoot.data import load_default_cohort, load_measurements
     from bayesfoot.inference.run import prepare_sampler
     from bayesfoot.inference.sampling import run_nuts
 
-    argv = ["--no-mass-regularization" if a == "--no-regularize" else a for a in argv]
-    args = build_parser().parse_args(["sample", *argv, "--precision", "float64"])
     cfg = run_config_from_args(args, args.posture, args.band)
     ds = load_measurements(args.data) if args.data else load_default_cohort()
     setup = prepare_sampler(ds, cfg, log=print)
@@ -88,8 +93,9 @@ def main(argv: list[str]) -> int:
                           if k.startswith(SUBJECT_SITE_PREFIX)])
     print(f"subject sites' coordinates: posterior sd median {np.median(sds):.4f}, smallest {sds.min():.5f}")
     kinds: dict[str, list[tuple[float, float, int]]] = {}
+    supports = site_supports(setup.model_fn)
     for names, inv_mass in state.inverse_mass_matrix.items():
-        x = unconstrained_draws(setup.model_fn, samples, names)
+        x = unconstrained_draws(supports, samples, names)
         kind = "subject block" if names[0].startswith(SUBJECT_SITE_PREFIX) else \
             "population (" + ", ".join(names[:3]) + (", ..." if len(names) > 3 else "") + ")"
         for c in range(x.shape[0]):
@@ -99,7 +105,7 @@ def main(argv: list[str]) -> int:
           f"{'max eig: median':>15s} {'highest':>8s}")
     for kind, rows in kinds.items():
         lo, hi, dim = np.array(rows).T
-        print(f"{kind[:50]:50s} {len(rows) // CHAINS:4d} {int(dim[0]):4d} {np.median(lo):15.2e} {lo.min():9.2e} "
+        print(f"{kind[:50]:50s} {len(rows) // args.chains:4d} {int(dim[0]):4d} {np.median(lo):15.2e} {lo.min():9.2e} "
               f"{np.median(hi):15.3f} {hi.max():8.3f}")
     return 0
 
