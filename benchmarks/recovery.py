@@ -35,9 +35,7 @@ import numpy as np
 
 import bayesfoot  # noqa: F401
 from bayesfoot.data import default_cohort_path, load_measurements, read_truth
-
-#: z of the central 90 % interval of a normal distribution.
-Z90 = 1.6448536269514722
+from bayesfoot.reports.tables import Z90
 
 
 def cohort_luck_z(true_theta: np.ndarray, true_mu: np.ndarray) -> np.ndarray:
