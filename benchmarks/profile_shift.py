@@ -16,6 +16,7 @@ response); the apparent mass by the r.m.s. of its misfit at the truth, as the sa
 weight them.
 
 Usage: python benchmarks/profile_shift.py [--params k_c,k_d] [--blocks four toes am all] [--data COHORT.nc]
+       [--shifts -3,-2,-1,0,1]
 """
 
 from __future__ import annotations
@@ -77,7 +78,10 @@ def main() -> int:
     ap.add_argument("--blocks", nargs="+", choices=("four", "toes", "am", "all"),
                     default=["four", "toes", "am", "all"])
     ap.add_argument("--data", default=None)
+    ap.add_argument("--shifts", default=",".join(f"{d:g}" for d in SHIFTS),
+                    help="comma-separated shifts in log units; 0 is added if missing")
     args = ap.parse_args()
+    shifts = sorted({0.0, *(float(d) for d in args.shifts.split(","))})
     jax.config.update("jax_enable_x64", True)
     path = args.data or default_cohort_path()
     ds = load_measurements(path)
@@ -110,15 +114,15 @@ def main() -> int:
         for p in args.params.split(","):
             j = names.index(p)
             cost = {}
-            for d in SHIFTS:
+            for d in shifts:
                 cost[d] = np.array([
                     profile_cost(resid, jac, start[s], j, d, (obs.body_mass[s], obs.t[s],
                                                               am[s] if with_am else np.zeros(0, complex),
                                                               w_area, w_am))
                     for s in range(len(start))])
-            for d in SHIFTS:
+            for d in shifts:
                 dll = -(cost[d] - cost[0.0])
-                print(f"  {p} shift {d:+.0f}: change in log-likelihood {dll.sum():+9.2f} (subjects: "
+                print(f"  {p} shift {d:+g}: change in log-likelihood {dll.sum():+9.2f} (subjects: "
                       f"{dll.min():+.2f} to {dll.max():+.2f})", flush=True)
         print(f"  ({time.perf_counter() - t0:.0f} s)")
     return 0

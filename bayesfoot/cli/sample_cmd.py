@@ -34,6 +34,11 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--warmup", type=int, default=500)
     p.add_argument("--draws", type=int, default=500)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--frequency-stride", type=int, default=None, metavar="N",
+                   help="fit every N-th transmissibility frequency of the band (default for one posture 2: a "
+                        "Hann-window Welch estimate's errors at neighbouring bins are correlated, 0.45 on the "
+                        "synthetic cohort; 1 for --posture all). The summary prints the residuals' correlation "
+                        "between neighbouring fitted frequencies")
     p.add_argument("--likelihood", choices=("normal", "student"), default="normal",
                    help="residual distribution (student: Student-t with 4 d.o.f., robust to outliers)")
     p.add_argument("--coherence-weighting", action="store_true", help="weight residuals by gamma^2/(1-gamma^2)")
@@ -106,7 +111,8 @@ def run_config_from_args(args: argparse.Namespace, posture: str, band_hz: tuple[
     from bayesfoot.inference import RunConfig
 
     return RunConfig(
-        model=args.model, posture=posture, band_hz=tuple(band_hz), prior_n=args.prior_n,
+        model=args.model, posture=posture, band_hz=tuple(band_hz), frequency_stride=args.frequency_stride,
+        prior_n=args.prior_n,
         likelihood=args.likelihood, coherence_weighting=args.coherence_weighting,
         mass_covariate=args.mass_covariate, use_apparent_mass=not args.no_apparent_mass,
         chains=args.chains, warmup=args.warmup, draws=args.draws, seed=args.seed,

@@ -17,7 +17,7 @@ INFORMED_THRESHOLD = 0.1
 #: weighting of the least-squares start: by each block's estimated noise (as the likelihood), or every residual alike
 LSQ_WEIGHTINGS = ("noise", "equal")
 #: what a run made before these options existed did (read back by :meth:`RunConfig.from_json`)
-BEFORE_OPTION = {"lsq_weighting": "equal", "target_accept": 0.85, "precision": "float64"}
+BEFORE_OPTION = {"lsq_weighting": "equal", "target_accept": 0.85, "precision": "float64", "frequency_stride": 1}
 #: arithmetic of the NUTS run (the least-squares start, the derived quantities and the predictive stay float64)
 PRECISIONS = ("float64", "float32")
 
@@ -43,7 +43,14 @@ class RunConfig:
     ``pool_threshold`` (if set) pools the parameters whose median sd is at or above it
     (those no subject's data resolve), while the ones between the thresholds vary non-centred.
     Noise: one scale per area on real and imaginary parts, HalfNormal(sigma_scale),
-    and one for the apparent mass. ``exclude_areas``: areas left out of the
+    and one for the apparent mass, independent from frequency to frequency.
+    ``frequency_stride`` (default 2 for one posture, 1 for "all"): the likelihood uses every that-many-th
+    transmissibility frequency of the band. A Welch estimate with a Hann window (the synthetic cohort's and
+    ``bayesfoot frf``'s) has errors at neighbouring bins correlated by about 0.45 and two bins apart by 0.03
+    (BENCHMARKS.md §2, "Neighbouring frequencies"), so the white-noise likelihood over every bin counted about
+    twice the information the data hold, and every second bin holds nearly all of it. The run's summary prints
+    the residuals' lag-one correlation per area, so data on another grid can be checked; use 1 where it is near
+    0 at stride 1 (bins from a finer analysis, or independent estimates). ``exclude_areas``: areas left out of the
     likelihood (and the least-squares start), e.g. the toes, whose soft tissue
     resonates above 100 Hz in a way fas8 cannot represent; they are still predicted.
     ``toe_resonance`` (default: on for one posture unless the toes are excluded): multiply the toes'
@@ -112,6 +119,7 @@ class RunConfig:
     model: str = "fas8"
     posture: str = "backward"
     band_hz: tuple[float, float] = (10.0, 100.0)
+    frequency_stride: int | None = None  # None: 2 for one posture, 1 for "all"
     prior_n: float = 10.0
     tau_scale: float = 0.5
     tau_scale_uninformed: float | None = None
@@ -162,13 +170,17 @@ class RunConfig:
         for name, value in (("precision", "float32" if single else "float64"),
                             ("toe_resonance", single and "toes" not in self.exclude_areas),
                             ("am_discrepancy", single and self.use_apparent_mass), ("shear", single),
-                            ("lsq_weighting", "noise" if single else "equal")):
+                            ("lsq_weighting", "noise" if single else "equal"),
+                            ("frequency_stride", 2 if single else 1)):
             use_default(name, value)
         use_default("target_accept", (0.7 if self.precision == "float32" else 0.75) if single else 0.85)
         object.__setattr__(self, "defaulted", tuple(sorted(defaulted)))
         lo, hi = self.band_hz
         if not (0 < lo < hi):
             raise BayesfootError(f"band must satisfy 0 < low < high Hz, got {self.band_hz}")
+        if (isinstance(self.frequency_stride, bool) or not isinstance(self.frequency_stride, int)
+                or self.frequency_stride < 1):
+            raise BayesfootError(f"--frequency-stride must be a whole number >= 1, got {self.frequency_stride!r}")
         if self.prior_n <= 1:
             raise BayesfootError(f"prior bound factor n must be > 1, got {self.prior_n}")
         if self.likelihood not in LIKELIHOODS:

@@ -81,7 +81,8 @@ def prepare_joint_sampler(
     """
     m = get_model(cfg.model)
     postures = joint_postures(ds, source)
-    obs = [observations_from_dataset(ds, p, cfg.band_hz, m.outputs, source=source) for p in postures]
+    obs = [observations_from_dataset(ds, p, cfg.band_hz, m.outputs, source=source, stride=cfg.frequency_stride)
+           for p in postures]
     _check_same_subjects(obs, postures, source)
     prior = population_prior(cfg.model, postures[0], cfg.prior_n, cfg.tau_scale)
     use_am = cfg.use_apparent_mass and all(o.am is not None for o in obs)

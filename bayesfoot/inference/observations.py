@@ -36,9 +36,17 @@ class Observations(NamedTuple):
 
 
 def observations_from_dataset(
-    ds: xr.Dataset, posture: str, band_hz: tuple[float, float], outputs: tuple[str, ...], source: str = "data"
+    ds: xr.Dataset, posture: str, band_hz: tuple[float, float], outputs: tuple[str, ...], source: str = "data",
+    stride: int = 1,
 ) -> Observations:
-    """Area-average, cut to the band and select one posture; areas in ``outputs`` order."""
+    """Area-average, cut to the band and select one posture; areas in ``outputs`` order.
+
+    ``stride``: keep every ``stride``-th transmissibility frequency of the band, from its lowest. A Welch
+    (Hann-window) estimate's errors at neighbouring bins are correlated (0.45 on the synthetic cohort, 0.03
+    two bins apart: BENCHMARKS.md §2), which a white-noise likelihood would count as independent.
+    """
+    if isinstance(stride, bool) or not isinstance(stride, (int, np.integer)) or stride < 1:
+        raise BayesfootError(f"frequency stride must be a whole number >= 1, got {stride!r}")
     postures = [str(p) for p in ds["posture"].values]
     if posture not in postures:
         raise BayesfootError(f"{source}: no data for posture {posture!r}; the file has {', '.join(postures)}")
@@ -50,6 +58,11 @@ def observations_from_dataset(
         )
     areas_ds = area_average(ds) if not set(map(str, ds["location"].values)) <= set(outputs) else ds
     areas_ds = select_band(areas_ds, lo, hi).sel(posture=posture)
+    if stride > 1:
+        areas_ds = areas_ds.isel(frequency=slice(None, None, int(stride)))
+        if areas_ds.sizes["frequency"] < 2:
+            raise BayesfootError(f"{source}: frequency stride {stride} leaves {areas_ds.sizes['frequency']} "
+                                 f"frequency of the band {lo:g}-{hi:g} Hz; need at least 2")
     present = [str(a) for a in areas_ds["location"].values]
     missing = [a for a in outputs if a not in present]
     if missing:

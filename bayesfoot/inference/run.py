@@ -374,7 +374,8 @@ def prepare_sampler(
 ) -> SamplerSetup:
     """Observations, priors, least-squares start, random-effect layout and the NumPyro model."""
     m = get_model(cfg.model)
-    obs = observations_from_dataset(ds, cfg.posture, cfg.band_hz, m.outputs, source=source)
+    obs = observations_from_dataset(ds, cfg.posture, cfg.band_hz, m.outputs, source=source,
+                                    stride=cfg.frequency_stride)
     prior = population_prior(cfg.model, cfg.posture, cfg.prior_n, cfg.tau_scale)
     use_am = cfg.use_apparent_mass and obs.am is not None
     area_mask = fitted_area_mask(obs.areas, cfg.exclude_areas)

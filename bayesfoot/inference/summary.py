@@ -77,6 +77,53 @@ def _table_lines(idata: az.InferenceData, posture: str | None) -> list[str]:
     return lines
 
 
+#: a lag-one residual correlation at or above this is reported as a misfit or correlated noise
+CORRELATED_RESIDUALS = 0.3
+
+
+def lag_one_correlation(r: np.ndarray) -> np.ndarray:
+    """Mean over series of the lag-one autocorrelation of real series ``r`` (..., n), each centred on its mean."""
+    x = r - r.mean(axis=-1, keepdims=True)
+    num = np.sum(x[..., 1:] * x[..., :-1], axis=-1)
+    den = np.sum(x * x, axis=-1)
+    return np.mean(np.divide(num, den, out=np.zeros_like(num), where=den > 0))
+
+
+def residual_correlation(idata: az.InferenceData, posture: str | None = None) -> dict[str, float]:
+    """Per area: the lag-one correlation over the fitted frequencies of the residual, data minus the posterior
+    median of the subject's noise-free curve (real and imaginary parts, averaged over subjects). Near 0 where
+    the noise model's independence holds; empty when the run file lacks the curves."""
+    pp, od = getattr(idata, "posterior_predictive", None), idata.observed_data
+    if pp is None or "t_subject_re" not in pp or "transmissibility_re" not in od:
+        return {}
+    f = od["frequency"].values
+    model = [_at_posture(pp[f"t_subject_{part}"], posture).median(("chain", "draw"))
+             .sel(frequency_full=f).rename(frequency_full="frequency").assign_coords(frequency=f)
+             for part in ("re", "im")]
+    out = {}
+    for a in od["area"].values:
+        parts = [(_at_posture(od[f"transmissibility_{part}"], posture) - m).sel(area=a)
+                 .transpose("subject", "frequency").values for part, m in zip(("re", "im"), model)]
+        out[str(a)] = float(lag_one_correlation(np.concatenate(parts)))
+    return out
+
+
+def _residual_correlation_lines(idata: az.InferenceData, posture: str | None) -> list[str]:
+    rho = residual_correlation(idata, posture)
+    if not rho:
+        return []
+    lines = ["residual correlation between neighbouring fitted frequencies per area: "
+             + ", ".join(f"{a} {r:+.2f}" for a, r in rho.items())]
+    fitted = idata.constant_data["area_fitted"] if "area_fitted" in idata.constant_data else None
+    high = [f"{a} ({r:+.2f})" for a, r in rho.items()
+            if r >= CORRELATED_RESIDUALS and (fitted is None or bool(fitted.sel(area=a)))]
+    if high:
+        lines.append(f"  correlated (>= {CORRELATED_RESIDUALS}) in {', '.join(high)}: a misfit the model cannot "
+                     "follow, or noise correlated over frequency; the likelihood counts these residuals as "
+                     "independent and overstates what they tell (--frequency-stride; BENCHMARKS.md section 2)")
+    return lines
+
+
 def _noise_lines(idata: az.InferenceData, posture: str | None) -> list[str]:
     post = idata.posterior
     sig = _at_posture(post["sigma_t"], posture).median(("chain", "draw")).values
@@ -95,7 +142,7 @@ def _noise_lines(idata: az.InferenceData, posture: str | None) -> list[str]:
         lines.append(line)
     if am_discrepancy.SITE in post and "frequency_am" in idata.observed_data.coords:
         lines.append(_am_discrepancy_line(idata, posture))
-    return lines
+    return lines + _residual_correlation_lines(idata, posture)
 
 
 def _am_discrepancy_line(idata: az.InferenceData, posture: str | None) -> str:
