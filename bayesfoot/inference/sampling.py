@@ -47,10 +47,13 @@ def mass_blocks(model_fn, cfg: RunConfig) -> list[tuple[str, ...]] | bool:
 
 
 def latent_sites(model_fn) -> list[str]:
-    """Names of the model's sampled (unobserved) sites."""
+    """Names of the model's sampled (unobserved) sites. The model is traced as NumPyro's initialisation traces
+    it (values from ``init_to_uniform``), so a site with an improper prior, which cannot be sampled (the sheared
+    subject sites with non-centred components), is traced too."""
     from numpyro import handlers
+    from numpyro.infer import init_to_uniform
 
-    trace = handlers.trace(handlers.seed(model_fn, 0)).get_trace()
+    trace = handlers.trace(handlers.substitute(handlers.seed(model_fn, 0), substitute_fn=init_to_uniform)).get_trace()
     return [k for k, v in trace.items() if v["type"] == "sample" and not v.get("is_observed", False)]
 
 

@@ -81,12 +81,13 @@ def _table_lines(idata: az.InferenceData, posture: str | None) -> list[str]:
 CORRELATED_RESIDUALS = 0.3
 
 
-def lag_one_correlation(r: np.ndarray) -> np.ndarray:
-    """Mean over series of the lag-one autocorrelation of real series ``r`` (..., n), each centred on its mean."""
+def lag_correlation(r: np.ndarray, lag: int = 1) -> float:
+    """Mean over series of the lag-``lag`` autocorrelation of real series ``r`` (..., n), each centred on its mean
+    (the textbook estimator: Σ x_k x_(k+lag) / Σ x_k², biased by about −(1 + 4ρ)/n for a short AR(1) series)."""
     x = r - r.mean(axis=-1, keepdims=True)
-    num = np.sum(x[..., 1:] * x[..., :-1], axis=-1)
+    num = np.sum(x[..., lag:] * x[..., :-lag], axis=-1)
     den = np.sum(x * x, axis=-1)
-    return np.mean(np.divide(num, den, out=np.zeros_like(num), where=den > 0))
+    return float(np.mean(np.divide(num, den, out=np.zeros_like(num), where=den > 0)))
 
 
 def residual_correlation(idata: az.InferenceData, posture: str | None = None) -> dict[str, float]:
@@ -104,7 +105,7 @@ def residual_correlation(idata: az.InferenceData, posture: str | None = None) ->
     for a in od["area"].values:
         parts = [(_at_posture(od[f"transmissibility_{part}"], posture) - m).sel(area=a)
                  .transpose("subject", "frequency").values for part, m in zip(("re", "im"), model)]
-        out[str(a)] = float(lag_one_correlation(np.concatenate(parts)))
+        out[str(a)] = lag_correlation(np.concatenate(parts))
     return out
 
 

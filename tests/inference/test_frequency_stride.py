@@ -13,7 +13,7 @@ from bayesfoot.cli.sample_cmd import run_config_from_args
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import RunConfig
 from bayesfoot.inference.observations import observations_from_dataset
-from bayesfoot.inference.summary import CORRELATED_RESIDUALS, lag_one_correlation, residual_correlation
+from bayesfoot.inference.summary import CORRELATED_RESIDUALS, lag_correlation, residual_correlation
 from bayesfoot.models import get_model
 
 AREAS = get_model("fas8").outputs
@@ -84,11 +84,11 @@ def _ar1(rng, rho, shape):
 
 
 @pytest.mark.parametrize("rho", [0.0, 0.45, -0.3])
-def test_lag_one_correlation_of_ar1_series(rho):
+def test_lag_correlation_of_ar1_series(rho):
     """An AR(1) series has lag-one correlation ρ. With 100 series of 2000 the estimate's sd is about 0.002 and
     its small-sample bias, about −(1 + 4ρ)/n, under 0.002 (it is −0.03 for the band's 91 frequencies)."""
     x = _ar1(np.random.default_rng(1), rho, (100, 2000)) + 5.0  # an offset, removed per series
-    assert lag_one_correlation(x) == pytest.approx(rho, abs=0.01)
+    assert lag_correlation(x) == pytest.approx(rho, abs=0.01)
 
 
 def _fake_run(rng, rho_by_area: dict[str, float], n_s=6, n_f=120):

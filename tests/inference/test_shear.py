@@ -13,6 +13,7 @@ from bayesfoot.inference.observations import observations_from_dataset
 from bayesfoot.inference.potential import flat_potential
 from bayesfoot.inference.priors import population_prior
 from bayesfoot.inference.run import prepare_sampler
+from bayesfoot.inference.sampling import latent_sites
 from bayesfoot.inference.shear import (
     Shear,
     apply_shear,
@@ -258,3 +259,7 @@ def test_prepared_sampler_with_every_parameter_varying_shears_along_their_own(da
     assert any("their own uninformed parameters" in m for m in log) and any(m.startswith("shear: done") for m in log)
     assert not np.allclose(sheared.init[subject_site(0)], plain.init[subject_site(0)])
     np.testing.assert_allclose(lp_shear, lp_plain, rtol=1e-10)
+    # their improper (flat) sites are traced as NumPyro's initialisation traces them, so that the dense mass
+    # blocks can be laid out (sampling them raised NotImplementedError with --dense-mass)
+    sites = latent_sites(sheared.model_fn)
+    assert all(subject_site(s) in sites for s in range(3))

@@ -1,0 +1,64 @@
+"""How correlated are a SYNTHETIC cohort's measurement errors from one frequency to the next?
+
+The truth is known, so the error is the data minus the truth's noise-free area response (toe resonances
+included: ``bayesfoot.data.synthetic.true_transmissibility``), area-averaged and cut to the band as the
+likelihood sees it. Printed per area: its r.m.s. per real or imaginary part; the lag-k autocorrelation over
+frequency (mean over subjects of each part's series, each centred: the estimator of the run's summary); the
+variance factor 1 + 2 Σ_k ρ_k over the lags printed (how many times the data's information a white-noise
+likelihood counts); and the correlation of the real with the imaginary part. ``--stride N`` keeps every N-th
+frequency, as ``bayesfoot sample --frequency-stride N`` does.
+
+Usage: python benchmarks/noise_correlation.py [--data COHORT.nc] [--posture backward] [--stride 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import jax
+import numpy as np
+
+import bayesfoot  # noqa: F401
+from bayesfoot.data import default_cohort_path, load_measurements
+from bayesfoot.data.synthetic import true_transmissibility
+from bayesfoot.inference.observations import observations_from_dataset
+from bayesfoot.inference.summary import lag_correlation
+from bayesfoot.models import get_model
+
+LAGS = (1, 2, 3, 5)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", default=None)
+    ap.add_argument("--posture", default="backward")
+    ap.add_argument("--band", nargs=2, type=float, default=(10.0, 100.0))
+    ap.add_argument("--stride", type=int, default=1)
+    args = ap.parse_args()
+    jax.config.update("jax_enable_x64", True)
+    path = args.data or default_cohort_path()
+    ds = load_measurements(path)
+    outputs = get_model("fas8").outputs
+    band = tuple(args.band)
+    obs = observations_from_dataset(ds, args.posture, band, outputs, stride=args.stride)
+    t = true_transmissibility(ds)
+    clean = ds.assign(transmissibility_re=t.real, transmissibility_im=t.imag)
+    truth = observations_from_dataset(clean, args.posture, band, outputs, stride=args.stride).t
+    err = obs.t - truth  # (S, F, A)
+    print(f"SYNTHETIC cohort {path}: posture {args.posture}, band {band[0]:g}-{band[1]:g} Hz, stride {args.stride} "
+          f"({len(obs.freqs)} frequencies, {obs.freqs[1] - obs.freqs[0]:g} Hz apart); frf_welch: "
+          f"{ds.attrs.get('frf_welch', 'not recorded')}")
+    print(f"{'area':9s} {'r.m.s.':>7s} " + " ".join(f"{'lag ' + str(k):>6s}" for k in LAGS)
+          + f" {'1+2Σρ':>6s} {'re-im':>6s}")
+    for a, name in enumerate(obs.areas):
+        x = np.concatenate([err[:, :, a].real, err[:, :, a].imag])
+        rho = [lag_correlation(x, k) for k in LAGS]
+        re_im = float(np.mean(err[:, :, a].real * err[:, :, a].imag) / np.mean(np.abs(err[:, :, a]) ** 2 / 2))
+        print(f"{name:9s} {np.sqrt(np.mean(x**2)):7.4f} " + " ".join(f"{r:+6.2f}" for r in rho)
+              + f" {1 + 2 * sum(rho):6.2f} {re_im:+6.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
