@@ -5,8 +5,9 @@ included: ``bayesfoot.data.synthetic.true_transmissibility``), area-averaged and
 likelihood sees it. Printed per area: its r.m.s. per real or imaginary part; the lag-k autocorrelation over
 frequency (mean over subjects of each part's series, each centred: the estimator of the run's summary); the
 variance factor 1 + 2 Σ_k ρ_k over the lags printed (how many times the data's information a white-noise
-likelihood counts); and the correlation of the real with the imaginary part. ``--stride N`` keeps every N-th
-frequency, as ``bayesfoot sample --frequency-stride N`` does.
+likelihood counts; each lag's estimate is biased by about −1/n for n frequencies, so this sum by about
+−10/n: −0.1 at stride 1, −0.2 at stride 2); and the correlation of the real with the imaginary part.
+``--stride N`` keeps every N-th frequency, as ``bayesfoot sample --frequency-stride N`` does.
 
 Usage: python benchmarks/noise_correlation.py [--data COHORT.nc] [--posture backward] [--stride 1]
 """
@@ -26,7 +27,7 @@ from bayesfoot.inference.observations import observations_from_dataset
 from bayesfoot.inference.summary import lag_correlation
 from bayesfoot.models import get_model
 
-LAGS = (1, 2, 3, 5)
+LAGS = (1, 2, 3, 4, 5)
 
 
 def main() -> int:

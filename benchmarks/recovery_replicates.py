@@ -5,9 +5,12 @@ calibrated posterior leaves at least one truth outside its 90 % interval in most
 cohorts (1 − 0.9⁹ ≈ 0.61). So recovery is judged here by coverage: over runs on
 cohorts simulated with different seeds (the same population truth), the share of
 (run, parameter) pairs whose truth lies inside. It is printed with a 90 %
-Clopper–Pearson interval, for the informed parameters (contraction > 0.5, as in
-``recovery.py``) split into those with subject random effects and pooled ones, and
-against the realised cohort mean as well as the population median.
+Clopper–Pearson interval, for the informed parameters (the run's ``mu_informed``, as in
+``recovery.py``; contraction > 0.5 for runs made before it was recorded) split into those with
+subject random effects and pooled ones, and against the realised cohort mean as well as the
+population median. The last line is the subjects' own coverage: the share of (subject,
+random-effect parameter) pairs whose true θ_s lies inside the 90 % interval of that subject's θ_s
+(pairs within one run are not independent, so read its interval as a guide).
 
 Each run file names its data file (attribute ``data_source``; a relative path is looked
 up from the current directory, then beside the run file), so the truth is read from there.
@@ -47,13 +50,13 @@ class Tally:
         if not inside:
             self.names.append(label)
 
-    def line(self, title: str) -> str:
+    def line(self, title: str, with_names: bool = True) -> str:
         if not self.total:
             return f"{title:44s} -"
         ci = binomtest(self.inside, self.total).proportion_ci(confidence_level=0.9)
         missed = ", ".join(self.names) if self.names else "none"
         return (f"{title:44s} {self.inside:3d}/{self.total:<3d} = {self.inside / self.total:5.1%} "
-                f"[{ci.low:.0%}, {ci.high:.0%}]  missed: {missed}")
+                f"[{ci.low:.0%}, {ci.high:.0%}]" + (f"  missed: {missed}" if with_names else ""))
 
 
 def run_data_path(run_path: str, source: str) -> Path:
@@ -64,8 +67,9 @@ def run_data_path(run_path: str, source: str) -> Path:
     return p if p.is_absolute() or p.exists() or not beside.exists() else beside
 
 
-def run_rows(path: str) -> tuple[str, list[tuple[str, bool, bool, bool, bool]]]:
-    """(header line, per parameter (name, informed, random effect, truth inside, cohort mean inside))."""
+def run_rows(path: str) -> tuple[str, list[tuple[str, bool, bool, bool, bool]], np.ndarray]:
+    """(header line, per parameter (name, informed, random effect, truth inside, cohort mean inside), and
+    (S, P) whether each subject's true θ lies inside its own 90 % interval)."""
     idata = az.from_netcdf(path)
     post = idata.posterior
     posture = post.attrs["posture"]
@@ -81,6 +85,11 @@ def run_rows(path: str) -> tuple[str, list[tuple[str, bool, bool, bool, bool]]]:
     mu = post["mu"].stack(s=("chain", "draw")).transpose("parameter", "s").values
     prior_sd = idata.constant_data["prior_mu_scale"].values
     random_effect = idata.constant_data["random_effect"].values.astype(bool)
+    const = idata.constant_data
+    mu_informed = const["mu_informed"].values.astype(bool) if "mu_informed" in const else None
+    theta_q = post["theta"].transpose("subject", "parameter", "chain", "draw").quantile(
+        [0.05, 0.95], dim=("chain", "draw")).values
+    subject_inside = (theta_q[0] <= true_theta) & (true_theta <= theta_q[1])
     diag = ast.literal_eval(post.attrs.get("diagnostics", "{}"))
     seed = ds.attrs.get("seed", "?")
     header = (f"{path}: seed {seed}, max R-hat {diag.get('max_rhat', float('nan')):.3f}, "
@@ -89,10 +98,10 @@ def run_rows(path: str) -> tuple[str, list[tuple[str, bool, bool, bool, bool]]]:
     rows = []
     for j, n in enumerate(names):
         lo, hi = np.quantile(mu[j], [0.05, 0.95])
-        informed = 1 - mu[j].var() / prior_sd[j] ** 2 > 0.5
+        informed = (1 - mu[j].var() / prior_sd[j] ** 2 > 0.5) if mu_informed is None else bool(mu_informed[j])
         rows.append((f"{n} ({seed})", informed, bool(random_effect[j]), bool(lo <= true_mu[j] <= hi),
                      bool(lo <= cohort_mean[j] <= hi)))
-    return header, rows
+    return header, rows, subject_inside[:, random_effect]
 
 
 def main() -> int:
@@ -108,9 +117,12 @@ def main() -> int:
         if differ:
             raise SystemExit(f"{path}: run options differ from {args.runs[0]} ({', '.join(differ)}); "
                              "pool runs of one configuration")
+    subjects = Tally()
     for path in args.runs:
-        header, rows = run_rows(path)
+        header, rows, subject_inside = run_rows(path)
         print(header)
+        subjects.inside += int(subject_inside.sum())
+        subjects.total += int(subject_inside.size)
         for label, informed, re, inside, inside_cohort in rows:
             groups["all"].add(inside, label)
             if informed:
@@ -122,6 +134,7 @@ def main() -> int:
     print(groups["pooled"].line("informed, pooled: population median"))
     print(groups["pooled_cohort"].line("informed, pooled: cohort mean"))
     print(groups["all"].line("all 16 parameters: population median"))
+    print(subjects.line("subjects' own θ, random-effect parameters", with_names=False))
     return 0
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import arviz as az
 import numpy as np
 
@@ -115,10 +117,16 @@ def _residual_correlation_lines(idata: az.InferenceData, posture: str | None) ->
         return []
     lines = ["residual correlation between neighbouring fitted frequencies per area: "
              + ", ".join(f"{a} {r:+.2f}" for a, r in rho.items())]
-    fitted = idata.constant_data["area_fitted"] if "area_fitted" in idata.constant_data else None
+    const, post = getattr(idata, "constant_data", None), getattr(idata, "posterior", None)
+    fitted = const["area_fitted"] if const is not None and "area_fitted" in const else None
     high = [f"{a} ({r:+.2f})" for a, r in rho.items()
-            if r >= CORRELATED_RESIDUALS and (fitted is None or bool(fitted.sel(area=a)))]
-    if high:
+            if r >= CORRELATED_RESIDUALS and (fitted is None or bool(np.any(fitted.sel(area=a))))]
+    discrepancy = json.loads(post.attrs.get("run_config", "{}") if post is not None else "{}").get("discrepancy",
+                                                                                                   "none")
+    if high and discrepancy != "none":
+        lines.append(f"  correlated (>= {CORRELATED_RESIDUALS}) in {', '.join(high)}; this run's --discrepancy "
+                     f"{discrepancy} models residuals that are not independent")
+    elif high:
         lines.append(f"  correlated (>= {CORRELATED_RESIDUALS}) in {', '.join(high)}: a misfit the model cannot "
                      "follow, or noise correlated over frequency; the likelihood counts these residuals as "
                      "independent and overstates what they tell (--frequency-stride; BENCHMARKS.md section 2)")

@@ -13,7 +13,12 @@ from bayesfoot.cli.sample_cmd import run_config_from_args
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import RunConfig
 from bayesfoot.inference.observations import observations_from_dataset
-from bayesfoot.inference.summary import CORRELATED_RESIDUALS, lag_correlation, residual_correlation
+from bayesfoot.inference.summary import (
+    CORRELATED_RESIDUALS,
+    _residual_correlation_lines,
+    lag_correlation,
+    residual_correlation,
+)
 from bayesfoot.models import get_model
 
 AREAS = get_model("fas8").outputs
@@ -117,3 +122,19 @@ def test_residual_correlation_finds_each_areas_own():
     for area, want in (("heel", 0.0), ("toes", 0.8), ("ankle", 0.45)):
         assert got[area] == pytest.approx(want, abs=0.06)
     assert got["heel"] < CORRELATED_RESIDUALS < got["ankle"]
+
+
+@pytest.mark.parametrize("discrepancy, says", [("none", "overstates what they tell"),
+                                                ("ar1", "this run's --discrepancy ar1 models residuals")])
+def test_summary_flags_correlated_areas_only(discrepancy, says):
+    """The summary's lines: every area's correlation, and a flag for those at 0.3 or more that are fitted."""
+    fake = _fake_run(np.random.default_rng(3), {"heel": 0.0, "toes": 0.8, "ankle": 0.6})
+    idata = az.InferenceData(
+        posterior=xr.Dataset({"mu": (("chain", "draw"), np.zeros((1, 3)))},
+                             attrs={"run_config": json.dumps({"discrepancy": discrepancy})}),
+        constant_data=xr.Dataset({"area_fitted": ("area", [1, 1, 0])}, coords={"area": ["heel", "toes", "ankle"]}),
+        posterior_predictive=fake.posterior_predictive, observed_data=fake.observed_data)
+    lines = _residual_correlation_lines(idata, None)
+    assert lines[0].startswith("residual correlation between neighbouring fitted frequencies per area: heel ")
+    assert ", toes +0.7" in lines[0] and ", ankle +0.6" in lines[0]
+    assert len(lines) == 2 and "toes (+0.7" in lines[1] and "ankle" not in lines[1] and says in lines[1]

@@ -128,6 +128,7 @@ def test_cli_sample_end_to_end(cli_run_file):
     assert rc == 3  # --strict: a run this short fails the convergence checks, and says so
     assert "CONVERGENCE CHECKS FAILED" in text and "SYNTHETIC" in text
     assert "k_e" in text and "thesis" in text
+    assert "residual correlation between neighbouring fitted frequencies per area: heel" in text
     run = az.from_netcdf(cli_run_file)
     assert run.posterior["gain_sd"].dims == ("chain", "draw", "area")
     config = json.loads(run.posterior.attrs["run_config"])
