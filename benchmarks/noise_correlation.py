@@ -9,6 +9,13 @@ likelihood counts; each lag's estimate is biased by about −1/n for n frequenci
 −10/n: −0.1 at stride 1, −0.2 at stride 2); and the correlation of the real with the imaginary part.
 ``--stride N`` keeps every N-th frequency, as ``bayesfoot sample --frequency-stride N`` does.
 
+A second table asks whether the subjects share an error. At each frequency it averages the log gain error
+log|data/truth| and the phase error arg(data/truth) over the subjects, and divides by the standard error of that
+mean. Printed per area: the mean error at the band's first frequencies, and χ²/dof, the mean of those squared
+z over the band and from 15 Hz on. Errors independent between subjects give about 1.1 (z is then a t with
+20 degrees of freedom for 21 subjects, whose square has mean 20/18). An error every subject shares does not
+average out over subjects, so a pooled parameter, fitted to all of them at once, is biased by it most.
+
 Usage: python benchmarks/noise_correlation.py [--data COHORT.nc] [--posture backward] [--stride 1]
 """
 
@@ -28,6 +35,7 @@ from bayesfoot.inference.summary import lag_correlation
 from bayesfoot.models import get_model
 
 LAGS = (1, 2, 3, 4, 5)
+FIRST = 4  # the band's first frequencies printed in the shared-error table
 
 
 def main() -> int:
@@ -58,7 +66,23 @@ def main() -> int:
         re_im = float(np.mean(err[:, :, a].real * err[:, :, a].imag) / np.mean(np.abs(err[:, :, a]) ** 2 / 2))
         print(f"{name:9s} {np.sqrt(np.mean(x**2)):7.4f} " + " ".join(f"{r:+6.2f}" for r in rho)
               + f" {1 + 2 * sum(rho):6.2f} {re_im:+6.2f}")
+    shared_error_table(obs.t / truth, obs.freqs, obs.areas)
     return 0
+
+
+def shared_error_table(ratio: np.ndarray, freqs: np.ndarray, areas) -> None:
+    """Subjects' mean gain and phase error per frequency (data/truth, (S, F, A)), and its χ²/dof."""
+    late = freqs >= 15.0
+    print("error shared by the subjects: mean over subjects of the log gain and phase error at "
+          + ", ".join(f"{f:g}" for f in freqs[:FIRST]) + " Hz; chi2/dof of its z over the band (from 15 Hz)")
+    for a, name in enumerate(areas):
+        cells = []
+        for part, x in (("gain", np.log(np.abs(ratio[:, :, a]))), ("phase", np.angle(ratio[:, :, a]))):
+            m = x.mean(axis=0)
+            z = m / (x.std(axis=0, ddof=1) / np.sqrt(x.shape[0]))
+            cells.append(f"{part} " + " ".join(f"{v:+.4f}" for v in m[:FIRST])
+                         + f"  chi2/dof {np.mean(z**2):4.2f} ({np.mean(z[late] ** 2):4.2f})")
+        print(f"{name:9s} " + " | ".join(cells))
 
 
 if __name__ == "__main__":

@@ -25,7 +25,12 @@ from bayesfoot.inference import am_discrepancy
 from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.hierarchical import make_joint_model, model_inputs
 from bayesfoot.inference.lsq import fit_lsq
-from bayesfoot.inference.observations import Observations, fitted_area_mask, observations_from_dataset
+from bayesfoot.inference.observations import (
+    Observations,
+    band_edge_note,
+    fitted_area_mask,
+    observations_from_dataset,
+)
 from bayesfoot.inference.priors import population_prior
 from bayesfoot.inference.run import (
     POSTERIOR_DIMS,
@@ -162,6 +167,8 @@ def calibrate_joint(
     setup, postures, obs = prepare_joint_sampler(ds, cfg, source=source, log=log)
     log_layout(m, setup, cfg, len(obs[0].subjects), log)
     log(f"postures: {', '.join(postures)} (reference {postures[0]})")
+    if (note := band_edge_note(cfg.band_hz, ds["frequency"].values)) is not None:
+        log(note)
     samples, stats, t_sample = sample_posterior(setup, cfg, progress)
     names = list(m.param_names)
     post = {k: samples[k] for k in POSTERIOR_DIMS if k in samples and k != "mu"}

@@ -88,6 +88,25 @@ def observations_from_dataset(
     )
 
 
+#: the first frequency the band should start at, in bins above the data's lowest one, where that is the sweep's start
+EDGE_BINS = 2
+
+
+def band_edge_note(band_hz: tuple[float, float], data_freqs: np.ndarray) -> str | None:
+    """A note when the band starts within :data:`EDGE_BINS` bins of the data's lowest frequency, which is usually
+    where the excitation starts (a sweep's first frequency); None otherwise. On the SYNTHETIC cohort the H1
+    estimate there is biased alike in every subject (BENCHMARKS.md §2, "The sweep's first frequency")."""
+    f = np.asarray(data_freqs, dtype=float)
+    if f.size < EDGE_BINS + 1 or band_hz[0] >= f[EDGE_BINS] - 1e-9:
+        return None
+    return (f"note: the band starts at {band_hz[0]:g} Hz, within {EDGE_BINS} bins of the data's lowest frequency "
+            f"({f[0]:g} Hz). If the excitation starts there (a sweep's first frequency), the estimates there are "
+            f"biased alike in every subject: on the synthetic cohort (a sweep from 10 Hz) the first bin's gain is up "
+            f"to 1.9 % high, and "
+            f"starting the band at {f[EDGE_BINS]:g} Hz recovered the pooled parameters better (--band "
+            f"{f[EDGE_BINS]:g} {band_hz[1]:g}; BENCHMARKS.md section 2)")
+
+
 def fitted_area_mask(areas: tuple[str, ...], exclude: tuple[str, ...]) -> np.ndarray:
     """(A,) 1.0 for the areas the likelihood fits, 0.0 for the excluded ones (validated by name)."""
     unknown = [a for a in exclude if a not in areas]

@@ -33,7 +33,12 @@ from bayesfoot.inference.hierarchical import (
     toe_subject_site,
 )
 from bayesfoot.inference.lsq import LsqResult, fit_lsq
-from bayesfoot.inference.observations import Observations, fitted_area_mask, observations_from_dataset
+from bayesfoot.inference.observations import (
+    Observations,
+    band_edge_note,
+    fitted_area_mask,
+    observations_from_dataset,
+)
 from bayesfoot.inference.priors import PopulationPrior, population_prior, toe_resonance_prior, toe_spread_prior
 from bayesfoot.inference.sampling import OPTIONAL_POPULATION_SITES, POPULATION_BLOCK, run_nuts, subject_block
 from bayesfoot.inference.shear import apply_shear, sheared_inputs
@@ -553,6 +558,8 @@ def calibrate(
     setup = prepare_sampler(ds, cfg, source=source, log=log)
     obs = setup.obs
     log_layout(m, setup, cfg, len(obs.subjects), log)
+    if (note := band_edge_note(cfg.band_hz, ds["frequency"].values)) is not None:
+        log(note)
     samples, stats, t_sample = sample_posterior(setup, cfg, progress)
     names = list(m.param_names)
     coords = {"parameter": names, "subject": list(obs.subjects), "area": list(obs.areas)}

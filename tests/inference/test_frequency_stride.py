@@ -12,7 +12,7 @@ from bayesfoot.cli import build_parser
 from bayesfoot.cli.sample_cmd import run_config_from_args
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import RunConfig
-from bayesfoot.inference.observations import observations_from_dataset
+from bayesfoot.inference.observations import band_edge_note, observations_from_dataset
 from bayesfoot.inference.summary import (
     CORRELATED_RESIDUALS,
     _residual_correlation_lines,
@@ -138,3 +138,13 @@ def test_summary_flags_correlated_areas_only(discrepancy, says):
     assert lines[0].startswith("residual correlation between neighbouring fitted frequencies per area: heel ")
     assert ", toes +0.7" in lines[0] and ", ankle +0.6" in lines[0]
     assert len(lines) == 2 and "toes (+0.7" in lines[1] and "ankle" not in lines[1] and says in lines[1]
+
+
+def test_a_band_at_the_datas_first_frequencies_gets_a_note():
+    f = np.arange(10.0, 161.0)
+    for low in (10.0, 11.0):
+        note = band_edge_note((low, 100.0), f)
+        assert note.startswith(f"note: the band starts at {low:g} Hz, within 2 bins of the data's lowest frequency "
+                               "(10 Hz)") and "--band 12 100" in note
+    assert band_edge_note((12.0, 100.0), f) is None
+    assert band_edge_note((10.0, 100.0), np.array([10.0, 20.0])) is None  # too few frequencies to judge

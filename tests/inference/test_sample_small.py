@@ -129,6 +129,7 @@ def test_cli_sample_end_to_end(cli_run_file):
     assert "CONVERGENCE CHECKS FAILED" in text and "SYNTHETIC" in text
     assert "k_e" in text and "thesis" in text
     assert "residual correlation between neighbouring fitted frequencies per area: heel" in text
+    assert "note: the band starts at 10 Hz, within 2 bins of the data's lowest frequency" in text
     run = az.from_netcdf(cli_run_file)
     assert run.posterior["gain_sd"].dims == ("chain", "draw", "area")
     config = json.loads(run.posterior.attrs["run_config"])
