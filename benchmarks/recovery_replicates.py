@@ -69,7 +69,7 @@ def run_data_path(run_path: str, source: str) -> Path:
 
 def run_rows(path: str) -> tuple[str, list[tuple[str, bool, bool, bool, bool]], np.ndarray]:
     """(header line, per parameter (name, informed, random effect, truth inside, cohort mean inside), and
-    (S, P) whether each subject's true θ lies inside its own 90 % interval)."""
+    (S, random-effect parameters) whether each subject's true θ lies inside its own 90 % interval)."""
     idata = az.from_netcdf(path)
     post = idata.posterior
     posture = post.attrs["posture"]

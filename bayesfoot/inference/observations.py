@@ -100,11 +100,10 @@ def band_edge_note(band_hz: tuple[float, float], data_freqs: np.ndarray) -> str 
     if f.size < EDGE_BINS + 1 or band_hz[0] >= f[EDGE_BINS] - 1e-9:
         return None
     return (f"note: the band starts at {band_hz[0]:g} Hz, within {EDGE_BINS} bins of the data's lowest frequency "
-            f"({f[0]:g} Hz). If the excitation starts there (a sweep's first frequency), the estimates there are "
-            f"biased alike in every subject: on the synthetic cohort (a sweep from 10 Hz) the first bin's gain is up "
-            f"to 1.9 % high, and "
-            f"starting the band at {f[EDGE_BINS]:g} Hz recovered the pooled parameters better (--band "
-            f"{f[EDGE_BINS]:g} {band_hz[1]:g}; BENCHMARKS.md section 2)")
+            f"({f[0]:g} Hz). If the excitation starts there (a sweep's first frequency), the estimates there may be "
+            f"biased alike in every subject. On the synthetic cohort (a sweep from 10 Hz) the first bin's gain is up "
+            f"to 1.9 % high, and with --toe-resonance-per-subject, starting the band 2 bins up removed the pooled "
+            f"c_f's bias (--band {f[EDGE_BINS]:g} {band_hz[1]:g}; BENCHMARKS.md section 2)")
 
 
 def fitted_area_mask(areas: tuple[str, ...], exclude: tuple[str, ...]) -> np.ndarray:
