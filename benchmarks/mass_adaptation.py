@@ -29,7 +29,7 @@ import numpy as np
 import scipy.linalg
 
 from bayesfoot.inference.hierarchical import SUBJECT_SITE_PREFIX
-from bayesfoot.inference.sampling import configure_host_devices
+from bayesfoot.inference.sampling import configure_host_devices, model_trace
 
 
 def generalised_spectrum(inverse_mass: np.ndarray, cov: np.ndarray) -> np.ndarray:
@@ -39,11 +39,8 @@ def generalised_spectrum(inverse_mass: np.ndarray, cov: np.ndarray) -> np.ndarra
 
 
 def site_supports(model_fn) -> dict:
-    """Each sample site's support, from one trace of the model."""
-    from numpyro import handlers
-
-    trace = handlers.trace(handlers.seed(model_fn, 0)).get_trace()
-    return {name: site["fn"].support for name, site in trace.items() if site["type"] == "sample"}
+    """Each sample site's support, from one trace of the model (``sampling.model_trace``)."""
+    return {name: site["fn"].support for name, site in model_trace(model_fn).items() if site["type"] == "sample"}
 
 
 def unconstrained_draws(supports: dict, samples: dict, names: tuple[str, ...]) -> np.ndarray:

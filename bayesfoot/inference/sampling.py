@@ -46,15 +46,19 @@ def mass_blocks(model_fn, cfg: RunConfig) -> list[tuple[str, ...]] | bool:
     return ([pop] if cfg.dense_population else []) + [subject_block(s, latent) for s in range(n_sub)]
 
 
-def latent_sites(model_fn) -> list[str]:
-    """Names of the model's sampled (unobserved) sites. The model is traced as NumPyro's initialisation traces
-    it (values from ``init_to_uniform``), so a site with an improper prior, which cannot be sampled (the sheared
-    subject sites with non-centred components), is traced too."""
+def model_trace(model_fn) -> dict:
+    """One trace of the model, made as NumPyro's initialisation makes it (values from ``init_to_uniform``), so a
+    site with an improper prior, which cannot be sampled (the sheared subject sites with non-centred
+    components), is traced too."""
     from numpyro import handlers
     from numpyro.infer import init_to_uniform
 
-    trace = handlers.trace(handlers.substitute(handlers.seed(model_fn, 0), substitute_fn=init_to_uniform)).get_trace()
-    return [k for k, v in trace.items() if v["type"] == "sample" and not v.get("is_observed", False)]
+    return handlers.trace(handlers.substitute(handlers.seed(model_fn, 0), substitute_fn=init_to_uniform)).get_trace()
+
+
+def latent_sites(model_fn) -> list[str]:
+    """Names of the model's sampled (unobserved) sites (:func:`model_trace`)."""
+    return [k for k, v in model_trace(model_fn).items() if v["type"] == "sample" and not v.get("is_observed", False)]
 
 
 def subject_block(s: int, sites) -> tuple[str, ...]:

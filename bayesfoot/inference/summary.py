@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import json
-
 import arviz as az
 import numpy as np
 
 from bayesfoot.inference import am_discrepancy
+from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.sampling import Diagnostics
 from bayesfoot.models import get_model
 
@@ -100,15 +99,12 @@ def residual_correlation(idata: az.InferenceData, posture: str | None = None) ->
     if pp is None or "t_subject_re" not in pp or "transmissibility_re" not in od:
         return {}
     f = od["frequency"].values
-    model = [_at_posture(pp[f"t_subject_{part}"], posture).median(("chain", "draw"))
-             .sel(frequency_full=f).rename(frequency_full="frequency").assign_coords(frequency=f)
-             for part in ("re", "im")]
-    out = {}
-    for a in od["area"].values:
-        parts = [(_at_posture(od[f"transmissibility_{part}"], posture) - m).sel(area=a)
-                 .transpose("subject", "frequency").values for part, m in zip(("re", "im"), model)]
-        out[str(a)] = lag_correlation(np.concatenate(parts))
-    return out
+    resid = [(_at_posture(od[f"transmissibility_{part}"], posture)
+              - _at_posture(pp[f"t_subject_{part}"], posture).median(("chain", "draw"))
+              .sel(frequency_full=f).rename(frequency_full="frequency").assign_coords(frequency=f))
+             .transpose("area", "subject", "frequency").values for part in ("re", "im")]
+    return {str(a): lag_correlation(np.concatenate([r[i] for r in resid]))
+            for i, a in enumerate(od["area"].values)}
 
 
 def _residual_correlation_lines(idata: az.InferenceData, posture: str | None) -> list[str]:
@@ -121,8 +117,8 @@ def _residual_correlation_lines(idata: az.InferenceData, posture: str | None) ->
     fitted = const["area_fitted"] if const is not None and "area_fitted" in const else None
     high = [f"{a} ({r:+.2f})" for a, r in rho.items()
             if r >= CORRELATED_RESIDUALS and (fitted is None or bool(np.any(fitted.sel(area=a))))]
-    discrepancy = json.loads(post.attrs.get("run_config", "{}") if post is not None else "{}").get("discrepancy",
-                                                                                                   "none")
+    discrepancy = (RunConfig.from_json(post.attrs["run_config"]).discrepancy
+                   if post is not None and "run_config" in post.attrs else "none")
     if high and discrepancy != "none":
         lines.append(f"  correlated (>= {CORRELATED_RESIDUALS}) in {', '.join(high)}; this run's --discrepancy "
                      f"{discrepancy} models residuals that are not independent")
