@@ -26,10 +26,10 @@ import sys
 
 import jax
 import numpy as np
+from profile_shift import rms_part, true_area_response
 
 import bayesfoot  # noqa: F401
 from bayesfoot.data import default_cohort_path, load_measurements
-from bayesfoot.data.synthetic import true_transmissibility
 from bayesfoot.inference.observations import observations_from_dataset
 from bayesfoot.inference.summary import lag_correlation
 from bayesfoot.models import get_model
@@ -51,9 +51,7 @@ def main() -> int:
     outputs = get_model("fas8").outputs
     band = tuple(args.band)
     obs = observations_from_dataset(ds, args.posture, band, outputs, stride=args.stride)
-    t = true_transmissibility(ds)
-    clean = ds.assign(transmissibility_re=t.real, transmissibility_im=t.imag)
-    truth = observations_from_dataset(clean, args.posture, band, outputs, stride=args.stride).t
+    truth = true_area_response(ds, outputs, args.posture, band, args.stride)
     err = obs.t - truth  # (S, F, A)
     print(f"SYNTHETIC cohort {path}: posture {args.posture}, band {band[0]:g}-{band[1]:g} Hz, stride {args.stride} "
           f"({len(obs.freqs)} frequencies, {obs.freqs[1] - obs.freqs[0]:g} Hz apart); frf_welch: "
@@ -64,7 +62,7 @@ def main() -> int:
         x = np.concatenate([err[:, :, a].real, err[:, :, a].imag])
         rho = [lag_correlation(x, k) for k in LAGS]
         re_im = float(np.mean(err[:, :, a].real * err[:, :, a].imag) / np.mean(np.abs(err[:, :, a]) ** 2 / 2))
-        print(f"{name:9s} {np.sqrt(np.mean(x**2)):7.4f} " + " ".join(f"{r:+6.2f}" for r in rho)
+        print(f"{name:9s} {rms_part(err[:, :, a], axis=None):7.4f} " + " ".join(f"{r:+6.2f}" for r in rho)
               + f" {1 + 2 * sum(rho):6.2f} {re_im:+6.2f}")
     shared_error_table(obs.t / truth, obs.freqs, obs.areas)
     return 0

@@ -41,12 +41,13 @@ FREE_RANGE = 4.0  # the refitted log-parameters may move this far from the truth
 POSTURE, BAND = "backward", (10.0, 100.0)
 
 
-def true_area_response(ds, outputs: tuple[str, ...]) -> np.ndarray:
+def true_area_response(ds, outputs: tuple[str, ...], posture: str = POSTURE, band: tuple[float, float] = BAND,
+                       stride: int = 1) -> np.ndarray:
     """(S, F, A) noise-free area responses of the synthetic truth (toe resonances included), in the band: the
     truth's marker responses put in place of the data's and area-averaged as the observations are."""
     t = true_transmissibility(ds)
     clean = ds.assign(transmissibility_re=t.real, transmissibility_im=t.imag)
-    return observations_from_dataset(clean, POSTURE, BAND, outputs).t
+    return observations_from_dataset(clean, posture, band, outputs, stride=stride).t
 
 
 def rms_part(r: np.ndarray, axis) -> np.ndarray:

@@ -37,6 +37,7 @@ import sys
 
 import arviz as az
 import numpy as np
+import xarray as xr
 from scipy.stats import binomtest
 
 import bayesfoot  # noqa: F401
@@ -52,22 +53,27 @@ def cohort_luck_z(true_theta: np.ndarray, true_mu: np.ndarray) -> np.ndarray:
     return np.divide(diff, se, out=np.zeros_like(diff), where=se > 0)
 
 
+def subject_inside(theta: xr.DataArray, true_theta: np.ndarray) -> np.ndarray:
+    """(S, P) whether each subject's true log-parameter lies inside the 90 % interval of its posterior θ
+    (``theta``: dims subject, parameter, chain, draw in any order)."""
+    q = theta.quantile([0.05, 0.95], dim=("chain", "draw")).transpose("quantile", "subject", "parameter").values
+    return (q[0] <= true_theta) & (true_theta <= q[1])
+
+
 def recovery_table(mu: np.ndarray, prior_sd: np.ndarray, true_mu: np.ndarray, names: list[str],
                    true_theta: np.ndarray, theta_median: np.ndarray, varies: np.ndarray | None = None,
                    data_informed: np.ndarray | None = None,
-                   theta_interval: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+                   theta_inside: np.ndarray | None = None) -> None:
     """Print truth vs posterior of μ (P, n_draws) for one posture; subjects' true θ and posterior medians (S, P);
-    ``theta_interval``: the subjects' 90 % interval bounds of θ (S, P) each, for the subject coverage;
+    ``theta_inside``: (S, P) whether each subject's truth is inside its own 90 % interval (:func:`subject_inside`);
     ``varies`` (P,): the run's random-effect layout (True: a subject random effect; False: pooled);
     ``data_informed`` (P,): the run's ``mu_informed`` (None: judge by contraction > 0.5)."""
     cohort_mean = true_theta.mean(axis=0)
     cohort_z = cohort_luck_z(true_theta, true_mu)
     subject_rms = np.sqrt(np.mean((theta_median - true_theta) ** 2, axis=0))
-    subject_inside = (np.zeros_like(true_theta, dtype=bool) if theta_interval is None
-                      else (theta_interval[0] <= true_theta) & (true_theta <= theta_interval[1]))
     print(f"{'param':6s} {'truth':>9s} {'median':>9s} {'90% interval (log)':>22s} {'inside':>6s} "
           f"{'contr.':>7s} informed {'cohort':>8s} {'z':>5s} inside subj. rms"
-          + (" subj. 90%" if theta_interval is not None else ""))
+          + (" subj. 90%" if theta_inside is not None else ""))
     inside_informed, n_informed, inside_all = 0, 0, 0
     for j, n in enumerate(names):
         lo, med, hi = np.quantile(mu[j], [0.05, 0.5, 0.95])
@@ -82,7 +88,7 @@ def recovery_table(mu: np.ndarray, prior_sd: np.ndarray, true_mu: np.ndarray, na
         print(f"{n:6s} {true_mu[j]:9.3f} {med:9.3f} [{lo:9.3f}, {hi:9.3f}] {'yes' if inside else 'NO':>6s} "
               f"{contraction:7.2f} {'yes' if informed else 'no':8s} {cohort_mean[j]:8.3f} {cohort_z[j]:+5.1f} "
               f"{c_inside:6s} {subject_rms[j]:9.3f}"
-              + (f" {subject_inside[:, j].mean():9.0%}" if theta_interval is not None else ""))
+              + (f" {theta_inside[:, j].mean():9.0%}" if theta_inside is not None else ""))
     basis = "contraction > 0.5" if data_informed is None else "the data inform mu, by the run's least-squares start"
     print(f"informed: {basis}")
     print(f"truth inside the 90% interval: {inside_informed}/{n_informed} informed parameters, "
@@ -97,8 +103,8 @@ def recovery_table(mu: np.ndarray, prior_sd: np.ndarray, true_mu: np.ndarray, na
             print(f"  {label}: {int(inside[sel].sum())}/{int(sel.sum())} inside"
                   + (f"; outside: {', '.join(n for n, s, i in zip(names, sel, inside) if s and not i)}"
                      if (sel & ~inside).any() else ""))
-        if theta_interval is not None and varies.any():
-            k, n = int(subject_inside[:, varies].sum()), int(subject_inside[:, varies].size)
+        if theta_inside is not None and varies.any():
+            k, n = int(theta_inside[:, varies].sum()), int(theta_inside[:, varies].size)
             ci = binomtest(k, n).proportion_ci(confidence_level=0.9)
             print(f"  subjects' true values inside their own 90% intervals (random-effect parameters): {k}/{n} = "
                   f"{k / n:.1%} [{ci.low:.0%}, {ci.high:.0%}]")
@@ -145,14 +151,13 @@ def main() -> int:
         if posture == "all":
             print(f"-- posture {p} --")
         true_theta = np.asarray(truth["subject_log_params"])[:, truth["postures"].index(p)][:, order]
-        theta_draws = idata.posterior["theta"].sel(sel).transpose("subject", "parameter", "chain", "draw")
-        theta = theta_draws.median(("chain", "draw"))
-        theta_q = theta_draws.quantile([0.05, 0.95], dim=("chain", "draw")).values
+        theta_draws = idata.posterior["theta"].sel(sel)
+        theta = theta_draws.median(("chain", "draw")).transpose("subject", "parameter")
         const = idata.constant_data
         varies = const["random_effect"].values.astype(bool) if "random_effect" in const else None
         informed = const["mu_informed"].sel(sel).values.astype(bool) if "mu_informed" in const else None
         recovery_table(mu, prior_sd, true_mu, names, true_theta, theta.values, varies, informed,
-                       (theta_q[0], theta_q[1]))
+                       subject_inside(theta_draws, true_theta))
     if posture == "all":
         change_recovery(idata, truth, names, order)
     return 0

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import arviz as az
 import numpy as np
+from recovery import subject_inside
 from scipy.stats import binomtest
 
 import bayesfoot  # noqa: F401
@@ -87,9 +88,6 @@ def run_rows(path: str) -> tuple[str, list[tuple[str, bool, bool, bool, bool]], 
     random_effect = idata.constant_data["random_effect"].values.astype(bool)
     const = idata.constant_data
     mu_informed = const["mu_informed"].values.astype(bool) if "mu_informed" in const else None
-    theta_q = post["theta"].transpose("subject", "parameter", "chain", "draw").quantile(
-        [0.05, 0.95], dim=("chain", "draw")).values
-    subject_inside = (theta_q[0] <= true_theta) & (true_theta <= theta_q[1])
     diag = ast.literal_eval(post.attrs.get("diagnostics", "{}"))
     seed = ds.attrs.get("seed", "?")
     header = (f"{path}: seed {seed}, max R-hat {diag.get('max_rhat', float('nan')):.3f}, "
@@ -101,7 +99,7 @@ def run_rows(path: str) -> tuple[str, list[tuple[str, bool, bool, bool, bool]], 
         informed = (1 - mu[j].var() / prior_sd[j] ** 2 > 0.5) if mu_informed is None else bool(mu_informed[j])
         rows.append((f"{n} ({seed})", informed, bool(random_effect[j]), bool(lo <= true_mu[j] <= hi),
                      bool(lo <= cohort_mean[j] <= hi)))
-    return header, rows, subject_inside[:, random_effect]
+    return header, rows, subject_inside(post["theta"], true_theta)[:, random_effect]
 
 
 def main() -> int:
