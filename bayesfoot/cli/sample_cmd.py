@@ -39,6 +39,10 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                         "Hann-window Welch estimate's errors at neighbouring bins are correlated, 0.45 on the "
                         "synthetic cohort; 1 for --posture all). The summary prints the residuals' correlation "
                         "between neighbouring fitted frequencies")
+    p.add_argument("--no-frf-correction", action="store_true",
+                   help="compare the data with the model's FRF itself, not with what the H1 estimator measures of "
+                        "it (the default where the data give the estimator's kernel moments: the synthetic "
+                        "cohort, or frf_moment variables)")
     p.add_argument("--likelihood", choices=("normal", "student"), default="normal",
                    help="residual distribution (student: Student-t with 4 d.o.f., robust to outliers)")
     p.add_argument("--coherence-weighting", action="store_true", help="weight residuals by gamma^2/(1-gamma^2)")
@@ -112,6 +116,7 @@ def run_config_from_args(args: argparse.Namespace, posture: str, band_hz: tuple[
 
     return RunConfig(
         model=args.model, posture=posture, band_hz=tuple(band_hz), frequency_stride=args.frequency_stride,
+        frf_correction=not args.no_frf_correction,
         prior_n=args.prior_n,
         likelihood=args.likelihood, coherence_weighting=args.coherence_weighting,
         mass_covariate=args.mass_covariate, use_apparent_mass=not args.no_apparent_mass,

@@ -17,7 +17,8 @@ INFORMED_THRESHOLD = 0.1
 #: weighting of the least-squares start: by each block's estimated noise (as the likelihood), or every residual alike
 LSQ_WEIGHTINGS = ("noise", "equal")
 #: what a run made before these options existed did (read back by :meth:`RunConfig.from_json`)
-BEFORE_OPTION = {"lsq_weighting": "equal", "target_accept": 0.85, "precision": "float64", "frequency_stride": 1}
+BEFORE_OPTION = {"lsq_weighting": "equal", "target_accept": 0.85, "precision": "float64", "frequency_stride": 1,
+                 "frf_correction": False}
 #: arithmetic of the NUTS run (the least-squares start, the derived quantities and the predictive stay float64)
 PRECISIONS = ("float64", "float32")
 
@@ -50,7 +51,13 @@ class RunConfig:
     (BENCHMARKS.md §2, "Neighbouring frequencies"), so the white-noise likelihood over every bin counted about
     twice the information the data hold, and every second bin holds nearly all of it. The run's summary prints
     the residuals' lag-one correlation per area, so data on another grid can be checked; use 1 where it is near
-    0 at stride 1 (bins from a finer analysis, or independent estimates). ``exclude_areas``: areas left out of the
+    0 at stride 1 (bins from a finer analysis, or independent estimates).
+    ``frf_correction`` (default on): where the data give the H1 estimator's kernel moments (a bayesfoot SYNTHETIC
+    cohort, or ``frf_moment*`` variables), the likelihood compares the data with what the estimator measures of
+    the model, E[H1] ≈ H + m1·H' + m2/2·H'' (bayesfoot.data.estimator), from the model at the band's frequencies
+    and one bin either side. On the synthetic cohort that removes 98 % of the estimator's bias, which every
+    subject shares: up to 1.9 % in gain at the sweep's first bin, 0.1 % r.m.s. over the band (BENCHMARKS.md §2,
+    "The H1 estimator's bias"). Old run files read back as off. ``exclude_areas``: areas left out of the
     likelihood (and the least-squares start), e.g. the toes, whose soft tissue
     resonates above 100 Hz in a way fas8 cannot represent; they are still predicted.
     ``toe_resonance`` (default: on for one posture unless the toes are excluded): multiply the toes'
@@ -120,6 +127,7 @@ class RunConfig:
     posture: str = "backward"
     band_hz: tuple[float, float] = (10.0, 100.0)
     frequency_stride: int | None = None  # None: 2 for one posture, 1 for "all"
+    frf_correction: bool = True
     prior_n: float = 10.0
     tau_scale: float = 0.5
     tau_scale_uninformed: float | None = None

@@ -37,7 +37,7 @@ import numpyro.distributions as dist
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import am_discrepancy
 from bayesfoot.inference.config import RunConfig
-from bayesfoot.inference.observations import Observations, fitted_area_mask
+from bayesfoot.inference.observations import Observations, fitted_area_mask, frf_stencil
 from bayesfoot.inference.priors import PopulationPrior, toe_resonance_prior, toe_spread_prior
 from bayesfoot.models.soft_tissue import with_soft_tissue
 
@@ -45,8 +45,8 @@ from bayesfoot.models.soft_tissue import with_soft_tissue
 class ModelInputs(NamedTuple):
     """Arrays the model closes over (built once per run)."""
 
-    freqs_all: jnp.ndarray  # band frequencies then apparent-mass frequencies [Hz]
-    n_t: int
+    freqs_all: jnp.ndarray  # the transmissibility's model frequencies, then the apparent mass's [Hz]
+    n_t: int  # how many of freqs_all are the transmissibility's (E with t_stencil, else F)
     t_obs: jnp.ndarray  # (S, F, A) complex
     t_weight: jnp.ndarray  # (S, F, A) precision weights (1 without coherence weighting)
     am_obs: jnp.ndarray | None
@@ -61,6 +61,7 @@ class ModelInputs(NamedTuple):
     shear: jnp.ndarray | None = None  # (S, V, Q) slopes of the subject sites on φ (pooled μ or own θ_s)
     shear_ref: jnp.ndarray | None = None  # (Q,) or (S, Q): the φ at which the shear is zero
     shear_own: np.ndarray | None = None  # (Q,) varying-parameter indices: the non-centred θ_s the shear follows
+    t_stencil: jnp.ndarray | None = None  # (F, E) complex: the model at E nodes -> the H1 estimate's expectation
 
 
 SUBJECT_SITE_PREFIX = "theta_tilde_"
@@ -80,10 +81,11 @@ def model_inputs(obs: Observations, cfg: RunConfig, centred: np.ndarray, varying
     else:
         w = np.ones_like(obs.coherence)
     use_am = cfg.use_apparent_mass and obs.am is not None
-    freqs_all = np.concatenate([obs.freqs, obs.freqs_am if use_am else np.zeros(0)])
+    t_nodes, stencil = estimator_nodes(obs, cfg)
+    freqs_all = np.concatenate([t_nodes, obs.freqs_am if use_am else np.zeros(0)])
     return ModelInputs(
         freqs_all=jnp.asarray(freqs_all),
-        n_t=len(obs.freqs),
+        n_t=len(t_nodes),
         t_obs=jnp.asarray(obs.t),
         t_weight=jnp.asarray(w),
         am_obs=jnp.asarray(obs.am) if use_am else None,
@@ -96,7 +98,21 @@ def model_inputs(obs: Observations, cfg: RunConfig, centred: np.ndarray, varying
         toe_index=toe_area_index(obs.areas, cfg),
         am_basis=(jnp.asarray(am_discrepancy.spline_basis(obs.freqs_am, cfg.am_discrepancy_basis))
                   if use_am and cfg.am_discrepancy else None),
+        t_stencil=None if stencil is None else jnp.asarray(stencil),
     )
+
+
+def estimator_nodes(obs: Observations, cfg: RunConfig) -> tuple[np.ndarray, np.ndarray | None]:
+    """The transmissibility's model frequencies and the (F, E) stencil to the H1 estimate, or (band, None).
+
+    With ``cfg.frf_correction`` and data that give the estimator's kernel moments, the likelihood compares the
+    data with what the estimator would measure of the model (observations.frf_stencil); otherwise with the
+    model's FRF at the band's frequencies.
+    """
+    if not cfg.frf_correction or obs.frf_moments is None:
+        return obs.freqs, None
+    step = float(np.median(np.diff(obs.freqs))) if len(obs.freqs) > 1 else obs.bin_hz
+    return frf_stencil(obs.freqs, obs.frf_moments, step, obs.bin_hz)
 
 
 def toe_area_index(areas: tuple[str, ...], cfg: RunConfig) -> int:
@@ -302,6 +318,8 @@ def posture_loglik(batched, theta, inputs: ModelInputs, cfg: RunConfig, noise: d
     if inputs.toe_index >= 0:
         t_band = with_soft_tissue(t_band, inputs.freqs_all[: inputs.n_t], inputs.toe_index, noise["toe_fr_hz"],
                                   noise["toe_zeta"])
+    if inputs.t_stencil is not None:
+        t_band = jnp.einsum("fe,sea->sfa", inputs.t_stencil, t_band)
     resid_t = inputs.t_obs - t_band
     if cfg.discrepancy == "gain":
         ll_area = gain_marginal_loglik(

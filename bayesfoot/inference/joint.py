@@ -27,8 +27,8 @@ from bayesfoot.inference.hierarchical import make_joint_model, model_inputs
 from bayesfoot.inference.lsq import fit_lsq
 from bayesfoot.inference.observations import (
     Observations,
-    band_edge_note,
     fitted_area_mask,
+    frf_note,
     observations_from_dataset,
 )
 from bayesfoot.inference.priors import population_prior
@@ -167,7 +167,7 @@ def calibrate_joint(
     setup, postures, obs = prepare_joint_sampler(ds, cfg, source=source, log=log)
     log_layout(m, setup, cfg, len(obs[0].subjects), log)
     log(f"postures: {', '.join(postures)} (reference {postures[0]})")
-    if (note := band_edge_note(cfg.band_hz, ds["frequency"].values)) is not None:
+    if (note := frf_note(cfg.frf_correction, obs[0], cfg.band_hz, ds["frequency"].values)) is not None:
         log(note)
     samples, stats, t_sample = sample_posterior(setup, cfg, progress)
     names = list(m.param_names)

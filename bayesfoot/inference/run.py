@@ -35,8 +35,8 @@ from bayesfoot.inference.hierarchical import (
 from bayesfoot.inference.lsq import LsqResult, fit_lsq
 from bayesfoot.inference.observations import (
     Observations,
-    band_edge_note,
     fitted_area_mask,
+    frf_note,
     observations_from_dataset,
 )
 from bayesfoot.inference.priors import PopulationPrior, population_prior, toe_resonance_prior, toe_spread_prior
@@ -558,7 +558,7 @@ def calibrate(
     setup = prepare_sampler(ds, cfg, source=source, log=log)
     obs = setup.obs
     log_layout(m, setup, cfg, len(obs.subjects), log)
-    if (note := band_edge_note(cfg.band_hz, ds["frequency"].values)) is not None:
+    if (note := frf_note(cfg.frf_correction, obs, cfg.band_hz, ds["frequency"].values)) is not None:
         log(note)
     samples, stats, t_sample = sample_posterior(setup, cfg, progress)
     names = list(m.param_names)
