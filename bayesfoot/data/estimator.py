@@ -95,3 +95,17 @@ def dataset_kernel_moments(ds: xr.Dataset, source: str = "data") -> np.ndarray |
     if not int(ds.attrs.get("synthetic", 0)):
         return None
     return _synthetic_moments(ds, ds["frequency"].values.astype(float))
+
+
+def with_kernel_moments(ds: xr.Dataset, moments: np.ndarray) -> xr.Dataset:
+    """``ds`` with the (2, F) complex kernel moments as its :data:`MOMENT_VARIABLES` over ``frequency``."""
+    m = np.asarray(moments)
+    if m.shape != (2, ds.sizes["frequency"]):
+        raise BayesfootError(f"kernel moments must have shape (2, {ds.sizes['frequency']}), got {m.shape}")
+    out = ds.copy()
+    for j, units in ((1, "Hz"), (2, "Hz^2")):
+        for part, values in (("re", m[j - 1].real), ("im", m[j - 1].imag)):
+            out[f"frf_moment{j}_{part}"] = xr.DataArray(
+                values, dims=["frequency"],
+                attrs={"units": units, "long_name": f"H1 estimator kernel's central moment {j} ({part} part)"})
+    return out

@@ -21,6 +21,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import xarray as xr
 
+from bayesfoot.data.estimator import kernel_moments, with_kernel_moments
 from bayesfoot.data.frf import DEFAULT_OVERLAP, h1_frf
 from bayesfoot.data.importers import anthropometry_columns, numeric_column, read_csv
 from bayesfoot.data.io import open_netcdf
@@ -125,6 +126,9 @@ def frf_measurements(
 ) -> xr.Dataset:
     """H1 transmissibility and coherence for (recording, subject, posture) triples.
 
+    With velocity plates the dataset also gets the H1 kernel's moments (bayesfoot.data.estimator), the mean
+    over the recordings, so that a calibration can compare the data with what the estimator measures.
+
     Every subject x posture pair present must have one recording, all with
     the same markers. ``subjects`` maps subject id to its anthropometry
     (``body_mass_kg`` required; see :func:`bayesfoot.data.importers.read_subjects_csv`).
@@ -138,6 +142,7 @@ def frf_measurements(
     t = np.full((len(subj_ids), len(postures), len(locations), freqs.size), np.nan, complex)
     coh = np.full(t.shape, np.nan)
     seen = set()
+    moments = []  # the H1 kernel's moments of each velocity-plate recording
     for rec, subject, posture in recordings:
         if (subject, posture) in seen:
             raise BayesfootError(f"{rec.source}: second recording for subject {subject!r}, "
@@ -155,6 +160,9 @@ def frf_measurements(
             raise BayesfootError(f"{rec.source}: {err}") from err
         i, j = subj_ids.index(subject), postures.index(posture)
         t[i, j], coh[i, j] = est.h, est.coherence
+        if rec.plate_kind == "velocity":
+            moments.append(kernel_moments(rec.plate, rec.fs, freqs, resolution_hz=resolution_hz, overlap=overlap,
+                                          window=window))
     missing = [(s, p) for s in subj_ids for p in postures if (s, p) not in seen]
     if missing:
         raise BayesfootError(f"no recording for subject {missing[0][0]!r}, posture "
@@ -174,4 +182,6 @@ def frf_measurements(
                           f"overlap={overlap:g}, detrend=constant"),
         },
     )
+    if len(moments) == len(recordings):  # not for an acceleration plate, whose integration changes the kernel
+        ds = with_kernel_moments(ds, np.mean(moments, axis=0))
     return validate(ds, source=rec0.source)

@@ -81,3 +81,23 @@ def test_incomplete_recordings(tmp_path):
         frf_measurements([(rec, "S9", "neutral")], SUBJECTS, freqs=GRID)
     with pytest.raises(BayesfootError, match="unknown time-series format"):
         read_recording(tmp_path / "a.txt")
+
+
+@pytest.mark.parametrize("plate", ["plate_velocity", "plate_acceleration"])
+def test_velocity_plates_give_the_estimators_kernel_moments(tmp_path, plate):
+    from bayesfoot.data import load_measurements, save_measurements
+    from bayesfoot.data.estimator import dataset_kernel_moments
+    from bayesfoot.inference.observations import frf_stencil
+
+    rec = read_recording(write_csv(tmp_path / "r.csv", plate, fn=30.0))
+    ds = frf_measurements([(rec, "S1", "neutral")], SUBJECTS, freqs=GRID)
+    moments = dataset_kernel_moments(load_measurements(save_measurements(ds, tmp_path / "d.nc")))
+    if plate == "plate_acceleration":  # integrating the plate changes the kernel; not modelled
+        assert moments is None
+        return
+    assert moments.shape == (2, GRID.size)
+    h1 = transmissibility(ds).sel(subject="S1", posture="neutral", location="H1").values
+    nodes, w = frf_stencil(GRID, moments, 1.0)
+    raw = np.abs(h1 / known_frf(GRID, 30.0) - 1)
+    seen = np.abs(h1 / (w @ known_frf(nodes, 30.0)) - 1)
+    assert np.sqrt(np.mean(seen**2)) < 0.5 * np.sqrt(np.mean(raw**2))  # the rest is the recording's noise
