@@ -16,7 +16,11 @@ z over the band and from 15 Hz on. Errors independent between subjects give abou
 20 degrees of freedom for 21 subjects, whose square has mean 20/18). An error every subject shares does not
 average out over subjects, so a pooled parameter, fitted to all of them at once, is biased by it most.
 
-Usage: python benchmarks/noise_correlation.py [--data COHORT.nc] [--posture backward] [--stride 1]
+``--estimator`` compares the data with what the H1 estimator measures of the truth (the truth's marker responses
+at the stencil's nodes, area-averaged, through ``observations.frf_stencil``, as ``bayesfoot sample`` does by
+default) instead of the truth itself: what is left is the measurement noise alone.
+
+Usage: python benchmarks/noise_correlation.py [--data COHORT.nc] [--posture backward] [--stride 1] [--estimator]
 """
 
 from __future__ import annotations
@@ -29,7 +33,9 @@ import numpy as np
 from profile_shift import rms_part, true_area_response
 
 import bayesfoot  # noqa: F401
-from bayesfoot.data import default_cohort_path, load_measurements
+from bayesfoot.data import AREA_MARKERS, default_cohort_path, load_measurements, true_transmissibility
+from bayesfoot.inference import RunConfig
+from bayesfoot.inference.hierarchical import estimator_nodes
 from bayesfoot.inference.observations import observations_from_dataset
 from bayesfoot.inference.summary import lag_correlation
 from bayesfoot.models import get_model
@@ -44,6 +50,8 @@ def main() -> int:
     ap.add_argument("--posture", default="backward")
     ap.add_argument("--band", nargs=2, type=float, default=(10.0, 100.0))
     ap.add_argument("--stride", type=int, default=1)
+    ap.add_argument("--estimator", action="store_true",
+                    help="compare with what the H1 estimator measures of the truth, not the truth itself")
     args = ap.parse_args()
     jax.config.update("jax_enable_x64", True)
     path = args.data or default_cohort_path()
@@ -51,11 +59,13 @@ def main() -> int:
     outputs = get_model("fas8").outputs
     band = tuple(args.band)
     obs = observations_from_dataset(ds, args.posture, band, outputs, stride=args.stride)
-    truth = true_area_response(ds, outputs, args.posture, band, args.stride)
+    truth = (estimated_area_response(ds, obs, args.posture) if args.estimator
+             else true_area_response(ds, outputs, args.posture, band, args.stride))
     err = obs.t - truth  # (S, F, A)
     print(f"SYNTHETIC cohort {path}: posture {args.posture}, band {band[0]:g}-{band[1]:g} Hz, stride {args.stride} "
           f"({len(obs.freqs)} frequencies, {obs.freqs[1] - obs.freqs[0]:g} Hz apart); frf_welch: "
-          f"{ds.attrs.get('frf_welch', 'not recorded')}")
+          f"{ds.attrs.get('frf_welch', 'not recorded')}; compared with "
+          + ("what the H1 estimator measures of the truth" if args.estimator else "the truth's FRF"))
     print(f"{'area':9s} {'r.m.s.':>7s} " + " ".join(f"{'lag ' + str(k):>6s}" for k in LAGS)
           + f" {'1+2Σρ':>6s} {'re-im':>6s}")
     for a, name in enumerate(obs.areas):
@@ -66,6 +76,19 @@ def main() -> int:
               + f" {1 + 2 * sum(rho):6.2f} {re_im:+6.2f}")
     shared_error_table(obs.t / truth, obs.freqs, obs.areas)
     return 0
+
+
+def estimated_area_response(ds, obs, posture: str) -> np.ndarray:
+    """(S, F, A) what the H1 estimator measures of the truth's area responses at ``obs.freqs`` (the stencil of the
+    run's likelihood on the truth's marker responses, each area the complex mean of its markers)."""
+    nodes, weights = estimator_nodes(obs, RunConfig(frf_correction=True))
+    if weights is None:
+        raise SystemExit(f"{ds.attrs.get('title', 'data')}: no H1 kernel moments for --estimator")
+    t = true_transmissibility(ds, freqs=nodes).sel(posture=posture)
+    locs = [str(x) for x in t["location"].values]
+    areas = np.stack([t.isel(location=[i for i, m in enumerate(locs) if m in AREA_MARKERS[a]]).mean("location").values
+                      for a in obs.areas], axis=-1)  # (S, E, A)
+    return np.einsum("fe,sea->sfa", weights, areas)
 
 
 def shared_error_table(ratio: np.ndarray, freqs: np.ndarray, areas) -> None:
