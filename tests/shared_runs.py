@@ -31,11 +31,11 @@ TINY = dict(chains=2, warmup=25, draws=25, predictive_draws=20, max_tree_depth=5
 #: joint model leaves off by default (its default likelihood is checked term by term in test_joint.py)
 JOINT_ARGS = ["--chains", "1", "--warmup", "10", "--draws", "8", "--predictive-draws", "4", "--max-tree-depth", "4",
               "--toe-resonance", "--am-discrepancy"]
-#: the single-posture run through the command line: the default precision (float32 sampler process), --strict,
-#: the gain discrepancy, and the toes left out of the likelihood
+#: the single-posture run through the command line: the float32 sampler process (with its diagonal mass),
+#: --strict, the gain discrepancy, and the toes left out of the likelihood
 CLI_ARGS = ["--chains", "2", "--warmup", "15", "--draws", "10", "--predictive-draws", "4", "--max-tree-depth", "5",
-            "--strict", "--discrepancy", "gain", "--exclude-areas", "toes"]
-#: a run of two options that are off by default: each subject's own toe resonance, and AR(1) residuals
+            "--strict", "--discrepancy", "gain", "--exclude-areas", "toes", "--precision", "float32"]
+#: a run of AR(1) residuals (off by default), with each subject's own toe resonance and no shear
 OPTIONS = dict(chains=1, warmup=15, draws=10, predictive_draws=4, max_tree_depth=5, precision="float64",
                toe_resonance_per_subject=True, shear=False, discrepancy="ar1")
 

@@ -52,11 +52,12 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                         "float64; 0.85 for --posture all)")
     p.add_argument("--max-tree-depth", type=int, default=8)
     p.add_argument("--mass-regularization", dest="regularize_mass", action=argparse.BooleanOptionalAction,
-                   default=True,
-                   help="shrink the warm-up's covariance estimate towards 1e-3 I, as NumPyro and Stan do (default "
-                        "on). --no-mass-regularization uses it as estimated: on the bundled synthetic cohort the "
-                        "leapfrog step grew threefold and the steps per draw halved, with the same posterior "
-                        "(experimental; with --dense-mass it needs --precision float64; BENCHMARKS.md section 5)")
+                   default=None,
+                   help="shrink the warm-up's covariance estimate towards 1e-3 I, as NumPyro and Stan do. Default "
+                        "off for the default dense subject blocks in float64 with --warmup 500 or more, else on. "
+                        "Without it, on the bundled synthetic cohort, the leapfrog step grew threefold and the steps "
+                        "per draw halved, with the same posterior (with --dense-mass it needs --precision float64; "
+                        "BENCHMARKS.md section 5)")
     p.add_argument("--random-effects", choices=("informed", "all"), default="informed",
                    help="subject random effects on the parameters the data inform (default) or on all")
     p.add_argument("--informed-threshold", type=float, default=INFORMED_THRESHOLD,
@@ -78,9 +79,10 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                    help="multiply the toes' response by a soft-tissue resonance (population f_r and damping, "
                         "prior from the thesis's 93-147 Hz toe peaks). Default on, unless --exclude-areas toes or "
                         "--posture all")
-    p.add_argument("--toe-resonance-per-subject", action="store_true",
-                   help="give each subject its own toe f_r and damping, log-normal about the population's (one "
-                        "posture only; experimental, meant for --random-effects all: see BENCHMARKS.md section 2)")
+    p.add_argument("--toe-resonance-per-subject", action=argparse.BooleanOptionalAction, default=None,
+                   help="give each subject its own toe f_r and damping, log-normal about the population's (default "
+                        "on for one posture with the toe resonance: with one factor for the cohort the toes' misfit "
+                        "biased the pooled k_g; BENCHMARKS.md section 2)")
     p.add_argument("--am-discrepancy", action=argparse.BooleanOptionalAction, default=None,
                    help="multiply the model's apparent mass by a smooth complex factor 1 + delta(f) shared by the "
                         "subjects (cubic splines, prior sd 0.25), for a body model that cannot fit the measured "
@@ -91,13 +93,14 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                         "ones (with --random-effects all: with their own uninformed ones; slopes from the posterior "
                         "mode's Hessian; the same model). Default on, unless --posture all: without it a pooled "
                         "parameter can mix slowly or diverge")
-    p.add_argument("--dense-mass", nargs="?", const="all", choices=("all", "subjects"), default=None,
+    p.add_argument("--dense-mass", nargs="?", const="all", choices=("all", "subjects", "diagonal"), default=None,
                    help="dense mass blocks per subject and (all, the value without one) over the population sites, "
-                        "or (subjects) per subject only, the population sites diagonal; started from the "
-                        "least-squares information (default: diagonal, which was faster in BENCHMARKS.md)")
+                        "or (subjects) per subject only, the population sites diagonal, or (diagonal) none; started "
+                        "from the least-squares information (default: subjects for one posture in float64, else "
+                        "diagonal)")
     p.add_argument("--precision", choices=PRECISIONS, default=None,
-                   help="arithmetic of the NUTS run (default: float32 for one posture, float64 for --posture all "
-                        "and in a batch). float32 samples in a process of its own, about twice as fast per "
+                   help="arithmetic of the NUTS run (default float64). float32 (with a diagonal mass matrix: dense "
+                        "blocks diverge in it) samples in a process of its own, about twice as fast per "
                         "gradient; the start, the derived quantities, the log-likelihood and the predictive stay "
                         "float64, and the run fails its checks where float32 moved a draw's log-likelihood by over "
                         "1 nat (BENCHMARKS.md section 5)")
@@ -128,7 +131,8 @@ def run_config_from_args(args: argparse.Namespace, posture: str, band_hz: tuple[
         discrepancy=args.discrepancy, posture_effect_scale=args.posture_effect_scale,
         tau_scale_uninformed=args.tau_scale_uninformed, exclude_areas=tuple(args.exclude_areas),
         toe_resonance=args.toe_resonance, toe_resonance_per_subject=args.toe_resonance_per_subject,
-        dense_mass=args.dense_mass is not None, dense_population=args.dense_mass != "subjects",
+        dense_mass=None if args.dense_mass is None else args.dense_mass != "diagonal",
+        dense_population=None if args.dense_mass is None else args.dense_mass == "all",
         regularize_mass=args.regularize_mass,
         am_discrepancy=args.am_discrepancy,
         shear=args.shear, precision=args.precision,

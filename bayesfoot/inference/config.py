@@ -19,6 +19,8 @@ LSQ_WEIGHTINGS = ("noise", "equal")
 #: what a run made before these options existed did (read back by :meth:`RunConfig.from_json`)
 BEFORE_OPTION = {"lsq_weighting": "equal", "target_accept": 0.85, "precision": "float64", "frequency_stride": 1,
                  "frf_correction": False}
+#: the shortest warm-up whose windows estimated the subjects' dense blocks without regularisation (BENCHMARKS.md §5)
+FULL_WARMUP = 500
 #: arithmetic of the NUTS run (the least-squares start, the derived quantities and the predictive stay float64)
 PRECISIONS = ("float64", "float32")
 
@@ -65,10 +67,10 @@ class RunConfig:
     population-level f_r and ζ and priors from the thesis's toe peaks
     (inference.priors.toe_resonance_prior). ``toe_resonance_per_subject``: each subject has its own f_r and ζ,
     log-normal about the population's (centred: each subject's toes pin them down), with spread priors from
-    the thesis's toe peak band (inference.priors.toe_spread_prior); one posture only. Off by default: on the
-    bundled SYNTHETIC cohort, with random effects on the front-of-foot parameters, it brings the toes' noise
-    scale down to the measurement noise, but those layouts did not converge; in the default layout it
-    converges, but the subjects' resonances take up the pooled parameters' misfit (BENCHMARKS.md §2).
+    the thesis's toe peak band (inference.priors.toe_spread_prior); one posture only. On by default for one
+    posture with the toe resonance: with one toe factor for the cohort the toes' misfit pulled the pooled k_g,
+    which missed its truth on four SYNTHETIC cohorts of four; with each subject's own it did not, and with the
+    H1 estimator modelled (``frf_correction``) neither did c_f (BENCHMARKS.md §2, "The H1 estimator's bias").
     ``am_discrepancy`` (default: on for one posture when the apparent mass is fitted): the apparent mass
     is the model's times 1 + δ(f), δ a smooth complex function (``am_discrepancy_basis`` cubic B-splines, weights ~
     Normal(0, ``am_discrepancy_sd``)) shared by the subjects of a posture
@@ -89,19 +91,21 @@ class RunConfig:
     The joint model (posture "all") keeps all three off by default: with them on it did
     not converge at full size (R-hat 1.07, 98 % of draws at the maximum tree depth,
     BENCHMARKS.md §2b), and without them it did.
-    Mass matrix: diagonal, adapted in warm-up (default), or ``dense_mass``: a dense
-    block per subject and one over the population sites, started from the
-    least-squares Gauss–Newton information. Side by side at full size the diagonal
-    one gave 1.6–1.7× the ESS per second of the dense blocks (BENCHMARKS.md §5).
-    ``dense_population`` False keeps the subject blocks dense and the population sites diagonal.
-    ``regularize_mass`` (default True, NumPyro's and Stan's): the warm-up's covariance estimate from a window of n
+    Mass matrix (``dense_mass``; default for one posture in float64: a dense block per subject, the population
+    sites diagonal, ``dense_population`` False; otherwise diagonal), started from the least-squares
+    Gauss–Newton information and adapted in warm-up. ``dense_population`` True adds a dense block over the
+    population sites (the default when ``dense_mass`` is set without it). With NumPyro's regularisation the
+    diagonal one gave 1.6–1.7× the ESS per second of the dense blocks (BENCHMARKS.md §5); without it the
+    subjects' dense blocks took 15 steps per draw where the diagonal took 63.
+    ``regularize_mass`` (NumPyro's and Stan's; default on, except off for the default dense subject blocks in
+    float64 with at least :data:`FULL_WARMUP` warm-up iterations): the warm-up's covariance estimate from a window of n
     draws becomes (n/(n+5))·C + 10⁻³·(5/(n+5))·I, which puts a floor of about 2.4·10⁻⁵ (an sd of 0.005) under
     every variance. The subjects' best-determined log-parameters have posterior sds of 0.001–0.004 on the bundled
     SYNTHETIC cohort, so their mass is far too light and the step shrinks to fit them. False uses the window's
     covariance as it is: in float64 the step rose from about 0.03 to 0.096 and the steps per draw fell from 127
-    to 63 (BENCHMARKS.md §5, "The mass matrix's regularisation"). Not yet the default: it has not been run on the
-    other cohorts or the joint model, a short warm-up's windows are too few draws to estimate a covariance without
-    it, and with dense blocks in float32 every transition diverged (so that combination is refused).
+    to 63 (BENCHMARKS.md §5, "The mass matrix's regularisation"). It is kept on below FULL_WARMUP, the only
+    length measured without it, because a short warm-up's windows hold too few draws to estimate a dense block on
+    their own; and with dense blocks in float32 every transition diverged (so that combination is refused).
     ``lsq_weighting`` (default "noise" for one posture): the least-squares start weights each area and the
     apparent mass by its estimated noise, as the likelihood does (inference.lsq). "equal" weights every
     residual alike, as the thesis did: then the normalised apparent mass, whose misfit is tens of times the
@@ -114,11 +118,12 @@ class RunConfig:
     127 steps when a chain's step size falls below about 0.027. With 0.75 two float64 seeds passed (0.9 % and
     0.4 %, no divergences) with the same posterior; float32 adapts smaller steps, and at 0.75 one run of three
     failed (9.3 %), at 0.7 neither seed of two did (BENCHMARKS.md §2 and §5). The joint model keeps 0.85.
-    ``precision`` (default "float32" for one posture, "float64" for "all"): "float32" runs NUTS in a float32
+    ``precision`` (default "float64"; "float32" was the default for one posture until the dense subject blocks,
+    which diverge in float32, became it): "float32" runs NUTS in a float32
     process of its own (about twice as fast per gradient); the draws' derived quantities (θ, τ, the
     log-likelihood) are recomputed in float64, and the start, the predictive and the file stay float64. The run
     fails its checks where the sampler's float32 log-likelihood is over 1 nat off the float64 one at any draw. On
-    the bundled SYNTHETIC cohort the float32 default took 6–7 minutes against 11 for float64, with a
+    the bundled SYNTHETIC cohort, with the diagonal mass, float32 took 6–7 minutes against 11 for float64, with a
     log-likelihood at most 0.09 nats off and the same posterior within Monte Carlo error (BENCHMARKS.md §5).
     A batch (a Dask worker cannot start the float32 process) and the joint model sample in float64.
     """
@@ -143,9 +148,9 @@ class RunConfig:
     seed: int = 0
     target_accept: float | None = None  # None: one posture 0.7 in float32, 0.75 in float64; 0.85 for "all"
     max_tree_depth: int = 8
-    dense_mass: bool = False
-    dense_population: bool = True  # with dense_mass: a dense block over the population sites too (else diagonal)
-    regularize_mass: bool = True  # NumPyro's shrinkage of the adapted covariance towards 1e-3 I
+    dense_mass: bool | None = None  # None: dense subject blocks for one posture in float64, else diagonal
+    dense_population: bool | None = None  # with dense_mass: a dense block over the population sites too
+    regularize_mass: bool | None = None  # NumPyro's shrinkage of the adapted covariance towards 1e-3 I (see above)
     predictive_draws: int = 200
     init: str = "lsq"
     lsq_weighting: str | None = None  # None: "noise" for one posture, "equal" (the earlier start) for "all"
@@ -156,7 +161,7 @@ class RunConfig:
     posture_effect_scale: float = 0.5
     exclude_areas: tuple[str, ...] = ()
     toe_resonance: bool | None = None  # None: on unless the toes are excluded or posture is "all"
-    toe_resonance_per_subject: bool = False
+    toe_resonance_per_subject: bool | None = None  # None: on for one posture with the toe resonance
     am_discrepancy: bool | None = None  # None: on when the apparent mass is fitted, unless posture is "all"
     am_discrepancy_basis: int = 10
     am_discrepancy_sd: float = 0.25
@@ -175,12 +180,19 @@ class RunConfig:
                 object.__setattr__(self, name, value)
                 defaulted.add(name)
 
-        for name, value in (("precision", "float32" if single else "float64"),
+        for name, value in (("precision", "float64"),
                             ("toe_resonance", single and "toes" not in self.exclude_areas),
                             ("am_discrepancy", single and self.use_apparent_mass), ("shear", single),
                             ("lsq_weighting", "noise" if single else "equal"),
                             ("frequency_stride", 2 if single else 1)):
             use_default(name, value)
+        use_default("toe_resonance_per_subject", single and self.toe_resonance)
+        if self.dense_mass is None:  # the default's dense blocks are the subjects' own; float32 keeps the diagonal
+            use_default("dense_mass", single and self.precision == "float64")
+            use_default("dense_population", not self.dense_mass)
+        use_default("dense_population", True)
+        use_default("regularize_mass", not (single and self.dense_mass and not self.dense_population
+                                            and self.precision == "float64" and self.warmup >= FULL_WARMUP))
         use_default("target_accept", (0.7 if self.precision == "float32" else 0.75) if single else 0.85)
         object.__setattr__(self, "defaulted", tuple(sorted(defaulted)))
         lo, hi = self.band_hz

@@ -196,7 +196,7 @@ def test_batch_refuses_the_float32_sampler(data_dir, tmp_path):
     with pytest.raises(BayesfootError, match="--precision float32 is for `bayesfoot sample`"):
         plan_batch([data_dir / "two.nc"], ["neutral"], BAND, BASE.with_precision("float32"), tmp_path / "out")
     assert not (tmp_path / "out").exists()
-    assert BASE.precision == "float32" and "precision" in BASE.defaulted  # one posture's default ...
+    assert BASE.precision == "float64" and "precision" in BASE.defaulted  # one posture's default
     plan = plan_batch([data_dir / "two.nc"], ["neutral"], BAND, BASE, tmp_path / "out")
-    job = plan.jobs[0].run_config(plan.base)  # ... a batch resolves to float64, with float64's target acceptance
+    job = plan.jobs[0].run_config(plan.base)
     assert (job.precision, job.target_accept) == ("float64", 0.75) and not (tmp_path / "out").exists()

@@ -9,11 +9,21 @@ from bayesfoot.inference.run import prepare_sampler
 from bayesfoot.inference.sampling import mass_blocks, run_nuts, subject_block
 
 
-def test_default_is_diagonal():
-    assert RunConfig().dense_mass is False
+def test_default_is_dense_subject_blocks_for_one_posture_in_float64():
+    cfg = RunConfig()
+    assert cfg.dense_mass and not cfg.dense_population and cfg.precision == "float64"
+    assert not cfg.regularize_mass  # the measured setting: 500 warm-up iterations, unregularised
+    assert RunConfig(warmup=100).regularize_mass  # too few draws per window to estimate a block on its own
+    float32 = RunConfig(precision="float32")  # dense blocks diverge in float32: it keeps the diagonal
+    assert not float32.dense_mass and float32.regularize_mass
+    joint = RunConfig(posture="all")
+    assert not joint.dense_mass and joint.regularize_mass and not joint.toe_resonance_per_subject
+    assert RunConfig(dense_mass=True).dense_population  # --dense-mass alone: the population block too
 
 
-@pytest.mark.parametrize("flag, expected", [([], True), (["--no-mass-regularization"], False)])
+@pytest.mark.parametrize("flag, expected", [([], False), (["--mass-regularization"], True),
+                                            (["--no-mass-regularization"], False), (["--warmup", "100"], True),
+                                            (["--dense-mass", "diagonal"], True)])
 def test_mass_regularization_reaches_the_kernel(monkeypatch, flag, expected):
     """``--[no-]mass-regularization`` -> ``RunConfig.regularize_mass`` -> ``NUTS(regularize_mass_matrix=)``."""
     import inspect
@@ -46,9 +56,9 @@ def test_unregularised_dense_mass_needs_float64():
     from bayesfoot.errors import BayesfootError
 
     with pytest.raises(BayesfootError, match="--no-mass-regularization with --dense-mass needs --precision float64"):
-        RunConfig(regularize_mass=False, dense_mass=True)  # one posture: float32 by default
-    assert RunConfig(regularize_mass=False, dense_mass=True, precision="float64").precision == "float64"
-    assert RunConfig(regularize_mass=False).precision == "float32"  # diagonal: allowed in float32
+        RunConfig(regularize_mass=False, dense_mass=True, precision="float32")
+    assert RunConfig(regularize_mass=False, dense_mass=True).precision == "float64"
+    assert RunConfig(regularize_mass=False, precision="float32").precision == "float32"  # diagonal: allowed
 
 
 @pytest.mark.timeout(600)
@@ -81,9 +91,10 @@ def test_dense_blocks_match_the_sites_and_sample(small_dataset, toe_per_subject)
     assert mcmc.get_samples()["mu"].shape == (5, 16)
 
 
-@pytest.mark.parametrize("argv, dense, population", [([], False, True), (["--dense-mass"], True, True),
+@pytest.mark.parametrize("argv, dense, population", [([], True, False), (["--dense-mass"], True, True),
                                                      (["--dense-mass", "all"], True, True),
-                                                     (["--dense-mass", "subjects"], True, False)])
+                                                     (["--dense-mass", "subjects"], True, False),
+                                                     (["--dense-mass", "diagonal"], False, False)])
 def test_dense_mass_option(argv, dense, population):
     from bayesfoot.cli import build_parser
     from bayesfoot.cli.sample_cmd import run_config_from_args

@@ -220,8 +220,8 @@ def test_lsq_weighting_option():
     assert lsq_noise_passes(cfg("--lsq-weighting", "equal")) == 0
     with pytest.raises(BayesfootError, match="lsq weighting must be one of noise, equal, got 'loud'"):
         RunConfig(lsq_weighting="loud")
-    assert cfg().target_accept == 0.7 and cfg("--target-accept", "0.9").target_accept == 0.9
-    assert cfg("--precision", "float64").target_accept == 0.75 and cfg().precision == "float32"
+    assert cfg().target_accept == 0.75 and cfg("--target-accept", "0.9").target_accept == 0.9
+    assert cfg("--precision", "float32").target_accept == 0.7 and cfg().precision == "float64"
     assert RunConfig.from_json(cfg().to_json()) == cfg()
     older = {k: v for k, v in json.loads(cfg().to_json()).items() if k not in ("lsq_weighting", "target_accept")}
     read = RunConfig.from_json(json.dumps(older))  # a run file written before the options: what it was made with

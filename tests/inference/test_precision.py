@@ -26,7 +26,7 @@ def representable_in_float32(x: np.ndarray) -> bool:
 
 @pytest.fixture(scope="module")
 def float32_run(cli_run_file):
-    """The shared command-line run (tests/shared_runs.py): the default precision, float32, 2 chains x 10 draws."""
+    """The shared command-line run (tests/shared_runs.py): --precision float32, 2 chains x 10 draws."""
     return read_run(cli_run_file)
 
 
@@ -125,7 +125,7 @@ def test_cli_precision_option():
     p = argparse.ArgumentParser()
     add_model_args(p)
     add_sampler_args(p)
-    assert run_config_from_args(p.parse_args([]), "backward", (10.0, 100.0)).precision == "float32"  # one posture
+    assert run_config_from_args(p.parse_args([]), "backward", (10.0, 100.0)).precision == "float64"
     assert run_config_from_args(p.parse_args([]), "all", (10.0, 100.0)).precision == "float64"
-    cfg = run_config_from_args(p.parse_args(["--precision", "float64"]), "backward", (10.0, 100.0))
-    assert cfg.precision == "float64"
+    cfg = run_config_from_args(p.parse_args(["--precision", "float32"]), "backward", (10.0, 100.0))
+    assert cfg.precision == "float32" and not cfg.dense_mass  # float32 keeps the diagonal mass

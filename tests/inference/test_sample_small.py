@@ -99,7 +99,8 @@ def test_predictive_matches_physics(tiny_run, small_dataset):
     mass = float(idata.constant_data["body_mass_kg"].values[1])
     f = pp["frequency_full"].values
     t, _ = get_model("fas8").response_function("backward")(theta, mass, f)
-    r, zeta = f / float(draw["toe_fr_hz"]), float(draw["toe_zeta"])  # base-excited SDOF, written out here
+    assert cfg.toe_resonance_per_subject  # the default: subject 1's own f_r and ζ
+    r, zeta = f / float(draw["toe_fr_subject_hz"][1]), float(draw["toe_zeta_subject"][1])  # base-excited SDOF
     toes = list(idata.observed_data["area"].values).index("toes")
     t = np.asarray(t).copy()
     t[:, toes] *= (1 + 2j * zeta * r) / (1 - r**2 + 2j * zeta * r)
@@ -123,7 +124,7 @@ def test_write_and_reload(tiny_run, tmp_path):
 
 
 def test_cli_sample_end_to_end(cli_run_file):
-    """The shared command-line run (tests/shared_runs.py): float32 default, --strict, the gain discrepancy."""
+    """The shared command-line run (tests/shared_runs.py): --precision float32, --strict, the gain discrepancy."""
     rc, text = cli_output(cli_run_file)
     assert rc == 3  # --strict: a run this short fails the convergence checks, and says so
     assert "CONVERGENCE CHECKS FAILED" in text and "SYNTHETIC" in text

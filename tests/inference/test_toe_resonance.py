@@ -68,8 +68,9 @@ def test_the_joint_model_keeps_the_earlier_defaults():
     joint = RunConfig(posture="all")
     assert not (joint.toe_resonance or joint.am_discrepancy or joint.shear)
     assert joint.lsq_weighting == "equal" and RunConfig().lsq_weighting == "noise"
-    assert joint.target_accept == 0.85 and RunConfig().target_accept == 0.7
-    assert joint.precision == "float64" and RunConfig().precision == "float32"
+    assert joint.target_accept == 0.85 and RunConfig().target_accept == 0.75
+    assert joint.precision == "float64" and not joint.dense_mass and RunConfig().dense_mass
+    assert not joint.toe_resonance_per_subject and RunConfig().toe_resonance_per_subject
     assert RunConfig(posture="all", toe_resonance=True, shear=True).toe_resonance
     job = FitJob("data.nc", "0" * 64, "all", (10.0, 100.0))
     assert job.run_config(RunConfig()) == joint  # a batch resolves a joint fit's unset options as posture "all"
@@ -121,9 +122,10 @@ def test_per_subject_option_errors():
     from bayesfoot.cli import build_parser
     from bayesfoot.cli.sample_cmd import run_config_from_args
 
-    args = build_parser().parse_args(["sample", "--toe-resonance-per-subject"])
-    assert run_config_from_args(args, "backward", (10.0, 100.0)).toe_resonance_per_subject
-    assert not RunConfig().toe_resonance_per_subject  # off by default
+    args = build_parser().parse_args(["sample", "--no-toe-resonance-per-subject"])
+    assert not run_config_from_args(args, "backward", (10.0, 100.0)).toe_resonance_per_subject
+    assert RunConfig().toe_resonance_per_subject  # on by default for one posture with the toe resonance
+    assert not RunConfig(toe_resonance=False).toe_resonance_per_subject
 
 
 def test_mode_search_holds_the_toe_spread(dataset_factory):

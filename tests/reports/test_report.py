@@ -155,7 +155,9 @@ def test_diagnostics_figure_labels_match_arviz(run_file):
     for label in dt["quantity"].head(6):
         x = figures.quantity_draws(idata.posterior, label)
         assert x.shape == (idata.posterior.sizes["chain"], idata.posterior.sizes["draw"])
-        assert np.isclose(float(az.rhat(x)), dt.set_index("quantity").loc[label, "R-hat"], rtol=1e-6)
+        # bulk ESS, not R-hat: with an odd number of draws ArviZ's az.rhat and az.summary fold the tail R-hat about
+        # different medians (one drops the middle draw first), so their R-hats can differ for the same draws
+        assert np.isclose(float(az.ess(x, method="bulk")), dt.set_index("quantity").loc[label, "ESS bulk"], rtol=1e-6)
 
 
 def test_joint_posture_report(joint_run_file, tmp_path):
