@@ -180,16 +180,17 @@ def main(argv=None) -> int:
     n_all = ds.sizes["subject"]
     if args.subjects is not None:
         ds = ds.isel(subject=slice(0, args.subjects))
-    obs = observations_from_dataset(ds, cfg.posture, cfg.band_hz, m.outputs, source="default cohort")
+    obs = observations_from_dataset(ds, cfg.posture, cfg.band_hz, m.outputs, source="default cohort",
+                                    stride=cfg.frequency_stride)
     use_am = cfg.use_apparent_mass and obs.am is not None
     pop_sites = [s for s in POP_SITES if s != "sigma_am" or use_am]
     n_dim = len(obs.subjects) * m.n_params + 2 * m.n_params + len(obs.areas) + int(use_am)
 
     label = "SYNTHETIC default cohort" if is_synthetic(ds) else "default cohort"
     print(f"data: {label}, {len(obs.subjects)} of {n_all} subjects, "
-          f"posture {cfg.posture}, band {cfg.band_hz[0]:g}-{cfg.band_hz[1]:g} Hz ({len(obs.freqs)} frequencies, "
+          f"posture {cfg.posture}, band {cfg.band_hz[0]:g}-{cfg.band_hz[1]:g} Hz ({len(obs.freqs)} fitted frequencies, "
           f"{len(obs.areas)} areas), apparent mass {'yes' if use_am else 'no'}; model {cfg.model}, "
-          f"{n_dim} unconstrained dimensions")
+          f"{n_dim} dimensions in theta, mu, tau and the noise scales (the toe, discrepancy and shear sites besides)")
     print(f"sampler: {args.chains} chain(s) x ({args.warmup} warm-up + {args.draws} draws), chains {chain_method}"
           f"{' (single chain)' if args.chains == 1 else ''}, seed {args.seed}; progress bars off")
     try:

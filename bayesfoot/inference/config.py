@@ -56,8 +56,9 @@ class RunConfig:
     0 at stride 1 (bins from a finer analysis, or independent estimates).
     ``frf_correction`` (default on): where the data give the H1 estimator's kernel moments (a bayesfoot SYNTHETIC
     cohort, or ``frf_moment*`` variables), the likelihood compares the data with what the estimator measures of
-    the model, E[H1] ≈ H + m1·H' + m2/2·H'' (bayesfoot.data.estimator), from the model at the band's frequencies
-    and one bin either side. On the synthetic cohort that removes 98 % of the estimator's bias, which every
+    the model, E[H1] ≈ H + m1·H' + m2/2·H'' (bayesfoot.data.estimator), from the model at the fitted frequencies
+    and one fitted step either side (one bin where the kernel is skewed; observations.frf_stencil). On the
+    synthetic cohort that removes 98 % of the estimator's bias, which every
     subject shares: up to 1.9 % in gain at the sweep's first bin, 0.1 % r.m.s. over the band (BENCHMARKS.md §2,
     "The H1 estimator's bias"). Old run files read back as off. ``exclude_areas``: areas left out of the
     likelihood (and the least-squares start), e.g. the toes, whose soft tissue

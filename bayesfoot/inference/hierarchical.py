@@ -8,9 +8,12 @@ data cannot resolve their subject-to-subject variation and leaving them free
 creates funnels NUTS cannot cross. With ``random_effects="all"`` every
 parameter varies, the uninformed ones non-centred (z_s). For centring c ∈ {0, 1}:
 θ̃ ~ N(c·μ, τ^c), θ = μ + τ^(1−c)·(θ̃ − c·μ), which gives θ ~ N(μ, τ) exactly.
-Each subject's θ̃ is its own sample site, so NUTS adapts a dense 16×16 mass
-block per subject (plus one for the population-level sites).
+Each subject's θ̃ is its own sample site, so NUTS can adapt a dense mass block
+per subject (``dense_mass``).
 
+Where the data give the H1 estimator's kernel moments and ``frf_correction`` is on, the model's
+transmissibility is evaluated at the stencil's nodes and turned into what the estimator measures at the
+fitted frequencies (:func:`estimator_nodes`, ``ModelInputs.t_stencil``).
 Transmissibility residuals (real and imaginary parts) have one noise scale per
 area (with ``discrepancy="ar1"`` also a lag-one correlation over frequency); the
 apparent mass is compared per subject when measured per subject, otherwise the
