@@ -25,7 +25,8 @@ from bayesfoot.models import POSTURES, get_model
 #: where the controller of the test run keeps the shared run files (tests/conftest.py sets it)
 SHARED_RUNS_VAR = "BAYESFOOT_TEST_SHARED_RUNS"
 
-#: the single-posture run: 2 chains x (25 + 25), 20 predictive draws, float64 (the default otherwise)
+#: the single-posture run: 2 chains x (25 + 25), 20 predictive draws; otherwise the defaults (dense subject blocks,
+#: regularised at this warm-up length, each subject's own toe resonance; the test data carry no H1 kernel moments)
 TINY = dict(chains=2, warmup=25, draws=25, predictive_draws=20, max_tree_depth=5, precision="float64")
 #: the joint run through the command line, with the toes' factor and the apparent-mass discrepancy, which the
 #: joint model leaves off by default (its default likelihood is checked term by term in test_joint.py)

@@ -115,3 +115,21 @@ def test_the_run_says_what_the_likelihood_compares(small_dataset):
     for corrected, obs in ((False, with_m), (True, plain)):
         assert frf_note(corrected, obs, (10.0, 100.0), f).startswith("note: the band starts at 10 Hz")
     assert frf_note(True, plain, (12.0, 100.0), f) is None
+
+
+@pytest.mark.timeout(600)
+def test_a_run_with_moments_samples_through_the_stencil(dataset_factory):
+    """End to end: NUTS on data that carry kernel moments logs the comparison and stores the option."""
+    from bayesfoot.inference import calibrate
+
+    ds, _ = dataset_factory(n_subjects=2)
+    f = ds["frequency"].values
+    ds = _with_moments(ds, 0.3 + 0.0 * f + 0.01j, 0.4 + 0.0 * f)
+    lines = []
+    cfg = RunConfig(posture="backward", chains=1, warmup=8, draws=6, predictive_draws=3, max_tree_depth=4,
+                    init="prior", shear=False)
+    idata = calibrate(ds, cfg, source="test", progress=False, log=lines.append)
+    assert any(line.startswith("H1 estimator: the likelihood compares the data") for line in lines)
+    assert not any(line.startswith("note: the band starts") for line in lines)
+    assert RunConfig.from_json(idata.posterior.attrs["run_config"]).frf_correction
+    assert np.all(np.isfinite(idata.log_likelihood["log_lik"].values))
