@@ -30,10 +30,11 @@ import sys
 
 import jax
 import numpy as np
+import xarray as xr
 from profile_shift import rms_part, true_area_response
 
 import bayesfoot  # noqa: F401
-from bayesfoot.data import AREA_MARKERS, default_cohort_path, load_measurements, true_transmissibility
+from bayesfoot.data import area_average, default_cohort_path, load_measurements, transmissibility, true_transmissibility
 from bayesfoot.inference import RunConfig
 from bayesfoot.inference.hierarchical import estimator_nodes
 from bayesfoot.inference.observations import observations_from_dataset
@@ -84,11 +85,12 @@ def estimated_area_response(ds, obs, posture: str) -> np.ndarray:
     nodes, weights = estimator_nodes(obs, RunConfig(frf_correction=True))
     if weights is None:
         raise SystemExit(f"{ds.attrs.get('title', 'data')}: no H1 kernel moments for --estimator")
-    t = true_transmissibility(ds, freqs=nodes).sel(posture=posture)
-    locs = [str(x) for x in t["location"].values]
-    areas = np.stack([t.isel(location=[i for i, m in enumerate(locs) if m in AREA_MARKERS[a]]).mean("location").values
-                      for a in obs.areas], axis=-1)  # (S, E, A)
-    return np.einsum("fe,sea->sfa", weights, areas)
+    t = true_transmissibility(ds, freqs=nodes)
+    clean = xr.Dataset({"transmissibility_re": t.real, "transmissibility_im": t.imag,
+                        "coherence": xr.ones_like(t.real)})
+    areas = area_average(clean).sel(posture=posture, location=list(obs.areas))
+    t_areas = transmissibility(areas).transpose("subject", "frequency", "location").values  # (S, E, A)
+    return np.einsum("fe,sea->sfa", weights, t_areas)
 
 
 def shared_error_table(ratio: np.ndarray, freqs: np.ndarray, areas) -> None:
