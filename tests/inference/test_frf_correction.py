@@ -9,7 +9,7 @@ import pytest
 
 from bayesfoot.cli import build_parser
 from bayesfoot.cli.sample_cmd import run_config_from_args
-from bayesfoot.data.estimator import MOMENT_VARIABLES
+from bayesfoot.data.estimator import with_kernel_moments
 from bayesfoot.inference import RunConfig
 from bayesfoot.inference.hierarchical import estimator_nodes, model_inputs, posture_loglik
 from bayesfoot.inference.observations import SKEWED_KERNEL_BINS, frf_note, frf_stencil, observations_from_dataset
@@ -21,10 +21,7 @@ AREAS = M.outputs
 
 def _with_moments(ds, m1, m2):
     """``ds`` with frf_moment variables: (F,) complex first and second moments [Hz, Hz^2]."""
-    out = ds.copy()
-    for name, value in zip(MOMENT_VARIABLES, (m1.real, m1.imag, m2.real, m2.imag), strict=True):
-        out[name] = ("frequency", np.asarray(value, dtype=float))
-    return out
+    return with_kernel_moments(ds, np.stack([np.asarray(m1, dtype=complex), np.asarray(m2, dtype=complex)]))
 
 
 @pytest.mark.parametrize("order", [2, 4])
