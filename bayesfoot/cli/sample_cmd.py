@@ -43,6 +43,11 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                    help="compare the data with the model's FRF itself, not with what the H1 estimator measures of "
                         "it (the default where the data give the estimator's kernel moments: the synthetic "
                         "cohort, or frf_moment variables)")
+    p.add_argument("--noise-scale", choices=("absolute", "relative"), default="absolute",
+                   help="the transmissibility noise's sd per area: one value for the whole band (absolute, the "
+                        "default) or a fraction of each datum's gain |T| (relative: an H1 estimate's error grows "
+                        "with the response; on the synthetic cohort it follows |T| while |T| falls fourfold, yet "
+                        "the posterior was the same within a few percent: BENCHMARKS.md section 2)")
     p.add_argument("--likelihood", choices=("normal", "student"), default="normal",
                    help="residual distribution (student: Student-t with 4 d.o.f., robust to outliers)")
     p.add_argument("--coherence-weighting", action="store_true", help="weight residuals by gamma^2/(1-gamma^2)")
@@ -120,6 +125,7 @@ def run_config_from_args(args: argparse.Namespace, posture: str, band_hz: tuple[
     return RunConfig(
         model=args.model, posture=posture, band_hz=tuple(band_hz), frequency_stride=args.frequency_stride,
         frf_correction=not args.no_frf_correction,
+        noise_scale=args.noise_scale,
         prior_n=args.prior_n,
         likelihood=args.likelihood, coherence_weighting=args.coherence_weighting,
         mass_covariate=args.mass_covariate, use_apparent_mass=not args.no_apparent_mass,

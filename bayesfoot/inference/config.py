@@ -19,6 +19,8 @@ LSQ_WEIGHTINGS = ("noise", "equal")
 #: what a run made before these options existed did (read back by :meth:`RunConfig.from_json`)
 BEFORE_OPTION = {"lsq_weighting": "equal", "target_accept": 0.85, "precision": "float64", "frequency_stride": 1,
                  "frf_correction": False}
+#: the transmissibility's noise sd per area: σ_a itself, or σ_a times the datum's own gain |T_obs| (a relative error)
+NOISE_SCALES = ("relative", "absolute")
 #: the shortest warm-up whose windows estimated the subjects' dense blocks without regularisation (BENCHMARKS.md §5)
 FULL_WARMUP = 500
 #: arithmetic of the NUTS run (the least-squares start, the derived quantities and the predictive stay float64)
@@ -60,7 +62,11 @@ class RunConfig:
     and one fitted step either side (one bin where the kernel is skewed; observations.frf_stencil). On the
     synthetic cohort that removes 98 % of the estimator's bias, which every
     subject shares: up to 1.9 % in gain at the sweep's first bin, 0.1 % r.m.s. over the band (BENCHMARKS.md §2,
-    "The H1 estimator's bias"). Old run files read back as off. ``exclude_areas``: areas left out of the
+    "The H1 estimator's bias"). Old run files read back as off. ``noise_scale`` "absolute" (the default): the
+    transmissibility residuals of an area have one sd σ_a over the band; "relative": σ_a·|T_obs| per datum, the H1
+    estimate's error model at constant coherence (hierarchical.transmissibility_noise_scale). On the SYNTHETIC
+    cohort the error follows |T|, yet the posterior was the same within a few percent (BENCHMARKS.md §2, "Relative
+    noise"), so the default stays. ``exclude_areas``: areas left out of the
     likelihood (and the least-squares start), e.g. the toes, whose soft tissue
     resonates above 100 Hz in a way fas8 cannot represent; they are still predicted.
     ``toe_resonance`` (default: on for one posture unless the toes are excluded): multiply the toes'
@@ -134,6 +140,7 @@ class RunConfig:
     band_hz: tuple[float, float] = (10.0, 100.0)
     frequency_stride: int | None = None  # None: 2 for one posture, 1 for "all"
     frf_correction: bool = True
+    noise_scale: str = "absolute"
     prior_n: float = 10.0
     tau_scale: float = 0.5
     tau_scale_uninformed: float | None = None
@@ -253,6 +260,8 @@ class RunConfig:
         if self.lsq_weighting not in LSQ_WEIGHTINGS:
             raise BayesfootError(f"lsq weighting must be one of {', '.join(LSQ_WEIGHTINGS)}, "
                                  f"got {self.lsq_weighting!r}")
+        if self.noise_scale not in NOISE_SCALES:
+            raise BayesfootError(f"noise scale must be one of {', '.join(NOISE_SCALES)}, got {self.noise_scale!r}")
         if self.precision not in PRECISIONS:
             raise BayesfootError(f"precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
         if self.precision == "float32" and not single:

@@ -40,7 +40,7 @@ import numpyro.distributions as dist
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import am_discrepancy
 from bayesfoot.inference.config import RunConfig
-from bayesfoot.inference.observations import Observations, fitted_area_mask, frf_stencil
+from bayesfoot.inference.observations import Observations, fitted_area_mask, frf_stencil, relative_noise_scale
 from bayesfoot.inference.priors import PopulationPrior, toe_resonance_prior, toe_spread_prior
 from bayesfoot.models.soft_tissue import with_soft_tissue
 
@@ -51,7 +51,7 @@ class ModelInputs(NamedTuple):
     freqs_all: jnp.ndarray  # the transmissibility's model frequencies, then the apparent mass's [Hz]
     n_t: int  # how many of freqs_all are the transmissibility's (E with t_stencil, else F)
     t_obs: jnp.ndarray  # (S, F, A) complex
-    t_weight: jnp.ndarray  # (S, F, A) precision weights (1 without coherence weighting)
+    t_scale: jnp.ndarray  # (S, F, A) noise sd per σ_t: |T_obs| (relative noise) over √(coherence weight), else 1
     am_obs: jnp.ndarray | None
     body_mass: jnp.ndarray  # (S,)
     log_mass_ratio: jnp.ndarray  # (S,)
@@ -65,6 +65,7 @@ class ModelInputs(NamedTuple):
     shear_ref: jnp.ndarray | None = None  # (Q,) or (S, Q): the φ at which the shear is zero
     shear_own: np.ndarray | None = None  # (Q,) varying-parameter indices: the non-centred θ_s the shear follows
     t_stencil: jnp.ndarray | None = None  # (F, E) complex: the model at E nodes -> the H1 estimate's expectation
+    t_log_jacobian: jnp.ndarray | float = 0.0  # (S, A) Σ_f 2 log t_scale: real and imaginary part per datum
 
 
 SUBJECT_SITE_PREFIX = "theta_tilde_"
@@ -76,21 +77,15 @@ def subject_site(s: int) -> str:
 
 
 def model_inputs(obs: Observations, cfg: RunConfig, centred: np.ndarray, varying: np.ndarray) -> ModelInputs:
-    if cfg.coherence_weighting:
-        # the H1 estimate's variance grows like (1 − γ²)/γ²; weights normalised to mean 1 per area
-        g2 = np.clip(obs.coherence, 0.05, 0.999)
-        w = g2 / (1 - g2)
-        w = w / w.mean(axis=(0, 1), keepdims=True)
-    else:
-        w = np.ones_like(obs.coherence)
     use_am = cfg.use_apparent_mass and obs.am is not None
+    scale = transmissibility_noise_scale(obs, cfg)
     t_nodes, stencil = estimator_nodes(obs, cfg)
     freqs_all = np.concatenate([t_nodes, obs.freqs_am if use_am else np.zeros(0)])
     return ModelInputs(
         freqs_all=jnp.asarray(freqs_all),
         n_t=len(t_nodes),
         t_obs=jnp.asarray(obs.t),
-        t_weight=jnp.asarray(w),
+        t_scale=jnp.asarray(scale),
         am_obs=jnp.asarray(obs.am) if use_am else None,
         body_mass=jnp.asarray(obs.body_mass),
         log_mass_ratio=jnp.asarray(np.log(obs.body_mass / obs.body_mass.mean())),
@@ -102,7 +97,27 @@ def model_inputs(obs: Observations, cfg: RunConfig, centred: np.ndarray, varying
         am_basis=(jnp.asarray(am_discrepancy.spline_basis(obs.freqs_am, cfg.am_discrepancy_basis))
                   if use_am and cfg.am_discrepancy else None),
         t_stencil=None if stencil is None else jnp.asarray(stencil),
+        t_log_jacobian=jnp.asarray(2.0 * np.log(scale).sum(axis=1)),
     )
+
+
+def transmissibility_noise_scale(obs: Observations, cfg: RunConfig) -> np.ndarray:
+    """(S, F, A) each datum's noise sd in units of its area's σ_t.
+
+    ``noise_scale`` "relative": the datum's own gain |T_obs|, floored at a twentieth of its area's median
+    gain (observations.relative_noise_scale). An H1 estimate's error grows with the response,
+    var ≈ (1 − γ²)/(2 n_d γ²)·|H|² (Bendat & Piersol, Random Data, 4th ed., §9.2.3), so at a constant
+    coherence its sd is a fraction of |H|. On the SYNTHETIC cohort the error's r.m.s. over subjects follows
+    |T| within ±15 % over 10–100 Hz while |T| itself falls fourfold (BENCHMARKS.md §2, "Relative noise").
+    "absolute": 1. With ``coherence_weighting`` either is divided by the
+    square root of the weight γ²/(1 − γ²), normalised to mean 1 per area.
+    """
+    scale = relative_noise_scale(obs.t) if cfg.noise_scale == "relative" else np.ones(obs.t.shape)
+    if cfg.coherence_weighting:
+        g2 = np.clip(obs.coherence, 0.05, 0.999)
+        w = g2 / (1 - g2)
+        scale = scale / np.sqrt(w / w.mean(axis=(0, 1), keepdims=True))
+    return scale
 
 
 def estimator_nodes(obs: Observations, cfg: RunConfig) -> tuple[np.ndarray, np.ndarray | None]:
@@ -323,14 +338,16 @@ def posture_loglik(batched, theta, inputs: ModelInputs, cfg: RunConfig, noise: d
                                   noise["toe_zeta"])
     if inputs.t_stencil is not None:
         t_band = jnp.einsum("fe,sea->sfa", inputs.t_stencil, t_band)
-    resid_t = inputs.t_obs - t_band
+    resid_t = (inputs.t_obs - t_band) / inputs.t_scale  # in units of σ_t
     if cfg.discrepancy == "gain":
         ll_area = gain_marginal_loglik(
-            resid_t, t_band, noise["sigma_t"], noise["gain_sd"], noise["gain_slope_sd"], inputs.x_band)
+            resid_t, t_band / inputs.t_scale, noise["sigma_t"], noise["gain_sd"], noise["gain_slope_sd"],
+            inputs.x_band)
     elif cfg.discrepancy == "ar1":
         ll_area = ar1_loglik(resid_t, noise["sigma_t"], noise["rho_t"])
     else:
-        ll_area = residual_loglik(resid_t, noise["sigma_t"] / jnp.sqrt(inputs.t_weight), cfg).sum(1)  # (S, A)
+        ll_area = residual_loglik(resid_t, noise["sigma_t"], cfg).sum(1)  # (S, A)
+    ll_area = ll_area - inputs.t_log_jacobian  # the density of T_obs itself, not of the scaled residuals
     ll_subject = (ll_area * inputs.area_mask).sum(-1)
     total = ll_subject.sum()
     if inputs.am_obs is not None:

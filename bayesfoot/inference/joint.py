@@ -23,7 +23,7 @@ import xarray as xr
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import am_discrepancy
 from bayesfoot.inference.config import RunConfig
-from bayesfoot.inference.hierarchical import make_joint_model, model_inputs
+from bayesfoot.inference.hierarchical import make_joint_model, model_inputs, transmissibility_noise_scale
 from bayesfoot.inference.lsq import fit_lsq
 from bayesfoot.inference.observations import (
     Observations,
@@ -99,7 +99,7 @@ def prepare_joint_sampler(
             log(f"least-squares start, {p}: {len(o.subjects)} subjects ...")
             lsq.append(fit_lsq(o, cfg.model, p, bound_factor=cfg.prior_n, use_apparent_mass=use_am,
                                area_mask=area_mask, toe_factor=cfg.toe_resonance,
-                               noise_passes=lsq_noise_passes(cfg)))
+                               noise_passes=lsq_noise_passes(cfg), relative_noise=cfg.noise_scale == "relative"))
     lsq_seconds = time.perf_counter() - t0
     # a shared subject effect is informed when any posture's data pin it down
     informed = (np.any([informed_parameters(r, m.n_params, cfg.informed_threshold) for r in lsq], axis=0)
@@ -117,7 +117,7 @@ def prepare_joint_sampler(
         theta = np.array([[f.theta for f in r.subjects] for r in lsq])  # (n_post, S, P)
         mu_p = theta.mean(axis=1)
         theta_ref = mu_p[0] + (theta - mu_p[:, None, :]).mean(axis=0)  # shared deviations about the reference
-        eps = np.array([[f.epsilon for f in r.subjects] for r in lsq])
+        eps = np.array([[f.epsilon_noise for f in r.subjects] for r in lsq])
         am_eps = np.array([[f.epsilon_am for f in r.subjects] for r in lsq]) if use_am else np.array([np.nan])
         toe = [lsq_toe_values(r) for r in lsq]
         init = start_from_fits(theta_ref, eps, am_eps, prior, varying, centred, cfg.discrepancy, cfg.toe_resonance,
@@ -198,7 +198,8 @@ def calibrate_joint(
     freqs_full = ds["frequency"].values.astype(float)
     predictive = _stack([
         posterior_predictive(cfg.model, p, posture_samples(post, i) | {"tau": samples["tau"]}, o, freqs_full,
-                             cfg.predictive_draws, cfg.seed + 7919 * i, setup.use_am)
+                             cfg.predictive_draws, cfg.seed + 7919 * i, setup.use_am,
+                             transmissibility_noise_scale(o, cfg))
         for i, (p, o) in enumerate(zip(postures, obs))], postures)
     observed = _stack([observed_group(o, setup.use_am) for o in obs], postures)
     timings = {"lsq_seconds": setup.lsq_seconds, "sampling_seconds": t_sample,

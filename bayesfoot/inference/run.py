@@ -31,6 +31,7 @@ from bayesfoot.inference.hierarchical import (
     subject_site,
     tilde_from_theta,
     toe_subject_site,
+    transmissibility_noise_scale,
 )
 from bayesfoot.inference.lsq import LsqResult, fit_lsq
 from bayesfoot.inference.observations import (
@@ -136,7 +137,7 @@ def initial_values(
 ) -> dict:
     """Start every chain near the least-squares fits (subject values, their mean and spread)."""
     theta = np.array([f.theta for f in lsq.subjects])
-    eps = np.array([f.epsilon for f in lsq.subjects])
+    eps = np.array([f.epsilon_noise for f in lsq.subjects])
     am_eps = np.array([f.epsilon_am for f in lsq.subjects])
     return start_from_fits(theta, eps, am_eps, prior, varying, centred, discrepancy, toe_resonance, am_basis,
                            lsq_toe_values(lsq))
@@ -165,7 +166,8 @@ def start_from_fits(
     centred: np.ndarray, discrepancy: str = "none", toe_resonance: bool = False, am_basis: int = 0,
     toe_start: np.ndarray | None = None,
 ) -> dict:
-    """Initial values from per-subject fits: θ (S, P); thesis errors ε (..., S, A) and ε_am (..., S).
+    """Initial values from per-subject fits: θ (S, P); errors ε (..., S, A) in the likelihood's noise units
+    (LsqFit.epsilon_noise) and ε_am (..., S).
 
     Leading axes of ε and ε_am (postures of a joint model) give noise scales per posture.
     ``am_basis``: basis functions of the apparent-mass discrepancy (0 without it), started at δ = 0.
@@ -278,12 +280,13 @@ def toe_predictive_values(samples: dict, take, n: int, n_sub: int):
 
 def posterior_predictive(
     model: str, posture: str, samples: dict, obs: Observations, freqs_full: np.ndarray,
-    n_keep: int, seed: int, use_am: bool,
+    n_keep: int, seed: int, use_am: bool, noise_scale: np.ndarray | None = None,
 ) -> xr.Dataset:
     """Thinned posterior predictive, stored as float32 real/imaginary parts.
 
     Per kept draw: replicated observations (model + noise of the run's noise model,
-    AR(1) over frequency when the run has ``rho_t``) in the band; noise-free
+    AR(1) over frequency when the run has ``rho_t``, each datum's sd σ_t times its ``noise_scale`` (S, F, A),
+    hierarchical.transmissibility_noise_scale; without it σ_t) in the band; noise-free
     model curves per subject, their cohort mean, and a new subject drawn from the
     population (cohort-mean body mass) on the data's full frequency grid and on
     the apparent-mass grid. With ``toe_fr_hz`` in the draws (``--toe-resonance``) the
@@ -303,6 +306,7 @@ def posterior_predictive(
     mean_mass = jnp.full((1,), float(obs.body_mass.mean()))
 
     toe = obs.areas.index("toes") if "toe_fr_hz" in samples else -1
+    scale = jnp.ones(obs.t.shape) if noise_scale is None else jnp.asarray(noise_scale)
     with_delta = use_am and am_discrepancy.SITE in samples
     basis = jnp.asarray(am_discrepancy.spline_basis(freqs_am, samples[am_discrepancy.SITE].shape[-2])
                         if with_delta else np.zeros((len(freqs_am), 1)))
@@ -317,7 +321,7 @@ def posterior_predictive(
             t = with_soft_tissue(t, f_all, toe, toe_fr[:, None], toe_zeta[:, None])
             t_new = with_soft_tissue(t_new, f_all, toe, fr_new, zeta_new)
         shape = (theta.shape[0], band_idx.shape[0], t.shape[-1])
-        noise = ar1_complex_noise(k2, shape, sigma_t, rho_t)
+        noise = ar1_complex_noise(k2, shape, sigma_t, rho_t) * scale
         am_factor = am_discrepancy.factor(basis, delta_w) if with_delta else 1.0
         t_full, am_sub, am_new = t[:, :n_full], am[:, n_full:] * am_factor, am_new[0, n_full:] * am_factor
         return (t_full, t_full.mean(0), t_new[0, :n_full], t_full[:, band_idx] + noise,
@@ -389,7 +393,8 @@ def prepare_sampler(
     if cfg.init == "lsq":
         log(f"least-squares start: {len(obs.subjects)} subjects ...")
         lsq = fit_lsq(obs, cfg.model, cfg.posture, bound_factor=cfg.prior_n, use_apparent_mass=use_am,
-                      area_mask=area_mask, toe_factor=cfg.toe_resonance, noise_passes=lsq_noise_passes(cfg))
+                      area_mask=area_mask, toe_factor=cfg.toe_resonance, noise_passes=lsq_noise_passes(cfg),
+                      relative_noise=cfg.noise_scale == "relative")
     lsq_seconds = time.perf_counter() - t0
     informed = informed_parameters(lsq, m.n_params, cfg.informed_threshold)
     varying, centred = random_effect_layout(informed, cfg.random_effects,
@@ -574,7 +579,8 @@ def calibrate(
         constant["mu_informed"] = xr.DataArray(setup.mu_informed.astype(int), dims=["parameter"])
     log(f"posterior predictive from {cfg.predictive_draws} thinned draws ...")
     predictive = posterior_predictive(cfg.model, cfg.posture, samples, obs, ds["frequency"].values.astype(float),
-                                      cfg.predictive_draws, cfg.seed, setup.use_am)
+                                      cfg.predictive_draws, cfg.seed, setup.use_am,
+                                      transmissibility_noise_scale(obs, cfg))
     timings = {"lsq_seconds": setup.lsq_seconds, "sampling_seconds": t_sample,
                "total_seconds": time.perf_counter() - t0}
     return assemble(

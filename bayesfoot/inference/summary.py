@@ -117,8 +117,8 @@ def _residual_correlation_lines(idata: az.InferenceData, posture: str | None) ->
     fitted = const["area_fitted"] if const is not None and "area_fitted" in const else None
     high = [f"{a} ({r:+.2f})" for a, r in rho.items()
             if r >= CORRELATED_RESIDUALS and (fitted is None or bool(np.any(fitted.sel(area=a))))]
-    discrepancy = (RunConfig.from_json(post.attrs["run_config"]).discrepancy
-                   if post is not None and "run_config" in post.attrs else "none")
+    cfg = _run_config(post)
+    discrepancy = cfg.discrepancy if cfg is not None else "none"
     if high and discrepancy != "none":
         lines.append(f"  correlated (>= {CORRELATED_RESIDUALS}) in {', '.join(high)}; this run's --discrepancy "
                      f"{discrepancy} models residuals that are not independent")
@@ -129,11 +129,19 @@ def _residual_correlation_lines(idata: az.InferenceData, posture: str | None) ->
     return lines
 
 
+def _run_config(post) -> RunConfig | None:
+    """The run's configuration from a posterior group's attributes, or None without one."""
+    return RunConfig.from_json(post.attrs["run_config"]) if post is not None and "run_config" in post.attrs else None
+
+
 def _noise_lines(idata: az.InferenceData, posture: str | None) -> list[str]:
     post = idata.posterior
     sig = _at_posture(post["sigma_t"], posture).median(("chain", "draw")).values
     areas = [str(a) for a in post["area"].values]
-    lines = ["noise scale (median) per area: " + ", ".join(f"{a} {s:.4f}" for a, s in zip(areas, sig))]
+    cfg = _run_config(post)
+    relative = cfg is not None and cfg.noise_scale == "relative"
+    lines = [("noise scale (median) per area, as a fraction of each datum's gain |T|: " if relative
+              else "noise scale (median) per area: ") + ", ".join(f"{a} {s:.4f}" for a, s in zip(areas, sig))]
     if "sigma_am" in post:
         lines.append(f"noise scale apparent mass: {float(_at_posture(post['sigma_am'], posture).median()):.4f}")
     if "toe_fr_hz" in post:

@@ -68,6 +68,7 @@ def _run_section(attrs: dict, joint: bool) -> Section:
         ("likelihood", cfg.get("likelihood", "")), ("random effects", cfg.get("random_effects", "")),
         ("discrepancy", cfg.get("discrepancy", "")), ("prior bound factor n", cfg.get("prior_n", "")),
         ("apparent mass fitted", cfg.get("use_apparent_mass", "")),
+        ("transmissibility noise scale", cfg.get("noise_scale", "absolute")),
         ("sampling time [s]", attrs.get("sampling_seconds", "")), ("total time [s]", attrs.get("total_seconds", "")),
     ]
     s = Section("Run", "run")
@@ -148,7 +149,8 @@ def _posture_sections(view, attrs: dict, w: _Writer, suffix: str, tag: str) -> t
             "contraction 1 − var_post/var_prior; whether the data inform μ (median subject least-squares sd "
             "/ √subjects below half the prior sd).", w.table(pop, f"table_parameters{suffix}.csv"))
     noise = tables.noise_table(view)
-    s.table(noise, "Noise scales (sd of the real and imaginary residual parts).",
+    s.table(noise, "Noise scales (sd of the real and imaginary residual parts; with the relative "
+            "transmissibility noise scale of the Run table, sigma_t is that sd over the datum's gain |T|).",
             w.table(noise, f"table_noise{suffix}.csv"))
     top = tables.strongest_correlations(view)
     s.table(top, "Strongest posterior correlations between population-level quantities.",
