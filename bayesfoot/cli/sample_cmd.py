@@ -93,6 +93,13 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                         "subjects (cubic splines, prior sd 0.25), for a body model that cannot fit the measured "
                         "apparent mass. Default on, unless --no-apparent-mass or --posture all. --no-toe-resonance "
                         "--no-am-discrepancy is the thesis's likelihood")
+    p.add_argument("--am-discrepancy-subject", action="store_true",
+                   help="give each subject's apparent mass a smooth discrepancy of its own too (10 splines, "
+                        "integrated out, its spread learned), where the data have each subject's apparent mass; "
+                        "one posture, with --am-discrepancy. On the synthetic cohort the subjects' apparent masses "
+                        "come from body parameters of their own and pull the body chain's (a, h) off their truth; "
+                        "this option removed part of that pull at 1.75 times the wall time (BENCHMARKS.md "
+                        "section 2)")
     p.add_argument("--shear", action=argparse.BooleanOptionalAction, default=None,
                    help="sample the subjects' parameters in coordinates that follow their trade-off with the pooled "
                         "ones (with --random-effects all: with their own uninformed ones; slopes from the posterior "
@@ -140,7 +147,7 @@ def run_config_from_args(args: argparse.Namespace, posture: str, band_hz: tuple[
         dense_mass=None if args.dense_mass is None else args.dense_mass != "diagonal",
         dense_population=None if args.dense_mass is None else args.dense_mass == "all",
         regularize_mass=args.regularize_mass,
-        am_discrepancy=args.am_discrepancy,
+        am_discrepancy=args.am_discrepancy, am_discrepancy_subject=args.am_discrepancy_subject,
         shear=args.shear, precision=args.precision,
     )
 

@@ -85,6 +85,12 @@ class RunConfig:
     default for one posture because the thesis's likelihood without them is biased: over four SYNTHETIC
     cohorts its random-effect parameters' 90 % intervals held the population median 58 %
     of the time, against 78 % with them (BENCHMARKS.md §2); both False is the thesis's.
+    ``am_discrepancy_subject`` (off by default; one posture, with ``am_discrepancy``, the normal likelihood and no
+    AR(1) discrepancy; it applies where the data hold each subject's apparent mass): each subject's curve also has
+    a smooth factor 1 + δ_s(f) of its own (``am_discrepancy_subject_basis`` splines, weights ~ Normal(0, τ_δ),
+    τ_δ ~ HalfNormal(``am_discrepancy_sd``)), integrated out exactly (am_discrepancy.subject_marginal_loglik).
+    On the SYNTHETIC cohort it narrowed the gap in the subjects' own coverage only in part, at 1.75 times the
+    wall time, so it is not the default (BENCHMARKS.md §2, "The subjects' own apparent mass").
     Joint model (posture "all"): posture log-changes δ ~ Normal(0, posture_effect_scale)
     relative to neutral; 0.5 makes a change beyond ×/÷2.7 a 5 % prior event, while
     thesis Table 17 changes reach 36 % (0.31 log units). Centred on no change, so
@@ -171,7 +177,9 @@ class RunConfig:
     toe_resonance: bool | None = None  # None: on unless the toes are excluded or posture is "all"
     toe_resonance_per_subject: bool | None = None  # None: on for one posture with the toe resonance
     am_discrepancy: bool | None = None  # None: on when the apparent mass is fitted, unless posture is "all"
+    am_discrepancy_subject: bool = False
     am_discrepancy_basis: int = 10
+    am_discrepancy_subject_basis: int = 10
     am_discrepancy_sd: float = 0.25
     shear: bool | None = None  # None: on unless posture is "all"
     precision: str | None = None  # None: "float32" for one posture, "float64" for "all"
@@ -241,6 +249,16 @@ class RunConfig:
         if self.am_discrepancy and not self.use_apparent_mass:
             raise BayesfootError("--am-discrepancy models the apparent mass: it cannot be combined with "
                                  "--no-apparent-mass")
+        if self.am_discrepancy_subject and not self.am_discrepancy:
+            raise BayesfootError("--am-discrepancy-subject needs the shared one: drop --no-am-discrepancy")
+        if self.am_discrepancy_subject and not single:
+            raise BayesfootError("--am-discrepancy-subject is available for one posture, not --posture all")
+        if self.am_discrepancy_subject and (self.likelihood != "normal" or self.discrepancy == "ar1"):
+            raise BayesfootError("--am-discrepancy-subject integrates each subject's discrepancy out under white "
+                                 "normal noise: it needs --likelihood normal and no --discrepancy ar1")
+        if self.am_discrepancy_subject and self.am_discrepancy_subject_basis < 4:
+            raise BayesfootError(f"the subjects' apparent-mass discrepancy needs at least 4 basis functions, got "
+                                 f"{self.am_discrepancy_subject_basis}")
         if self.am_discrepancy_basis < 4:
             raise BayesfootError(f"apparent-mass discrepancy needs at least 4 basis functions, got "
                                  f"{self.am_discrepancy_basis}")

@@ -61,6 +61,7 @@ class ModelInputs(NamedTuple):
     area_mask: jnp.ndarray  # (A,) 1.0 for the areas the likelihood fits, 0.0 for excluded ones
     toe_index: int  # index of the toes area (its soft-tissue factor with --toe-resonance), −1 if none
     am_basis: jnp.ndarray | None = None  # (F_am, K) spline basis of the apparent-mass discrepancy, if modelled
+    am_subject_basis: jnp.ndarray | None = None  # (F_am, K_s) the same of each subject's own (am_discrepancy_subject)
     shear: jnp.ndarray | None = None  # (S, V, Q) slopes of the subject sites on φ (pooled μ or own θ_s)
     shear_ref: jnp.ndarray | None = None  # (Q,) or (S, Q): the φ at which the shear is zero
     shear_own: np.ndarray | None = None  # (Q,) varying-parameter indices: the non-centred θ_s the shear follows
@@ -96,6 +97,8 @@ def model_inputs(obs: Observations, cfg: RunConfig, centred: np.ndarray, varying
         toe_index=toe_area_index(obs.areas, cfg),
         am_basis=(jnp.asarray(am_discrepancy.spline_basis(obs.freqs_am, cfg.am_discrepancy_basis))
                   if use_am and cfg.am_discrepancy else None),
+        am_subject_basis=(jnp.asarray(am_discrepancy.spline_basis(obs.freqs_am, cfg.am_discrepancy_subject_basis))
+                          if use_am and cfg.am_discrepancy_subject and obs.am_per_subject else None),
         t_stencil=None if stencil is None else jnp.asarray(stencil),
         t_log_jacobian=jnp.asarray(2.0 * np.log(scale).sum(axis=1)),
     )
@@ -281,8 +284,10 @@ def sample_subject_effects(mu, c, idx: np.ndarray, tau_scale, n_sub: int, shear=
     return jnp.broadcast_to(mu, (n_sub, n_par)).at[:, idx].set(theta_v)
 
 
-def sample_noise_scales(cfg: RunConfig, shape: tuple[int, ...], n_area: int, with_am: bool) -> dict:
-    """Noise (and optional gain-discrepancy) scales; ``shape`` is () for one posture, (n_postures,) jointly."""
+def sample_noise_scales(cfg: RunConfig, shape: tuple[int, ...], n_area: int, with_am: bool,
+                        am_subjects: bool = False) -> dict:
+    """Noise (and optional gain-discrepancy) scales; ``shape`` is () for one posture, (n_postures,) jointly.
+    ``am_subjects``: the apparent mass is each subject's own (then ``am_discrepancy_subject`` applies)."""
     out = {"sigma_t": numpyro.sample("sigma_t", dist.HalfNormal(cfg.sigma_scale * jnp.ones(shape + (n_area,))))}
     if cfg.discrepancy == "gain":
         out["gain_sd"] = numpyro.sample("gain_sd", dist.HalfNormal(0.1 * jnp.ones(shape + (n_area,))))
@@ -299,6 +304,9 @@ def sample_noise_scales(cfg: RunConfig, shape: tuple[int, ...], n_area: int, wit
         if cfg.am_discrepancy:
             out[am_discrepancy.SITE] = numpyro.sample(am_discrepancy.SITE, dist.Normal(
                 jnp.zeros(shape + (cfg.am_discrepancy_basis, 2)), cfg.am_discrepancy_sd))
+        if cfg.am_discrepancy_subject and am_subjects:
+            out[am_discrepancy.SUBJECT_SD_SITE] = numpyro.sample(
+                am_discrepancy.SUBJECT_SD_SITE, dist.HalfNormal(cfg.am_discrepancy_sd * jnp.ones(shape)))
     return out
 
 
@@ -355,7 +363,12 @@ def posture_loglik(batched, theta, inputs: ModelInputs, cfg: RunConfig, noise: d
         if inputs.am_basis is not None:  # shared by the subjects, so it also multiplies their mean curve
             am_sub = am_sub * am_discrepancy.factor(inputs.am_basis, noise[am_discrepancy.SITE])
         if inputs.am_obs.ndim == 2:
-            ll_am = _am_loglik(inputs.am_obs - am_sub, noise, cfg)
+            if am_discrepancy.SUBJECT_SD_SITE in noise:
+                ll_am = am_discrepancy.subject_marginal_loglik(
+                    inputs.am_obs - am_sub, am_sub, inputs.am_subject_basis, noise["sigma_am"],
+                    noise[am_discrepancy.SUBJECT_SD_SITE])
+            else:
+                ll_am = _am_loglik(inputs.am_obs - am_sub, noise, cfg)
             ll_subject = ll_subject + ll_am
             total = total + ll_am.sum()
         else:
@@ -390,7 +403,8 @@ def make_numpyro_model(response_fn, prior: PopulationPrior, inputs: ModelInputs,
             beta = numpyro.sample("beta_mass", dist.Normal(jnp.zeros(n_par), 0.5))
             theta = theta + beta * inputs.log_mass_ratio[:, None]
         numpyro.deterministic("theta", theta)
-        noise = sample_noise_scales(cfg, (), n_area, inputs.am_obs is not None)
+        noise = sample_noise_scales(cfg, (), n_area, inputs.am_obs is not None,
+                                    am_subjects=inputs.am_subject_basis is not None)
         if cfg.toe_resonance_per_subject:
             noise = sample_subject_toe_resonance(noise, n_sub)
         ll_subject, total = posture_loglik(batched, theta, inputs, cfg, noise)

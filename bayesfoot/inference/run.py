@@ -133,14 +133,14 @@ def with_uninformed_tau_scale(prior: PopulationPrior, informed: np.ndarray, cfg:
 
 def initial_values(
     lsq: LsqResult, prior: PopulationPrior, varying: np.ndarray, centred: np.ndarray, discrepancy: str = "none",
-    toe_resonance: bool = False, am_basis: int = 0,
+    toe_resonance: bool = False, am_basis: int = 0, am_subject: bool = False,
 ) -> dict:
     """Start every chain near the least-squares fits (subject values, their mean and spread)."""
     theta = np.array([f.theta for f in lsq.subjects])
     eps = np.array([f.epsilon_noise for f in lsq.subjects])
     am_eps = np.array([f.epsilon_am for f in lsq.subjects])
     return start_from_fits(theta, eps, am_eps, prior, varying, centred, discrepancy, toe_resonance, am_basis,
-                           lsq_toe_values(lsq))
+                           lsq_toe_values(lsq), am_subject)
 
 
 def lsq_toe_values(lsq: LsqResult) -> np.ndarray | None:
@@ -161,10 +161,14 @@ def with_subject_toe_start(init: dict, n_sub: int, toe_start: np.ndarray | None 
     return out
 
 
+#: start of the subjects' apparent-mass discrepancy spread τ_δ (a tenth of the curve; its prior scale is 0.25)
+AM_SUBJECT_SD_START = 0.1
+
+
 def start_from_fits(
     theta: np.ndarray, eps: np.ndarray, am_eps: np.ndarray, prior: PopulationPrior, varying: np.ndarray,
     centred: np.ndarray, discrepancy: str = "none", toe_resonance: bool = False, am_basis: int = 0,
-    toe_start: np.ndarray | None = None,
+    toe_start: np.ndarray | None = None, am_subject: bool = False,
 ) -> dict:
     """Initial values from per-subject fits: θ (S, P); errors ε (..., S, A) in the likelihood's noise units
     (LsqFit.epsilon_noise) and ε_am (..., S).
@@ -172,7 +176,8 @@ def start_from_fits(
     Leading axes of ε and ε_am (postures of a joint model) give noise scales per posture.
     ``am_basis``: basis functions of the apparent-mass discrepancy (0 without it), started at δ = 0.
     ``toe_start`` (..., S, 2): the fits' log f_r and log ζ of the toes, whose medians over subjects start
-    the toe resonance (without them: the prior medians).
+    the toe resonance (without them: the prior medians). ``am_subject``: the subjects' own apparent-mass
+    discrepancies (``am_discrepancy_subject``), their spread started at ``AM_SUBJECT_SD_START``.
     """
     mu = theta.mean(axis=0)
     tau = np.clip(theta[:, varying].std(axis=0), 0.05, 2 * prior.tau_scale[varying])
@@ -196,6 +201,8 @@ def start_from_fits(
             init["rho_am"] = np.full(np.shape(init["sigma_am"]), 0.5)
     if am_basis and "sigma_am" in init:
         init[am_discrepancy.SITE] = np.zeros(np.shape(init["sigma_am"]) + (am_basis, 2))
+        if am_subject:
+            init[am_discrepancy.SUBJECT_SD_SITE] = np.full(np.shape(init["sigma_am"]), AM_SUBJECT_SD_START)
     return init
 
 
@@ -405,7 +412,8 @@ def prepare_sampler(
     init = None
     if lsq is not None:
         init = initial_values(lsq, prior, varying, centred, cfg.discrepancy, cfg.toe_resonance,
-                              cfg.am_discrepancy_basis if cfg.am_discrepancy else 0)
+                              cfg.am_discrepancy_basis if cfg.am_discrepancy else 0,
+                              bool(cfg.am_discrepancy_subject and use_am and obs.am_per_subject))
         if cfg.toe_resonance_per_subject:
             init = with_subject_toe_start(init, len(obs.subjects), lsq_toe_values(lsq))
     if cfg.shear:
@@ -428,7 +436,7 @@ POSTERIOR_DIMS = {"mu": ["parameter"], "tau": ["parameter"], "theta": ["subject"
                   "sigma_am": [], "beta_mass": ["parameter"], "gain_sd": ["area"], "gain_slope_sd": ["area"],
                   "rho_t": ["area"], "rho_am": [], "toe_fr_hz": [], "toe_zeta": [], "toe_fr_sd": [], "toe_zeta_sd": [],
                   "toe_fr_subject_hz": ["subject"], "toe_zeta_subject": ["subject"],
-                  am_discrepancy.SITE: ["am_basis_hz", "part"]}
+                  am_discrepancy.SITE: ["am_basis_hz", "part"], am_discrepancy.SUBJECT_SD_SITE: []}
 
 
 def am_discrepancy_coords(obs: Observations, cfg: RunConfig) -> dict:

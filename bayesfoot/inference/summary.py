@@ -166,8 +166,13 @@ def _am_discrepancy_line(idata: az.InferenceData, posture: str | None) -> str:
     gain = np.median(np.abs(np.asarray(am_discrepancy.factor(am_discrepancy.spline_basis(f, w.shape[1]), w))),
                      axis=0)
     lo, hi = int(np.argmin(gain)), int(np.argmax(gain))
-    return (f"apparent-mass discrepancy: model gain |1 + delta| from {gain[lo]:.3f} ({f[lo]:g} Hz) to "
+    line = (f"apparent-mass discrepancy: model gain |1 + delta| from {gain[lo]:.3f} ({f[lo]:g} Hz) to "
             f"{gain[hi]:.3f} ({f[hi]:g} Hz)")
+    if am_discrepancy.SUBJECT_SD_SITE in idata.posterior:
+        q = _at_posture(idata.posterior[am_discrepancy.SUBJECT_SD_SITE], posture).quantile([0.05, 0.5, 0.95]).values
+        line += (f"; each subject's own, integrated out: spline-weight sd {q[1]:.3f} [{q[0]:.3f}, {q[2]:.3f}]"
+                 " (not in the stored subject curves)")
+    return line
 
 
 def diagnostics_line(diag: Diagnostics) -> str:

@@ -78,6 +78,89 @@ def test_loglik_multiplies_the_model_apparent_mass(dataset_factory, per_subject)
         np.testing.assert_allclose(float(total), want_t.sum() + np.sum(want_am(f)), rtol=1e-10)
 
 
+def _dense_subject_loglik(r, m, basis, sigma, tau):
+    """log N(r; 0, σ²I + τ² L Lᵀ), L the real linear map from the spline weights (re, im) to the residual's
+    (re, im), built column by column from the complex model m ⊙ Σ_k B_k v_k."""
+    from scipy.stats import multivariate_normal
+
+    n_f, k = basis.shape
+    cols = [m * basis[:, j] * unit for unit in (1.0, 1.0j) for j in range(k)]
+    lin = np.stack([np.r_[c.real, c.imag] for c in cols], axis=1)  # (2F, 2K)
+    cov = sigma**2 * np.eye(2 * n_f) + tau**2 * lin @ lin.T
+    return multivariate_normal(np.zeros(2 * n_f), cov).logpdf(np.r_[r.real, r.imag])
+
+
+def test_subject_discrepancy_integrated_out_matches_a_dense_gaussian():
+    rng = np.random.default_rng(7)
+    n_s, n_f, k = 3, 14, 5
+    basis = amd.spline_basis(np.linspace(1.0, 10.0, n_f), k)
+    m = rng.normal(size=(n_s, n_f)) + 1j * rng.normal(size=(n_s, n_f))
+    r = 0.1 * (rng.normal(size=(n_s, n_f)) + 1j * rng.normal(size=(n_s, n_f)))
+    for sigma, tau in ((0.05, 0.2), (0.1, 0.01), (0.02, 1.0)):
+        got = np.asarray(amd.subject_marginal_loglik(r, m, basis, sigma, tau))
+        want = [_dense_subject_loglik(r[s], m[s], basis, sigma, tau) for s in range(n_s)]
+        np.testing.assert_allclose(got, want, rtol=1e-10)
+    # no spread: the white-noise density of the residuals
+    white = norm.logpdf(r.real, scale=0.05).sum(-1) + norm.logpdf(r.imag, scale=0.05).sum(-1)
+    np.testing.assert_allclose(np.asarray(amd.subject_marginal_loglik(r, m, basis, 0.05, 1e-7)), white, rtol=1e-9)
+
+
+def test_subject_discrepancy_gradients_match_finite_differences():
+    import jax
+
+    rng = np.random.default_rng(8)
+    basis = amd.spline_basis(np.linspace(1.0, 10.0, 12), 4)
+    m0 = rng.normal(size=(2, 12)) + 1j * rng.normal(size=(2, 12))
+    obs = m0 * (1 + 0.1 * rng.normal(size=m0.shape)) + 0.05 * rng.normal(size=m0.shape)
+
+    def f(x):  # x = (log σ, log τ, model gain)
+        model = m0 * x[2]
+        return amd.subject_marginal_loglik(obs - model, model, basis, jax.numpy.exp(x[0]),
+                                           jax.numpy.exp(x[1])).sum()
+
+    x0 = np.array([np.log(0.05), np.log(0.2), 1.1])
+    grad = np.asarray(jax.grad(f)(x0))
+    h = 1e-6
+    fd = [(float(f(x0 + h * e)) - float(f(x0 - h * e))) / (2 * h) for e in np.eye(3)]
+    np.testing.assert_allclose(grad, fd, rtol=1e-6)
+
+
+def test_subject_discrepancy_defaults_and_errors():
+    assert not RunConfig().am_discrepancy_subject and RunConfig(am_discrepancy_subject=True).am_discrepancy_subject
+    with pytest.raises(BayesfootError, match="needs the shared one"):
+        RunConfig(am_discrepancy=False, am_discrepancy_subject=True)
+    with pytest.raises(BayesfootError, match="for one posture, not --posture all"):
+        RunConfig(posture="all", am_discrepancy=True, am_discrepancy_subject=True)
+    with pytest.raises(BayesfootError, match="needs --likelihood normal"):
+        RunConfig(likelihood="student", am_discrepancy_subject=True)
+    with pytest.raises(BayesfootError, match="at least 4 basis functions, got 3"):
+        RunConfig(am_discrepancy_subject=True, am_discrepancy_subject_basis=3)
+
+
+def test_subject_discrepancy_site_start_and_likelihood(dataset_factory):
+    """With the option the model samples τ_δ, starts it, and its likelihood is the integrated one."""
+    from bayesfoot.inference.run import AM_SUBJECT_SD_START, prepare_sampler
+
+    ds, _ = dataset_factory(n_subjects=2, noise=0.02)
+    cfg = RunConfig(am_discrepancy_subject=True, toe_resonance=False, shear=False, frequency_stride=1)
+    setup = prepare_sampler(ds, cfg, source="test", log=lambda s: None)
+    trace = handlers.trace(handlers.seed(setup.model_fn, 0)).get_trace()
+    assert trace["am_subject_sd"]["value"].shape == ()
+    assert setup.init["am_subject_sd"] == AM_SUBJECT_SD_START
+    assert setup.inputs.am_subject_basis.shape == (setup.obs.freqs_am.size, cfg.am_discrepancy_subject_basis)
+    # with no spread the integrated likelihood is the white-noise one of the model without the option
+    plain = prepare_sampler(ds, RunConfig(toe_resonance=False, shear=False, frequency_stride=1), source="test",
+                            log=lambda s: None)
+    values = {k: v["value"] for k, v in handlers.trace(handlers.seed(plain.model_fn, 1)).get_trace().items()
+              if v["type"] == "sample"}
+    factors = [float(handlers.trace(handlers.substitute(handlers.seed(fn, 0), data=values | extra)).get_trace()
+                     ["likelihood"]["fn"].log_factor)
+               for fn, extra in ((plain.model_fn, {}), (setup.model_fn, {"am_subject_sd": 1e-7}),
+                                 (setup.model_fn, {"am_subject_sd": 0.3}))]
+    np.testing.assert_allclose(factors[1], factors[0], rtol=1e-9)
+    assert factors[2] != pytest.approx(factors[0], rel=1e-6)
+
+
 def test_option_errors_and_joint_sites(dataset_factory):
     with pytest.raises(BayesfootError, match="cannot be combined with --no-apparent-mass"):
         RunConfig(am_discrepancy=True, use_apparent_mass=False)
