@@ -94,3 +94,15 @@ def subject_marginal_loglik(resid, model_am, basis, sigma, subject_sd):
     logdet = (n * jnp.log(sigma**2) + 2.0 * jnp.sum(jnp.log(jnp.diagonal(chol, axis1=-2, axis2=-1)), -1)
               - k * jnp.log(ratio))
     return -0.5 * (n * jnp.log(2.0 * jnp.pi) + logdet + quad)
+
+
+def subject_start(am_obs: np.ndarray, am_model: np.ndarray, basis: np.ndarray) -> tuple[float, float]:
+    """Start (σ_am, τ_δ) of ``am_discrepancy_subject`` from the least-squares fits' curves ``am_model`` (S, F) and
+    the data ``am_obs`` (S, F): each subject's ratio to its fit, about the subjects' mean ratio, is fitted by
+    ``basis`` (F, K); σ_am is the r.m.s. per part of what that leaves, τ_δ that of the fitted weights."""
+    ratio = am_obs / am_model
+    shared = ratio.mean(axis=0)
+    coef, *_ = np.linalg.lstsq(basis.astype(complex), (ratio / shared - 1).T, rcond=None)  # (K, S)
+    resid = am_obs - am_model * shared * (1 + (basis @ coef).T)
+    return (max(float(np.sqrt(np.mean(np.abs(resid) ** 2) / 2)), 1e-3),
+            max(float(np.sqrt(np.mean(np.abs(coef) ** 2) / 2)), 1e-3))

@@ -133,14 +133,14 @@ def with_uninformed_tau_scale(prior: PopulationPrior, informed: np.ndarray, cfg:
 
 def initial_values(
     lsq: LsqResult, prior: PopulationPrior, varying: np.ndarray, centred: np.ndarray, discrepancy: str = "none",
-    toe_resonance: bool = False, am_basis: int = 0, am_subject: bool = False,
+    toe_resonance: bool = False, am_basis: int = 0,
 ) -> dict:
     """Start every chain near the least-squares fits (subject values, their mean and spread)."""
     theta = np.array([f.theta for f in lsq.subjects])
     eps = np.array([f.epsilon_noise for f in lsq.subjects])
     am_eps = np.array([f.epsilon_am for f in lsq.subjects])
     return start_from_fits(theta, eps, am_eps, prior, varying, centred, discrepancy, toe_resonance, am_basis,
-                           lsq_toe_values(lsq), am_subject)
+                           lsq_toe_values(lsq))
 
 
 def lsq_toe_values(lsq: LsqResult) -> np.ndarray | None:
@@ -161,14 +161,10 @@ def with_subject_toe_start(init: dict, n_sub: int, toe_start: np.ndarray | None 
     return out
 
 
-#: start of the subjects' apparent-mass discrepancy spread τ_δ (a tenth of the curve; its prior scale is 0.25)
-AM_SUBJECT_SD_START = 0.1
-
-
 def start_from_fits(
     theta: np.ndarray, eps: np.ndarray, am_eps: np.ndarray, prior: PopulationPrior, varying: np.ndarray,
     centred: np.ndarray, discrepancy: str = "none", toe_resonance: bool = False, am_basis: int = 0,
-    toe_start: np.ndarray | None = None, am_subject: bool = False,
+    toe_start: np.ndarray | None = None,
 ) -> dict:
     """Initial values from per-subject fits: θ (S, P); errors ε (..., S, A) in the likelihood's noise units
     (LsqFit.epsilon_noise) and ε_am (..., S).
@@ -176,8 +172,7 @@ def start_from_fits(
     Leading axes of ε and ε_am (postures of a joint model) give noise scales per posture.
     ``am_basis``: basis functions of the apparent-mass discrepancy (0 without it), started at δ = 0.
     ``toe_start`` (..., S, 2): the fits' log f_r and log ζ of the toes, whose medians over subjects start
-    the toe resonance (without them: the prior medians). ``am_subject``: the subjects' own apparent-mass
-    discrepancies (``am_discrepancy_subject``), their spread started at ``AM_SUBJECT_SD_START``.
+    the toe resonance (without them: the prior medians).
     """
     mu = theta.mean(axis=0)
     tau = np.clip(theta[:, varying].std(axis=0), 0.05, 2 * prior.tau_scale[varying])
@@ -201,9 +196,17 @@ def start_from_fits(
             init["rho_am"] = np.full(np.shape(init["sigma_am"]), 0.5)
     if am_basis and "sigma_am" in init:
         init[am_discrepancy.SITE] = np.zeros(np.shape(init["sigma_am"]) + (am_basis, 2))
-        if am_subject:
-            init[am_discrepancy.SUBJECT_SD_SITE] = np.full(np.shape(init["sigma_am"]), AM_SUBJECT_SD_START)
     return init
+
+
+def with_am_subject_start(init: dict, lsq: LsqResult, obs: Observations, cfg: RunConfig, basis: np.ndarray) -> dict:
+    """``init`` with σ_am and τ_δ of ``am_discrepancy_subject`` started from the subjects' least-squares curves
+    (am_discrepancy.subject_start): the fits' apparent-mass misfit is mostly what δ_s absorbs, not noise."""
+    fn = jax.vmap(get_model(cfg.model).response_function(cfg.posture), in_axes=(0, 0, None))
+    theta = np.array([f.theta for f in lsq.subjects])
+    _, am = fn(jnp.asarray(theta), jnp.asarray(obs.body_mass), jnp.asarray(obs.freqs_am))
+    sigma, tau = am_discrepancy.subject_start(obs.am, np.asarray(am), basis)
+    return init | {"sigma_am": np.float64(sigma), am_discrepancy.SUBJECT_SD_SITE: np.float64(tau)}
 
 
 #: starting variance of every toe-resonance site in the dense mass (log scale; the prior sds are 0.12 for f_r and 0.6
@@ -412,10 +415,11 @@ def prepare_sampler(
     init = None
     if lsq is not None:
         init = initial_values(lsq, prior, varying, centred, cfg.discrepancy, cfg.toe_resonance,
-                              cfg.am_discrepancy_basis if cfg.am_discrepancy else 0,
-                              bool(cfg.am_discrepancy_subject and use_am and obs.am_per_subject))
+                              cfg.am_discrepancy_basis if cfg.am_discrepancy else 0)
         if cfg.toe_resonance_per_subject:
             init = with_subject_toe_start(init, len(obs.subjects), lsq_toe_values(lsq))
+        if inputs.am_subject_basis is not None:
+            init = with_am_subject_start(init, lsq, obs, cfg, np.asarray(inputs.am_subject_basis))
     if cfg.shear:
         model_fn, init, shear = apply_shear(
             model_fn, lambda sh: make_numpyro_model(m.response_function(cfg.posture), prior,

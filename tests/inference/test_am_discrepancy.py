@@ -125,6 +125,20 @@ def test_subject_discrepancy_gradients_match_finite_differences():
     np.testing.assert_allclose(grad, fd, rtol=1e-6)
 
 
+def test_subject_start_recovers_spread_and_noise():
+    """Curves made with known per-subject spline factors and noise: the start finds both scales."""
+    rng = np.random.default_rng(9)
+    f = np.arange(0.5, 20.01, 0.25)
+    basis = amd.spline_basis(f, 8)
+    n_s, tau, sigma = 40, 0.1, 0.01
+    model = (1.0 + 0.5j * f / 20)[None] * np.ones((n_s, 1))
+    v = tau * (rng.normal(size=(n_s, 8)) + 1j * rng.normal(size=(n_s, 8)))
+    obs = model * (1 + v @ basis.T) + sigma * (rng.normal(size=model.shape) + 1j * rng.normal(size=model.shape))
+    got_sigma, got_tau = amd.subject_start(obs, model, basis)
+    assert got_sigma == pytest.approx(sigma * np.sqrt(1 - 8 / f.size), rel=0.1)  # the fit takes 8 of the dims
+    assert got_tau == pytest.approx(tau, rel=0.15)
+
+
 def test_subject_discrepancy_defaults_and_errors():
     assert not RunConfig().am_discrepancy_subject and RunConfig(am_discrepancy_subject=True).am_discrepancy_subject
     with pytest.raises(BayesfootError, match="needs the shared one"):
@@ -139,14 +153,14 @@ def test_subject_discrepancy_defaults_and_errors():
 
 def test_subject_discrepancy_site_start_and_likelihood(dataset_factory):
     """With the option the model samples τ_δ, starts it, and its likelihood is the integrated one."""
-    from bayesfoot.inference.run import AM_SUBJECT_SD_START, prepare_sampler
+    from bayesfoot.inference.run import prepare_sampler
 
     ds, _ = dataset_factory(n_subjects=2, noise=0.02)
     cfg = RunConfig(am_discrepancy_subject=True, toe_resonance=False, shear=False, frequency_stride=1)
     setup = prepare_sampler(ds, cfg, source="test", log=lambda s: None)
     trace = handlers.trace(handlers.seed(setup.model_fn, 0)).get_trace()
     assert trace["am_subject_sd"]["value"].shape == ()
-    assert setup.init["am_subject_sd"] == AM_SUBJECT_SD_START
+    assert 1e-3 <= setup.init["am_subject_sd"] < 1.0 and 1e-3 <= setup.init["sigma_am"] < 0.1
     assert setup.inputs.am_subject_basis.shape == (setup.obs.freqs_am.size, cfg.am_discrepancy_subject_basis)
     # with no spread the integrated likelihood is the white-noise one of the model without the option
     plain = prepare_sampler(ds, RunConfig(toe_resonance=False, shear=False, frequency_stride=1), source="test",
