@@ -26,7 +26,7 @@ subjects' apparent masses differ from the model's in ways their parameters canno
 apparent mass informs their parameters less; where the model follows them, τ_δ → 0 and the likelihood is the
 white-noise one. On the SYNTHETIC cohort the subjects' apparent mass comes from model-2a parameters drawn
 independently of their foot-model parameters (DATA.md), so without δ_s it pulled each subject's body-chain
-parameters (a, h) off their truth (BENCHMARKS.md §2, "The subjects' own apparent mass").
+parameters (a, h) off their truth (BENCHMARKS.md §2, "The subjects' own intervals").
 """
 
 from __future__ import annotations

@@ -111,7 +111,7 @@ def transmissibility_noise_scale(obs: Observations, cfg: RunConfig) -> np.ndarra
     gain (observations.relative_noise_scale). An H1 estimate's error grows with the response,
     var ≈ (1 − γ²)/(2 n_d γ²)·|H|² (Bendat & Piersol, Random Data, 4th ed., §9.2.3), so at a constant
     coherence its sd is a fraction of |H|. On the SYNTHETIC cohort the error's r.m.s. over subjects follows
-    |T| within ±15 % over 10–100 Hz while |T| itself falls fourfold (BENCHMARKS.md §2, "Relative noise").
+    |T| within ±15 % over 10–100 Hz while |T| itself falls fourfold (BENCHMARKS.md §2, "The subjects' own intervals").
     "absolute": 1. With ``coherence_weighting`` either is divided by the
     square root of the weight γ²/(1 − γ²), normalised to mean 1 per area.
     """

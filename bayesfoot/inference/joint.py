@@ -23,7 +23,12 @@ import xarray as xr
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import am_discrepancy
 from bayesfoot.inference.config import RunConfig
-from bayesfoot.inference.hierarchical import make_joint_model, model_inputs, transmissibility_noise_scale
+from bayesfoot.inference.hierarchical import (
+    estimator_nodes,
+    make_joint_model,
+    model_inputs,
+    transmissibility_noise_scale,
+)
 from bayesfoot.inference.lsq import fit_lsq
 from bayesfoot.inference.observations import (
     Observations,
@@ -199,7 +204,7 @@ def calibrate_joint(
     predictive = _stack([
         posterior_predictive(cfg.model, p, posture_samples(post, i) | {"tau": samples["tau"]}, o, freqs_full,
                              cfg.predictive_draws, cfg.seed + 7919 * i, setup.use_am,
-                             transmissibility_noise_scale(o, cfg))
+                             transmissibility_noise_scale(o, cfg), estimator_nodes(o, cfg))
         for i, (p, o) in enumerate(zip(postures, obs))], postures)
     observed = _stack([observed_group(o, setup.use_am) for o in obs], postures)
     timings = {"lsq_seconds": setup.lsq_seconds, "sampling_seconds": t_sample,

@@ -26,6 +26,7 @@ from bayesfoot.inference.hierarchical import (
     TOE_SUBJECT_SITES,
     ModelInputs,
     ar1_complex_noise,
+    estimator_nodes,
     make_numpyro_model,
     model_inputs,
     subject_site,
@@ -269,8 +270,8 @@ def _complex_parts(name: str, value: np.ndarray, dims: list[str], coords: dict, 
     }
 
 
-PREDICTIVE_KEYS = ("t_subject", "t_cohort_mean", "t_new_subject", "t_rep", "am_subject", "am_cohort_mean",
-                   "am_new_subject")
+PREDICTIVE_KEYS = ("t_subject", "t_cohort_mean", "t_new_subject", "t_rep", "t_expected", "am_subject",
+                   "am_cohort_mean", "am_new_subject")
 
 
 def toe_predictive_values(samples: dict, take, n: int, n_sub: int):
@@ -291,12 +292,15 @@ def toe_predictive_values(samples: dict, take, n: int, n_sub: int):
 def posterior_predictive(
     model: str, posture: str, samples: dict, obs: Observations, freqs_full: np.ndarray,
     n_keep: int, seed: int, use_am: bool, noise_scale: np.ndarray | None = None,
+    estimator: tuple[np.ndarray, np.ndarray | None] | None = None,
 ) -> xr.Dataset:
     """Thinned posterior predictive, stored as float32 real/imaginary parts.
 
     Per kept draw: replicated observations (model + noise of the run's noise model,
     AR(1) over frequency when the run has ``rho_t``, each datum's sd σ_t times its ``noise_scale`` (S, F, A),
-    hierarchical.transmissibility_noise_scale; without it σ_t) in the band; noise-free
+    hierarchical.transmissibility_noise_scale; without it σ_t) in the band, about what the H1 estimator measures
+    of the subject's model where the run models it (``estimator``: hierarchical.estimator_nodes's nodes and
+    stencil; that expectation is also stored, as ``t_expected``), else about the model itself; noise-free
     model curves per subject, their cohort mean, and a new subject drawn from the
     population (cohort-mean body mass) on the data's full frequency grid and on
     the apparent-mass grid. With ``toe_fr_hz`` in the draws (``--toe-resonance``) the
@@ -309,8 +313,11 @@ def posterior_predictive(
     step = max(1, int(np.ceil(n_chain * n_draw / n_keep)))
     draw_idx = np.arange(0, n_draw, step)
     freqs_am = obs.freqs_am if use_am else np.zeros(0)
-    f_all = jnp.asarray(np.concatenate([freqs_full, freqs_am]))
+    nodes, stencil = estimator if estimator is not None else (obs.freqs, None)
+    nodes = np.zeros(0) if stencil is None else np.asarray(nodes)
+    f_all = jnp.asarray(np.concatenate([freqs_full, nodes, freqs_am]))
     n_full = len(freqs_full)
+    n_t = n_full + len(nodes)  # the transmissibility's frequencies in f_all: the full grid, then the nodes
     band_idx = jnp.asarray(np.searchsorted(freqs_full, obs.freqs))
     mass = jnp.asarray(obs.body_mass)
     mean_mass = jnp.full((1,), float(obs.body_mass.mean()))
@@ -333,8 +340,10 @@ def posterior_predictive(
         shape = (theta.shape[0], band_idx.shape[0], t.shape[-1])
         noise = ar1_complex_noise(k2, shape, sigma_t, rho_t) * scale
         am_factor = am_discrepancy.factor(basis, delta_w) if with_delta else 1.0
-        t_full, am_sub, am_new = t[:, :n_full], am[:, n_full:] * am_factor, am_new[0, n_full:] * am_factor
-        return (t_full, t_full.mean(0), t_new[0, :n_full], t_full[:, band_idx] + noise,
+        t_full, am_sub, am_new = t[:, :n_full], am[:, n_t:] * am_factor, am_new[0, n_t:] * am_factor
+        t_band = (t_full[:, band_idx] if stencil is None
+                  else jnp.einsum("fe,sea->sfa", jnp.asarray(stencil), t[:, n_full:n_t]))
+        return (t_full, t_full.mean(0), t_new[0, :n_full], t_band + noise, t_band,
                 am_sub, am_sub.mean(0), am_new)
 
     def take(name):
@@ -358,6 +367,8 @@ def posterior_predictive(
         "t_cohort_mean": ("t_cohort_mean", cd + ["frequency_full", "area"]),
         "t_new_subject": ("t_new_subject", cd + ["frequency_full", "area"]),
     }
+    if stencil is not None:
+        layout["t_expected"] = ("t_expected", cd + ["subject", "frequency", "area"])
     if use_am:
         layout |= {
             "am_subject": ("am_subject", cd + ["subject", "frequency_am"]),
@@ -592,7 +603,7 @@ def calibrate(
     log(f"posterior predictive from {cfg.predictive_draws} thinned draws ...")
     predictive = posterior_predictive(cfg.model, cfg.posture, samples, obs, ds["frequency"].values.astype(float),
                                       cfg.predictive_draws, cfg.seed, setup.use_am,
-                                      transmissibility_noise_scale(obs, cfg))
+                                      transmissibility_noise_scale(obs, cfg), estimator_nodes(obs, cfg))
     timings = {"lsq_seconds": setup.lsq_seconds, "sampling_seconds": t_sample,
                "total_seconds": time.perf_counter() - t0}
     return assemble(

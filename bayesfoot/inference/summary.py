@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import arviz as az
 import numpy as np
+import xarray as xr
 
 from bayesfoot.inference import am_discrepancy
 from bayesfoot.inference.config import RunConfig
@@ -93,15 +94,21 @@ def lag_correlation(r: np.ndarray, lag: int = 1) -> float:
 
 def residual_correlation(idata: az.InferenceData, posture: str | None = None) -> dict[str, float]:
     """Per area: the lag-one correlation over the fitted frequencies of the residual, data minus the posterior
-    median of the subject's noise-free curve (real and imaginary parts, averaged over subjects). Near 0 where
-    the noise model's independence holds; empty when the run file lacks the curves."""
+    median of the subject's noise-free expectation (``t_expected``, what the H1 estimator measures of the model,
+    where the run modelled it; else the noise-free curve itself; real and imaginary parts, averaged over
+    subjects). Near 0 where the noise model's independence holds; empty when the run file lacks the curves."""
     pp, od = getattr(idata, "posterior_predictive", None), idata.observed_data
     if pp is None or "t_subject_re" not in pp or "transmissibility_re" not in od:
         return {}
     f = od["frequency"].values
-    resid = [(_at_posture(od[f"transmissibility_{part}"], posture)
-              - _at_posture(pp[f"t_subject_{part}"], posture).median(("chain", "draw"))
-              .sel(frequency_full=f).rename(frequency_full="frequency").assign_coords(frequency=f))
+
+    def expected(part: str) -> xr.DataArray:
+        if f"t_expected_{part}" in pp:
+            return _at_posture(pp[f"t_expected_{part}"], posture).median(("chain", "draw"))
+        return (_at_posture(pp[f"t_subject_{part}"], posture).median(("chain", "draw"))
+                .sel(frequency_full=f).rename(frequency_full="frequency").assign_coords(frequency=f))
+
+    resid = [(_at_posture(od[f"transmissibility_{part}"], posture) - expected(part))
              .transpose("area", "subject", "frequency").values for part in ("re", "im")]
     return {str(a): lag_correlation(np.concatenate([r[i] for r in resid]))
             for i, a in enumerate(od["area"].values)}

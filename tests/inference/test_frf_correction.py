@@ -130,3 +130,21 @@ def test_a_run_with_moments_samples_through_the_stencil(dataset_factory):
     assert not any(line.startswith("note: the band starts") for line in lines)
     assert RunConfig.from_json(idata.posterior.attrs["run_config"]).frf_correction
     assert np.all(np.isfinite(idata.log_likelihood["log_lik"].values))
+    # the replicated data scatter about what the estimator measures of each subject's model, which is stored
+    from bayesfoot.inference.observations import observations_from_dataset as obs_of
+    from bayesfoot.models.soft_tissue import with_soft_tissue
+
+    pp, post = idata.posterior_predictive, idata.posterior
+    obs = obs_of(ds, "backward", cfg.band_hz, AREAS, stride=cfg.frequency_stride)
+    nodes, weights = estimator_nodes(obs, cfg)
+    d = int(pp["draw"].values[0])
+    theta = post["theta"].sel(chain=0, draw=d).values
+    fr, zeta = (post[k].sel(chain=0, draw=d).values for k in ("toe_fr_subject_hz", "toe_zeta_subject"))
+    want = []
+    for s in range(2):
+        t, _ = M.response_function("backward")(theta[s], float(obs.body_mass[s]), jnp.asarray(nodes))
+        t = with_soft_tissue(t, jnp.asarray(nodes), AREAS.index("toes"), fr[s], zeta[s])
+        want.append(weights @ np.asarray(t))
+    got = (pp["t_expected_re"] + 1j * pp["t_expected_im"]).sel(chain=0, draw=d).values
+    np.testing.assert_allclose(got, np.array(want), rtol=2e-4, atol=2e-5)  # stored in float32
+    assert pp["t_expected_re"].dims == ("chain", "draw", "subject", "frequency", "area")
