@@ -111,7 +111,8 @@ def main() -> int:
                for path in args.runs}  # options a run file predates take their defaults
     first = configs[args.runs[0]]
     for path, c in configs.items():
-        differ = sorted(k for k in set(c) | set(first) if c.get(k) != first.get(k))
+        # ``defaulted`` records which options were left to their defaults, not what they were: compare the values
+        differ = sorted(k for k in (set(c) | set(first)) - {"defaulted"} if c.get(k) != first.get(k))
         if differ:
             raise SystemExit(f"{path}: run options differ from {args.runs[0]} ({', '.join(differ)}); "
                              "pool runs of one configuration")

@@ -422,6 +422,8 @@ def prepare_sampler(
                                             unresolved_parameters(lsq, m.n_params, cfg))
     prior = with_uninformed_tau_scale(prior, informed, cfg)
     inputs = model_inputs(obs, cfg, centred, varying)
+    if cfg.am_discrepancy_subject and use_am and not obs.am_per_subject:
+        log("note: --am-discrepancy-subject changes nothing here: the data hold the cohort-mean apparent mass only")
     model_fn = make_numpyro_model(m.response_function(cfg.posture), prior, inputs, cfg)
     init = None
     if lsq is not None:

@@ -175,6 +175,17 @@ def test_subject_discrepancy_site_start_and_likelihood(dataset_factory):
     assert factors[2] != pytest.approx(factors[0], rel=1e-6)
 
 
+def test_subject_discrepancy_without_per_subject_data_says_so(dataset_factory):
+    from bayesfoot.inference.run import prepare_sampler
+
+    ds, _ = dataset_factory(n_subjects=2, noise=0.02, per_subject_am=False)
+    lines = []
+    setup = prepare_sampler(ds, RunConfig(am_discrepancy_subject=True, toe_resonance=False, shear=False),
+                            source="test", log=lines.append)
+    assert any("--am-discrepancy-subject changes nothing here" in line for line in lines)
+    assert setup.inputs.am_subject_basis is None and "am_subject_sd" not in setup.init
+
+
 def test_option_errors_and_joint_sites(dataset_factory):
     with pytest.raises(BayesfootError, match="cannot be combined with --no-apparent-mass"):
         RunConfig(am_discrepancy=True, use_apparent_mass=False)
