@@ -138,12 +138,13 @@ def _one_fit(resid, jac, fn, theta0, lo, hi, names, mass, t_obs, am_obs, freqs, 
     ``noise_passes`` = N > 0: the first fit is of the transmissibility alone; each of the N refits then weights
     every area and the apparent mass by 1/(its r.m.s. residual at the previous fit), the noise scales the
     sampler's likelihood estimates, so that no block outweighs the others by its units or its misfit.
-    ``relative_noise`` (with ``noise_passes``): the transmissibility's residuals are measured in units of the datum's
-    own gain |T_obs| (observations.relative_noise_scale), as the likelihood's relative noise scale does.
+    ``relative_noise``: the noise passes' weights and ``epsilon_noise`` measure the transmissibility's residuals in
+    units of the datum's own gain |T_obs| (observations.relative_noise_scale), as the likelihood's relative noise
+    scale does.
     """
     n_t, n_par = len(freqs), len(names)
     f_all = jnp.asarray(np.concatenate([freqs, freqs_am]))
-    scale = relative_noise_scale(t_obs) if relative_noise and noise_passes else np.ones(t_obs.shape)
+    scale = relative_noise_scale(t_obs) if relative_noise else np.ones(t_obs.shape)
     w_area, w_am = np.ones((n_t, len(fitted))), (0.0 if noise_passes else am_weight)
     x = np.clip(theta0, lo + 1e-9, hi - 1e-9)
     for k in range(noise_passes + 1):
@@ -200,8 +201,8 @@ def fit_lsq(
     reported for every area). ``toe_factor``: fit the toes' soft-tissue factor too (each fit its
     own f_r and ζ, in ``LsqFit.toe``), when the toes are fitted. ``noise_passes`` > 0: weight each area and
     the apparent mass by its estimated noise (``_one_fit``), as the sampler's likelihood does; 0 (the default)
-    is the thesis's unweighted fit. ``relative_noise``: with ``noise_passes``, measure the transmissibility's
-    residuals relative to each datum's gain (``_one_fit``).
+    is the thesis's unweighted fit. ``relative_noise``: measure the transmissibility's residuals relative to each
+    datum's gain, for the noise passes' weights and ``epsilon_noise`` (``_one_fit``).
     """
     m = get_model(model)
     v0 = m.default_log_params(posture) if theta0 is None else np.asarray(theta0, float)
