@@ -59,7 +59,7 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mass-regularization", dest="regularize_mass", action=argparse.BooleanOptionalAction,
                    default=None,
                    help="shrink the warm-up's covariance estimate towards 1e-3 I, as NumPyro and Stan do. Default "
-                        "off for the default dense subject blocks in float64 with --warmup 500 or more, else on. "
+                        "off for the default dense subject blocks in float64 with --warmup 300 or more, else on. "
                         "Without it, on the bundled synthetic cohort, the leapfrog step grew threefold and the steps "
                         "per draw halved, with the same posterior (with --dense-mass it needs --precision float64; "
                         "BENCHMARKS.md section 5)")

@@ -21,8 +21,10 @@ BEFORE_OPTION = {"lsq_weighting": "equal", "target_accept": 0.85, "precision": "
                  "frf_correction": False}
 #: the transmissibility's noise sd per area: σ_a itself, or σ_a times the datum's own gain |T_obs| (a relative error)
 NOISE_SCALES = ("relative", "absolute")
-#: the shortest warm-up whose windows estimated the subjects' dense blocks without regularisation (BENCHMARKS.md §5)
-FULL_WARMUP = 500
+#: the shortest warm-up measured to estimate the subjects' dense blocks without regularisation: 300 on the bundled
+#: SYNTHETIC cohort converged with 15 steps per draw, as 500 does (BENCHMARKS.md §5, "The mass matrix's
+#: regularisation"; §2, "The subjects' own intervals")
+FULL_WARMUP = 300
 #: arithmetic of the NUTS run (the least-squares start, the derived quantities and the predictive stay float64)
 PRECISIONS = ("float64", "float32")
 
@@ -116,9 +118,9 @@ class RunConfig:
     every variance. The subjects' best-determined log-parameters have posterior sds of 0.001–0.004 on the bundled
     SYNTHETIC cohort, so their mass is far too light and the step shrinks to fit them. False uses the window's
     covariance as it is: in float64 the step rose from about 0.03 to 0.096 and the steps per draw fell from 127
-    to 63 (BENCHMARKS.md §5, "The mass matrix's regularisation"). It is kept on below FULL_WARMUP, the only
-    length measured without it, because a short warm-up's windows hold too few draws to estimate a dense block on
-    their own; and with dense blocks in float32 every transition diverged (so that combination is refused).
+    to 63 (BENCHMARKS.md §5, "The mass matrix's regularisation"). It is kept on below FULL_WARMUP (300), the
+    shortest length measured without it, because a short warm-up's windows hold too few draws to estimate a dense
+    block on their own; and with dense blocks in float32 every transition diverged (so that combination is refused).
     ``lsq_weighting`` (default "noise" for one posture): the least-squares start weights each area and the
     apparent mass by its estimated noise, as the likelihood does (inference.lsq). "equal" weights every
     residual alike, as the thesis did: then the normalised apparent mass, whose misfit is tens of times the
