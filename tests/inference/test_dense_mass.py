@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from bayesfoot.inference import RunConfig
+from bayesfoot.inference.config import FULL_WARMUP
 from bayesfoot.inference.hierarchical import subject_site, toe_subject_site
 from bayesfoot.inference.run import prepare_sampler
 from bayesfoot.inference.sampling import mass_blocks, run_nuts, subject_block
@@ -13,6 +14,7 @@ def test_default_is_dense_subject_blocks_for_one_posture_in_float64():
     cfg = RunConfig()
     assert cfg.dense_mass and not cfg.dense_population and cfg.precision == "float64"
     assert not cfg.regularize_mass  # the measured setting: 500 warm-up iterations, unregularised
+    assert not RunConfig(warmup=FULL_WARMUP).regularize_mass and RunConfig(warmup=FULL_WARMUP - 1).regularize_mass
     assert RunConfig(warmup=100).regularize_mass  # too few draws per window to estimate a block on its own
     float32 = RunConfig(precision="float32")  # dense blocks diverge in float32: it keeps the diagonal
     assert not float32.dense_mass and float32.regularize_mass
