@@ -98,8 +98,8 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                         "integrated out, its spread learned), where the data have each subject's apparent mass; "
                         "one posture, with --am-discrepancy. On the synthetic cohort the subjects' apparent masses "
                         "come from body parameters of their own and pull the body chain's (a, h) off their truth; "
-                        "this option removed part of that pull at 1.7 times the wall time (BENCHMARKS.md "
-                        "section 2)")
+                        "this experimental option removed part of that pull at 1.7 times the wall time, and on a "
+                        "second cohort did not converge (BENCHMARKS.md section 2)")
     p.add_argument("--shear", action=argparse.BooleanOptionalAction, default=None,
                    help="sample the subjects' parameters in coordinates that follow their trade-off with the pooled "
                         "ones (with --random-effects all: with their own uninformed ones; slopes from the posterior "

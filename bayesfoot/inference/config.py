@@ -91,8 +91,9 @@ class RunConfig:
     AR(1) discrepancy; it applies where the data hold each subject's apparent mass): each subject's curve also has
     a smooth factor 1 + δ_s(f) of its own (``am_discrepancy_subject_basis`` splines, weights ~ Normal(0, τ_δ),
     τ_δ ~ HalfNormal(``am_discrepancy_sd``)), integrated out exactly (am_discrepancy.subject_marginal_loglik).
-    On the SYNTHETIC cohort it narrowed the gap in the subjects' own coverage only in part, at 1.7 times the
-    wall time, so it is not the default (BENCHMARKS.md §2, "The subjects' own intervals").
+    Experimental: on the bundled SYNTHETIC cohort it narrowed the gap in the subjects' own coverage only in part,
+    at 1.7 times the wall time, and on the cohort of seed 2019 its chains settled in two modes (R-hat 1.74), so it
+    is not the default (BENCHMARKS.md §2, "The subjects' own intervals").
     Joint model (posture "all"): posture log-changes δ ~ Normal(0, posture_effect_scale)
     relative to neutral; 0.5 makes a change beyond ×/÷2.7 a 5 % prior event, while
     thesis Table 17 changes reach 36 % (0.31 log units). Centred on no change, so
