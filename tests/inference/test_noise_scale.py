@@ -12,7 +12,7 @@ from bayesfoot.inference.observations import RELATIVE_SCALE_FLOOR, observations_
 from bayesfoot.models import get_model
 
 AREAS = get_model("fas8").outputs
-#: the physics stands in as a fixed prediction; no toe factor, no apparent-mass discrepancy
+#: options that leave the likelihood to the transmissibility alone: no toe factor, no apparent mass
 PLAIN = {"toe_resonance": False, "am_discrepancy": False, "use_apparent_mass": False}
 
 
