@@ -36,7 +36,7 @@ from profile_shift import rms_part, true_area_response
 import bayesfoot  # noqa: F401
 from bayesfoot.data import area_average, default_cohort_path, load_measurements, transmissibility, true_transmissibility
 from bayesfoot.inference import RunConfig
-from bayesfoot.inference.hierarchical import estimator_nodes
+from bayesfoot.inference.hierarchical import estimator_nodes, through_estimator
 from bayesfoot.inference.observations import observations_from_dataset
 from bayesfoot.inference.summary import lag_correlation
 from bayesfoot.models import get_model
@@ -90,7 +90,7 @@ def estimated_area_response(ds, obs, posture: str) -> np.ndarray:
                         "coherence": xr.ones_like(t.real)})
     areas = area_average(clean).sel(posture=posture, location=list(obs.areas))
     t_areas = transmissibility(areas).transpose("subject", "frequency", "location").values  # (S, E, A)
-    return np.einsum("fe,sea->sfa", weights, t_areas)
+    return np.asarray(through_estimator(weights, t_areas))
 
 
 def shared_error_table(ratio: np.ndarray, freqs: np.ndarray, areas) -> None:

@@ -67,8 +67,8 @@ class RunConfig:
     "The H1 estimator's bias"). Old run files read back as off. ``noise_scale`` "absolute" (the default): the
     transmissibility residuals of an area have one sd σ_a over the band; "relative": σ_a·|T_obs| per datum, the H1
     estimate's error model at constant coherence (hierarchical.transmissibility_noise_scale). On the SYNTHETIC
-    cohort the error follows |T|, yet the posterior was the same within a few percent (BENCHMARKS.md §2, "Relative
-    noise"), so the default stays. ``exclude_areas``: areas left out of the
+    cohort the error follows |T|, yet the posterior was the same within a few percent (BENCHMARKS.md §2, "The subjects'
+    own intervals"), so the default stays. ``exclude_areas``: areas left out of the
     likelihood (and the least-squares start), e.g. the toes, whose soft tissue
     resonates above 100 Hz in a way fas8 cannot represent; they are still predicted.
     ``toe_resonance`` (default: on for one posture unless the toes are excluded): multiply the toes'
@@ -185,7 +185,7 @@ class RunConfig:
     am_discrepancy_subject_basis: int = 10
     am_discrepancy_sd: float = 0.25
     shear: bool | None = None  # None: on unless posture is "all"
-    precision: str | None = None  # None: "float32" for one posture, "float64" for "all"
+    precision: str | None = None  # None: "float64" (float32 only when asked for, and for one posture)
     extra: dict = field(default_factory=dict)
     #: the options above that were left unset (None) and resolved for this posture; :meth:`for_job` redoes them
     defaulted: tuple[str, ...] = ()

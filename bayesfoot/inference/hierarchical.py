@@ -136,6 +136,12 @@ def estimator_nodes(obs: Observations, cfg: RunConfig) -> tuple[np.ndarray, np.n
     return frf_stencil(obs.freqs, obs.frf_moments, step, obs.bin_hz)
 
 
+def through_estimator(stencil, t_nodes):
+    """What the H1 estimator measures at the fitted frequencies: the (F, E) stencil of :func:`estimator_nodes`
+    applied to transmissibilities at its nodes, (S, E, A) -> (S, F, A)."""
+    return jnp.einsum("fe,sea->sfa", stencil, t_nodes)
+
+
 def toe_area_index(areas: tuple[str, ...], cfg: RunConfig) -> int:
     """Index of the toes area when the run models its soft-tissue resonance, else −1."""
     if not cfg.toe_resonance:
@@ -345,7 +351,7 @@ def posture_loglik(batched, theta, inputs: ModelInputs, cfg: RunConfig, noise: d
         t_band = with_soft_tissue(t_band, inputs.freqs_all[: inputs.n_t], inputs.toe_index, noise["toe_fr_hz"],
                                   noise["toe_zeta"])
     if inputs.t_stencil is not None:
-        t_band = jnp.einsum("fe,sea->sfa", inputs.t_stencil, t_band)
+        t_band = through_estimator(inputs.t_stencil, t_band)
     resid_t = (inputs.t_obs - t_band) / inputs.t_scale  # in units of σ_t
     if cfg.discrepancy == "gain":
         ll_area = gain_marginal_loglik(

@@ -30,6 +30,7 @@ from bayesfoot.inference.hierarchical import (
     make_numpyro_model,
     model_inputs,
     subject_site,
+    through_estimator,
     tilde_from_theta,
     toe_subject_site,
     transmissibility_noise_scale,
@@ -342,7 +343,7 @@ def posterior_predictive(
         am_factor = am_discrepancy.factor(basis, delta_w) if with_delta else 1.0
         t_full, am_sub, am_new = t[:, :n_full], am[:, n_t:] * am_factor, am_new[0, n_t:] * am_factor
         t_band = (t_full[:, band_idx] if stencil is None
-                  else jnp.einsum("fe,sea->sfa", jnp.asarray(stencil), t[:, n_full:n_t]))
+                  else through_estimator(jnp.asarray(stencil), t[:, n_full:n_t]))
         return (t_full, t_full.mean(0), t_new[0, :n_full], t_band + noise, t_band,
                 am_sub, am_sub.mean(0), am_new)
 
