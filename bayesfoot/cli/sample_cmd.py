@@ -30,6 +30,10 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
     """Likelihood, random-effect and NUTS options of a posterior run (``sample`` and ``batch``)."""
     p.add_argument("--posture-effect-scale", type=float, default=0.5,
                    help="--posture all: prior sd of a posture's log-change vs neutral (default: 0.5)")
+    p.add_argument("--posture-deviation", action="store_true",
+                   help="--posture all: let each subject's values deviate per posture from its shared effect "
+                        "(sd omega per parameter, learned), instead of every subject changing exactly as the "
+                        "population does")
     p.add_argument("--chains", type=int, default=4)
     p.add_argument("--warmup", type=int, default=500)
     p.add_argument("--draws", type=int, default=500)
@@ -142,6 +146,7 @@ def run_config_from_args(args: argparse.Namespace, posture: str, band_hz: tuple[
         random_effects=args.random_effects,
         informed_threshold=args.informed_threshold, pool_threshold=args.pool_threshold,
         discrepancy=args.discrepancy, posture_effect_scale=args.posture_effect_scale,
+        posture_deviation=args.posture_deviation,
         tau_scale_uninformed=args.tau_scale_uninformed, exclude_areas=tuple(args.exclude_areas),
         toe_resonance=args.toe_resonance, toe_resonance_per_subject=args.toe_resonance_per_subject,
         dense_mass=None if args.dense_mass is None else args.dense_mass != "diagonal",

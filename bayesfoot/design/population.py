@@ -29,7 +29,8 @@ from bayesfoot.models.soft_tissue import with_soft_tissue
 class RunPosterior(NamedTuple):
     """Posterior of one posture, draws flattened over chains.
 
-    mu, tau: (D, P) log-scale population median and spread; theta: (D, S, P) per subject;
+    mu, tau: (D, P) log-scale population median and spread (a joint ``--posture-deviation`` run's spread of a
+    subject in one posture, √(τ² + ω²)); theta: (D, S, P) per subject;
     body_mass_kg: (S,); band_hz: the calibration band (the model's validated range).
     With ``toe_resonance`` (a ``--toe-resonance`` run) P is the model's parameters plus
     log f_r and log ζ of the toes' soft-tissue factor (τ = 0 for both when population-level;
@@ -120,6 +121,8 @@ def load_run_posterior(
         raise BayesfootError(f"{p}: run file has no constant_data body_mass_kg")
     mass = np.asarray(idata.constant_data["body_mass_kg"].values, dtype=float)
     mu, tau, theta = (_flat(post[v], chosen) for v in ("mu", "tau", "theta"))
+    if "omega" in post:  # --posture-deviation: a new subject in one posture also deviates from its shared effect
+        tau = np.sqrt(tau**2 + _flat(post["omega"], chosen) ** 2)
     toe = "toe_fr_hz" in post
     if toe:  # two more log-parameters: the population's, with each subject's own and their spread if fitted
         extra = np.log(np.stack([_flat(post[v], chosen) for v in TOE_SITES], axis=-1))

@@ -18,7 +18,8 @@ INFORMED_THRESHOLD = 0.1
 LSQ_WEIGHTINGS = ("noise", "equal")
 #: what a run made before these options existed did (read back by :meth:`RunConfig.from_json`)
 BEFORE_OPTION = {"lsq_weighting": "equal", "target_accept": 0.85, "precision": "float64", "frequency_stride": 1,
-                 "frf_correction": False}
+                 "frf_correction": False,
+                 "posture_deviation": False}
 #: the transmissibility's noise sd per area: σ_a itself, or σ_a times the datum's own gain |T_obs| (a relative error)
 NOISE_SCALES = ("relative", "absolute")
 #: the shortest warm-up measured to estimate the subjects' dense blocks without regularisation: 300 on the bundled
@@ -98,6 +99,10 @@ class RunConfig:
     relative to neutral; 0.5 makes a change beyond ×/÷2.7 a 5 % prior event, while
     thesis Table 17 changes reach 36 % (0.31 log units). Centred on no change, so
     P(change > 0) starts at one half and is moved by the data alone.
+    ``posture_deviation`` (joint model only; default off): a subject's values differ between postures by more
+    than the population's change, θ_{s,p} = μ_p + b_s + e_{s,p} with e ~ Normal(0, ω) and ω learned per
+    parameter (its prior is τ's). Without it every subject changes exactly as the population does, which the
+    SYNTHETIC cohort's subject × posture deviations (sd 0.05 log units, DATA.md) contradict.
     ``shear`` (default: on for one posture): sample each subject's site in coordinates sheared along the
     pooled parameters, with slopes from the Hessian at the posterior mode (inference.shear);
     the model is the same, only the sampler's coordinates change. Without it the default
@@ -176,6 +181,7 @@ class RunConfig:
     pool_threshold: float | None = None  # with random_effects "all": pool the parameters at or above it
     discrepancy: str = "none"
     posture_effect_scale: float = 0.5
+    posture_deviation: bool = False  # "all": each subject's values deviate per posture from its shared effect
     exclude_areas: tuple[str, ...] = ()
     toe_resonance: bool | None = None  # None: on unless the toes are excluded or posture is "all"
     toe_resonance_per_subject: bool | None = None  # None: on for one posture with the toe resonance
@@ -254,6 +260,11 @@ class RunConfig:
                                  "--no-apparent-mass")
         if self.am_discrepancy_subject and not self.am_discrepancy:
             raise BayesfootError("--am-discrepancy-subject needs the shared one: drop --no-am-discrepancy")
+        if self.posture_deviation and single:
+            raise BayesfootError("--posture-deviation is available for --posture all, not one posture")
+        if self.posture_deviation and self.shear:
+            raise BayesfootError("--posture-deviation samples each subject's values per posture, which the shear's "
+                                 "coordinates do not cover: drop --shear")
         if self.am_discrepancy_subject and not single:
             raise BayesfootError("--am-discrepancy-subject is available for one posture, not --posture all")
         if self.am_discrepancy_subject and (self.likelihood != "normal" or self.discrepancy == "ar1"):

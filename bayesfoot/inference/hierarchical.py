@@ -290,6 +290,28 @@ def sample_subject_effects(mu, c, idx: np.ndarray, tau_scale, n_sub: int, shear=
     return jnp.broadcast_to(mu, (n_sub, n_par)).at[:, idx].set(theta_v)
 
 
+def sample_posture_subject_effects(mu_posture, idx: np.ndarray, tau_scale, n_sub: int):
+    """Sample τ and ω of the varying parameters and each subject's own value in every posture; θ (n_post, S, P).
+
+    θ_{s,p,v} = μ_{p,v} + b_{s,v} + e_{s,p,v} with a subject effect b ~ Normal(0, τ_v) that every posture
+    shares and a subject × posture deviation e ~ Normal(0, ω_v). b is integrated out: subject s's site holds
+    θ_{s,·,v} (V, n_post), multivariate normal about μ_{·,v} with covariance τ_v²·J + ω_v²·I (J all ones).
+    Every varying parameter is sampled centred (whatever the layout's centring), because each posture's data
+    pin the subject's values down where they vary at all. ω's prior is τ's.
+    """
+    n_post, n_par = mu_posture.shape
+    tau_re = numpyro.sample("tau_re", dist.HalfNormal(jnp.asarray(tau_scale[idx])))
+    omega_re = numpyro.sample("omega_re", dist.HalfNormal(jnp.asarray(tau_scale[idx])))
+    numpyro.deterministic("tau", jnp.zeros(n_par).at[idx].set(tau_re))
+    numpyro.deterministic("omega", jnp.zeros(n_par).at[idx].set(omega_re))
+    cov = (tau_re[:, None, None] ** 2 * jnp.ones((n_post, n_post))
+           + omega_re[:, None, None] ** 2 * jnp.eye(n_post))  # (V, n_post, n_post)
+    prior_s = dist.MultivariateNormal(mu_posture[:, idx].T, covariance_matrix=cov)
+    values = jnp.stack([numpyro.sample(subject_site(s), prior_s) for s in range(n_sub)])  # (S, V, n_post)
+    return jnp.broadcast_to(mu_posture[:, None, :], (n_post, n_sub, n_par)).at[:, :, idx].set(
+        jnp.transpose(values, (2, 0, 1)))
+
+
 def sample_noise_scales(cfg: RunConfig, shape: tuple[int, ...], n_area: int, with_am: bool,
                         am_subjects: bool = False) -> dict:
     """Noise (and optional gain-discrepancy) scales; ``shape`` is () for one posture, (n_postures,) jointly.
@@ -427,7 +449,9 @@ def make_joint_model(
 
     μ_p = μ + δ_p with δ_ref = 0 and δ_p ~ Normal(0, delta_scale) for the others; a
     subject's deviation from the population is shared by all postures (θ_{s,p} =
-    θ_s + δ_p), each posture has its own noise scales. Deterministic sites:
+    θ_s + δ_p), or with ``cfg.posture_deviation`` shared up to a deviation of its own in
+    each posture (:func:`sample_posture_subject_effects`); each posture has its own
+    noise scales. Deterministic sites:
     ``mu_posture`` (n_postures, P), ``theta`` (n_postures, S, P) and
     ``log_lik_subject`` (S,) summed over postures.
     """
@@ -443,12 +467,14 @@ def make_joint_model(
         delta = numpyro.sample("delta", dist.Normal(jnp.zeros((n_post - 1, n_par)), delta_scale))
         offsets = jnp.concatenate([jnp.zeros((1, n_par)), delta])
         numpyro.deterministic("mu_posture", mu + offsets)
-        theta_ref = sample_subject_effects(mu, ref.centred, ref.varying, prior.tau_scale, n_sub, ref.shear,
-                                           ref.shear_ref, ref.shear_own)
+        if cfg.posture_deviation:
+            theta = sample_posture_subject_effects(mu + offsets, ref.varying, prior.tau_scale, n_sub)
+        else:
+            theta = sample_subject_effects(mu, ref.centred, ref.varying, prior.tau_scale, n_sub, ref.shear,
+                                           ref.shear_ref, ref.shear_own)[None] + offsets[:, None, :]
         if cfg.mass_covariate:
             beta = numpyro.sample("beta_mass", dist.Normal(jnp.zeros(n_par), 0.5))
-            theta_ref = theta_ref + beta * ref.log_mass_ratio[:, None]
-        theta = theta_ref[None] + offsets[:, None, :]
+            theta = theta + beta * ref.log_mass_ratio[:, None]
         numpyro.deterministic("theta", theta)
         noise = sample_noise_scales(cfg, (n_post,), n_area, ref.am_obs is not None)
         ll_subject, total = jnp.zeros(n_sub), 0.0

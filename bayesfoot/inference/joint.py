@@ -27,6 +27,7 @@ from bayesfoot.inference.hierarchical import (
     estimator_nodes,
     make_joint_model,
     model_inputs,
+    subject_site,
     transmissibility_noise_scale,
 )
 from bayesfoot.inference.lsq import fit_lsq
@@ -129,7 +130,9 @@ def prepare_joint_sampler(
                                cfg.am_discrepancy_basis if cfg.am_discrepancy else 0,
                                None if toe[0] is None else np.array(toe))
         init["delta"] = mu_p[1:] - mu_p[0]
-        if cfg.dense_mass and not cfg.mass_covariate:
+        if cfg.posture_deviation:
+            init |= posture_deviation_start(theta, varying)
+        elif cfg.dense_mass and not cfg.mass_covariate:
             fisher = np.array([[f.fisher for f in r.subjects] for r in lsq]).sum(axis=0)
             n_obs = 2 * sum(o.t.shape[0] * o.t.shape[1] for o in obs)
             inv_mass = initial_inverse_mass(fisher, init, varying, centred, prior, n_obs=n_obs)
@@ -144,6 +147,26 @@ def prepare_joint_sampler(
     setup = SamplerSetup(obs[0], prior, model_fn, init, inv_mass, lsq[0] if lsq else None, informed, varying,
                          use_am, lsq_seconds, area_mask, mu_informed)
     return setup, postures, obs
+
+
+def posture_deviation_start(theta: np.ndarray, varying: np.ndarray) -> dict:
+    """Start of ``--posture-deviation``'s sites from per-posture fits θ (n_post, S, P): each subject's own values
+    in every posture (V, n_post), and ω from the fits' deviations about their subject's shared effect (floored
+    at 0.01, so that the start is not at the boundary; the fits' own errors inflate it a little)."""
+    n_post = theta.shape[0]
+    dev = theta[:, :, varying] - theta[:, :, varying].mean(axis=1, keepdims=True)  # about each posture's mean
+    within = dev - dev.mean(axis=0, keepdims=True)  # about the subject's mean over postures
+    omega = np.sqrt(np.mean(within**2, axis=(0, 1)) * n_post / (n_post - 1))
+    out = {"omega_re": np.maximum(omega, 0.01)}
+    for s in range(theta.shape[1]):
+        out[subject_site(s)] = theta[:, s, varying].T.copy()
+    return out
+
+
+def new_subject_spread(samples: dict) -> np.ndarray:
+    """sd of a new subject's log-values about the population's in one posture: τ, or √(τ² + ω²) with
+    ``--posture-deviation`` (its shared effect and its deviation in that posture)."""
+    return np.sqrt(samples["tau"] ** 2 + samples["omega"] ** 2) if "omega" in samples else samples["tau"]
 
 
 def _without_am(cfg: RunConfig) -> RunConfig:
@@ -202,8 +225,8 @@ def calibrate_joint(
     log(f"posterior predictive from {cfg.predictive_draws} thinned draws per posture ...")
     freqs_full = ds["frequency"].values.astype(float)
     predictive = _stack([
-        posterior_predictive(cfg.model, p, posture_samples(post, i) | {"tau": samples["tau"]}, o, freqs_full,
-                             cfg.predictive_draws, cfg.seed + 7919 * i, setup.use_am,
+        posterior_predictive(cfg.model, p, posture_samples(post, i) | {"tau": new_subject_spread(samples)}, o,
+                             freqs_full, cfg.predictive_draws, cfg.seed + 7919 * i, setup.use_am,
                              transmissibility_noise_scale(o, cfg), estimator_nodes(o, cfg))
         for i, (p, o) in enumerate(zip(postures, obs))], postures)
     observed = _stack([observed_group(o, setup.use_am) for o in obs], postures)

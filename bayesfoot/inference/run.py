@@ -450,8 +450,9 @@ def prepare_sampler(
 
 
 #: posterior variables written to the run file, with their dimensions after (chain, draw)
-POSTERIOR_DIMS = {"mu": ["parameter"], "tau": ["parameter"], "theta": ["subject", "parameter"], "sigma_t": ["area"],
-                  "sigma_am": [], "beta_mass": ["parameter"], "gain_sd": ["area"], "gain_slope_sd": ["area"],
+POSTERIOR_DIMS = {"mu": ["parameter"], "tau": ["parameter"], "omega": ["parameter"],
+                  "theta": ["subject", "parameter"], "sigma_t": ["area"], "sigma_am": [], "beta_mass": ["parameter"],
+                  "gain_sd": ["area"], "gain_slope_sd": ["area"],
                   "rho_t": ["area"], "rho_am": [], "toe_fr_hz": [], "toe_zeta": [], "toe_fr_sd": [], "toe_zeta_sd": [],
                   "toe_fr_subject_hz": ["subject"], "toe_zeta_subject": ["subject"],
                   am_discrepancy.SITE: ["am_basis_hz", "part"], am_discrepancy.SUBJECT_SD_SITE: []}

@@ -30,6 +30,7 @@ def population_table(idata: az.InferenceData, posture: str | None = None) -> lis
                          posture).values
     mu = _at_posture(post["mu"], posture).stack(sample=("chain", "draw")).values  # (P, n)
     tau = post["tau"].stack(sample=("chain", "draw")).values
+    omega = post["omega"].stack(sample=("chain", "draw")).values if "omega" in post else None
     # run files from before the criterion existed have no mu_informed: every row then counts as informed
     informed = _at_posture(const["mu_informed"], posture).values if "mu_informed" in const else np.ones(len(mu))
     rows = []
@@ -41,7 +42,7 @@ def population_table(idata: az.InferenceData, posture: str | None = None) -> lis
             "tau_median": float(np.median(tau[j])),
             "contraction": float(1 - np.var(mu[j]) / prior_sd[j] ** 2),
             "data_informed": bool(informed[j]),
-        })
+        } | ({} if omega is None else {"omega_median": float(np.median(omega[j]))}))
     return rows
 
 
@@ -62,14 +63,19 @@ def change_table(idata: az.InferenceData) -> list[dict]:
 
 
 def _table_lines(idata: az.InferenceData, posture: str | None) -> list[str]:
-    lines = [f"{'param':6s} {'median':>11s} {'90% interval':>25s} {'thesis V0':>11s} {'units':10s} "
-             f"{'tau':>6s} {'contr.':>6s}"]
     rows = population_table(idata, posture)
+    with_omega = bool(rows) and "omega_median" in rows[0]
+    lines = [f"{'param':6s} {'median':>11s} {'90% interval':>25s} {'thesis V0':>11s} {'units':10s} "
+             f"{'tau':>6s} " + (f"{'omega':>6s} " if with_omega else "") + f"{'contr.':>6s}"]
     for r in rows:
         tau = f"{r['tau_median']:6.3f}" if r["tau_median"] > 0 else "pooled"
+        omega = (f"{r['omega_median']:6.3f} " if r["tau_median"] > 0 else f"{'':6s} ") if with_omega else ""
         lines.append(f"{r['parameter']:6s} {r['median']:11.4g} [{r['q05']:11.4g}, {r['q95']:11.4g}] "
-                     f"{r['thesis']:11.4g} {r['units']:10s} {tau:>6s} {r['contraction']:6.2f}"
+                     f"{r['thesis']:11.4g} {r['units']:10s} {tau:>6s} {omega}{r['contraction']:6.2f}"
                      + ("" if r["data_informed"] else " *"))
+    if with_omega:
+        lines.append("omega: sd of a subject's own deviation in each posture about its shared effect "
+                     "(--posture-deviation)")
     if any(r["tau_median"] == 0 for r in rows):
         lines.append("pooled: one value for every subject; its interval ignores the subjects' real differences and "
                      "was too narrow in the synthetic-cohort recovery (BENCHMARKS.md)")

@@ -4,13 +4,16 @@ import arviz as az
 import numpy as np
 import pytest
 from numpyro import handlers
+from scipy.integrate import quad
 from scipy.stats import norm
-from shared_runs import cli_output, joint_dataset, read_with_config
+from shared_runs import JOINT_ARGS, cli_output, joint_dataset, read_with_config
 
 from bayesfoot.cli import main
+from bayesfoot.design.population import load_run_posterior
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import RunConfig, diagnose, write_run
-from bayesfoot.inference.joint import joint_postures, prepare_joint_sampler
+from bayesfoot.inference.hierarchical import subject_site
+from bayesfoot.inference.joint import joint_postures, posture_deviation_start, prepare_joint_sampler
 from bayesfoot.inference.summary import change_table, format_summary
 from bayesfoot.models import POSTURES, response
 
@@ -64,11 +67,14 @@ def test_subject_deviation_shared_across_postures(joint_run):
     np.testing.assert_allclose(dev.sel(posture="backward").values, dev.sel(posture="neutral").values, atol=1e-12)
 
 
-def test_joint_likelihood_is_sum_over_postures(joint_data):
-    """log_lik_subject equals an independent per-posture Gaussian log-likelihood of the same θ."""
+@pytest.mark.parametrize("deviation", [False, True])
+def test_joint_likelihood_is_sum_over_postures(joint_data, deviation):
+    """log_lik_subject equals an independent per-posture Gaussian log-likelihood of the same θ (with
+    ``--posture-deviation`` too, whose θ differs per posture)."""
     ds, _ = joint_data
     # no least squares: any parameter values will do; the thesis's likelihood, which the sum below writes out
-    cfg = RunConfig(posture="all", init="prior", toe_resonance=False, am_discrepancy=False, **TINY)
+    cfg = RunConfig(posture="all", init="prior", toe_resonance=False, am_discrepancy=False,
+                    posture_deviation=deviation, **TINY)
     setup, postures, obs = prepare_joint_sampler(ds, cfg, source="test", log=lambda s: None)
     tr = handlers.trace(handlers.seed(setup.model_fn, 1)).get_trace()
     theta = np.asarray(tr["theta"]["value"])
@@ -127,3 +133,78 @@ def test_cli_sample_all_end_to_end(joint_cli_run_file):
     assert rc == 0
     assert "% change vs neutral" in text and "SYNTHETIC" in text
     assert az.from_netcdf(joint_cli_run_file).posterior.attrs["posture"] == "all"
+
+
+# --- --posture-deviation: each subject's values deviate per posture from its shared effect ---------------------
+
+def test_posture_deviation_prior_integrates_the_shared_effect(joint_data):
+    """Each subject site's density is ∫ N(b; 0, τ) Π_p N(θ_p − μ_p − b; 0, ω) db, the shared effect b integrated
+    out (here by quadrature, independently of the model's closed-form covariance τ²J + ω²I)."""
+    ds, _ = joint_data
+    cfg = RunConfig(posture="all", init="prior", posture_deviation=True, **TINY)
+    setup, postures, _ = prepare_joint_sampler(ds, cfg, source="test", log=lambda s: None)
+    tr = handlers.trace(handlers.seed(setup.model_fn, 4)).get_trace()
+    mu_p = np.asarray(tr["mu_posture"]["value"])[:, setup.varying]  # (n_post, V)
+    tau, omega = (np.asarray(tr[k]["value"]) for k in ("tau_re", "omega_re"))
+    site = tr[subject_site(1)]
+    x = np.asarray(site["value"])  # (V, n_post)
+    assert x.shape == (len(setup.varying), len(postures))
+    got = np.asarray(site["fn"].log_prob(site["value"]))
+    for v in range(x.shape[0]):
+        def integrand(b, v=v):
+            return norm.pdf(b, 0, tau[v]) * np.prod(norm.pdf(x[v] - mu_p[:, v] - b, 0, omega[v]))
+        scale = max(tau[v], omega[v])
+        value, _ = quad(integrand, -12 * scale, 12 * scale, points=[float(np.mean(x[v] - mu_p[:, v]))], limit=200)
+        np.testing.assert_allclose(got[v], np.log(value), rtol=1e-6)
+    theta = np.asarray(tr["theta"]["value"])
+    np.testing.assert_allclose(theta[:, 1, setup.varying], x.T)
+    dev = theta - np.asarray(tr["mu_posture"]["value"])[:, None, :]
+    assert np.abs(dev[1] - dev[0])[:, setup.varying].min() > 0  # no longer shared exactly
+    pooled = np.setdiff1d(np.arange(theta.shape[-1]), setup.varying)
+    np.testing.assert_allclose(dev[..., pooled], 0.0, atol=1e-12)
+
+
+def test_posture_deviation_start_recovers_omega():
+    rng = np.random.default_rng(0)
+    n_post, n_sub, n_par = 3, 400, 4
+    mu = rng.normal(size=(n_post, 1, n_par))
+    omega = np.array([0.02, 0.05, 0.1, 0.0])
+    theta = mu + 0.2 * rng.normal(size=(1, n_sub, n_par)) + omega * rng.normal(size=(n_post, n_sub, n_par))
+    varying = np.array([0, 1, 2, 3])
+    start = posture_deviation_start(theta, varying)
+    np.testing.assert_allclose(start["omega_re"][:3], omega[:3], rtol=0.1)
+    assert start["omega_re"][3] == 0.01  # floored off the boundary
+    np.testing.assert_allclose(start[subject_site(7)], theta[:, 7, :].T)
+
+
+@pytest.mark.parametrize(("options", "message"), [
+    (dict(posture="backward"), "--posture-deviation is available for --posture all"),
+    (dict(posture="all", shear=True), "drop --shear"),
+])
+def test_posture_deviation_config_errors(options, message):
+    with pytest.raises(BayesfootError, match=message):
+        RunConfig(posture_deviation=True, **options)
+
+
+def test_cli_sample_all_posture_deviation(joint_data, tmp_path):
+    """``--posture-deviation`` end to end: ω in the file and the summary, θ no longer shared exactly."""
+    from bayesfoot.data import save_measurements
+
+    data = save_measurements(joint_data[0], tmp_path / "data.nc")
+    out = tmp_path / "run.nc"
+    rc = main(["sample", "--data", str(data), "--posture", "all", "--posture-deviation", *JOINT_ARGS,
+               "--no-progress", "--out", str(out)])
+    assert rc == 0
+    idata, cfg = read_with_config(out)
+    assert cfg.posture_deviation
+    post = idata.posterior
+    assert post["omega"].dims == ("chain", "draw", "parameter")
+    varying = post["tau"].max(("chain", "draw")).values > 0
+    assert np.all(post["omega"].min(("chain", "draw")).values[varying] > 0)
+    dev = post["theta"] - post["mu"]
+    assert float(np.abs(dev.sel(posture="forward") - dev.sel(posture="neutral")).max()) > 0
+    assert "omega" in format_summary(idata, diagnose(idata, cfg))
+    # an insole design's new subject in one posture spreads by both: √(τ² + ω²)
+    run = load_run_posterior(out, posture="forward")
+    expected = np.sqrt(post["tau"] ** 2 + post["omega"] ** 2).stack(s=("chain", "draw")).transpose("s", ...)
+    np.testing.assert_allclose(run.tau[:, : post.sizes["parameter"]], expected.values)  # then the toe factor's
