@@ -33,7 +33,8 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--posture-deviation", action="store_true",
                    help="--posture all: let each subject's values deviate per posture from its shared effect "
                         "(sd omega per parameter, learned), instead of every subject changing exactly as the "
-                        "population does")
+                        "population does. Experimental: on the synthetic cohort it recovered the posture changes "
+                        "but did not converge (BENCHMARKS.md section 2b)")
     p.add_argument("--chains", type=int, default=4)
     p.add_argument("--warmup", type=int, default=500)
     p.add_argument("--draws", type=int, default=500)

@@ -102,7 +102,9 @@ class RunConfig:
     ``posture_deviation`` (joint model only; default off): a subject's values differ between postures by more
     than the population's change, θ_{s,p} = μ_p + b_s + e_{s,p} with e ~ Normal(0, ω) and ω learned per
     parameter (its prior is τ's). Without it every subject changes exactly as the population does, which the
-    SYNTHETIC cohort's subject × posture deviations (sd 0.05 log units, DATA.md) contradict.
+    SYNTHETIC cohort's subject × posture deviations (sd 0.05 log units, DATA.md) contradict. On that cohort it put
+    28 of 32 true changes vs neutral inside their 90 % intervals (6 without it) and fitted ω at 0.04–0.06, but the
+    run did not converge (R-hat 1.30 in the pooled toe-region medians), so it is off (BENCHMARKS.md §2b).
     ``shear`` (default: on for one posture): sample each subject's site in coordinates sheared along the
     pooled parameters, with slopes from the Hessian at the posterior mode (inference.shear);
     the model is the same, only the sampler's coordinates change. Without it the default
