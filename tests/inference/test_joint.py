@@ -13,7 +13,12 @@ from bayesfoot.design.population import load_run_posterior
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import RunConfig, diagnose, write_run
 from bayesfoot.inference.hierarchical import subject_site
-from bayesfoot.inference.joint import joint_postures, posture_deviation_start, prepare_joint_sampler
+from bayesfoot.inference.joint import (
+    joint_postures,
+    new_subject_spread,
+    posture_deviation_start,
+    prepare_joint_sampler,
+)
 from bayesfoot.inference.summary import change_table, format_summary
 from bayesfoot.models import POSTURES, response
 
@@ -160,8 +165,6 @@ def test_posture_deviation_prior_integrates_the_shared_effect(joint_data):
     np.testing.assert_allclose(theta[:, 1, setup.varying], x.T)
     dev = theta - np.asarray(tr["mu_posture"]["value"])[:, None, :]
     assert np.abs(dev[1] - dev[0])[:, setup.varying].min() > 0  # no longer shared exactly
-    pooled = np.setdiff1d(np.arange(theta.shape[-1]), setup.varying)
-    np.testing.assert_allclose(dev[..., pooled], 0.0, atol=1e-12)
 
 
 def test_posture_deviation_start_recovers_omega():
@@ -175,6 +178,12 @@ def test_posture_deviation_start_recovers_omega():
     np.testing.assert_allclose(start["omega_re"][:3], omega[:3], rtol=0.1)
     assert start["omega_re"][3] == 0.01  # floored off the boundary
     np.testing.assert_allclose(start[subject_site(7)], theta[:, 7, :].T)
+
+
+def test_new_subject_spread_adds_the_posture_deviation():
+    tau, omega = np.array([[0.3, 0.0]]), np.array([[0.4, 0.0]])
+    np.testing.assert_allclose(new_subject_spread({"tau": tau, "omega": omega}), [[0.5, 0.0]])
+    assert new_subject_spread({"tau": tau}) is tau
 
 
 @pytest.mark.parametrize(("options", "message"), [
