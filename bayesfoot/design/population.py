@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from bayesfoot.errors import BayesfootError
-from bayesfoot.inference.hierarchical import TOE_SUBJECT_SITES
+from bayesfoot.inference.hierarchical import TOE_SUBJECT_SITES, new_subject_spread
 from bayesfoot.models import POSTURES, get_model, list_models
 from bayesfoot.models.soft_tissue import with_soft_tissue
 
@@ -122,7 +122,7 @@ def load_run_posterior(
     mass = np.asarray(idata.constant_data["body_mass_kg"].values, dtype=float)
     mu, tau, theta = (_flat(post[v], chosen) for v in ("mu", "tau", "theta"))
     if "omega" in post:  # --posture-deviation: a new subject in one posture also deviates from its shared effect
-        tau = np.sqrt(tau**2 + _flat(post["omega"], chosen) ** 2)
+        tau = new_subject_spread(tau, _flat(post["omega"], chosen))
     toe = "toe_fr_hz" in post
     if toe:  # two more log-parameters: the population's, with each subject's own and their spread if fitted
         extra = np.log(np.stack([_flat(post[v], chosen) for v in TOE_SITES], axis=-1))

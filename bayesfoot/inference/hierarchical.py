@@ -258,6 +258,20 @@ def own_shear_shift(slopes, reference, mu_v, tau_re, u, own: np.ndarray):
     return shear_shift(slopes.at[:, own, :].set(0.0), along, reference)
 
 
+def sample_spread(name: str, tau_scale, idx: np.ndarray, n_par: int):
+    """HalfNormal spread of the varying parameters ``idx`` (site ``{name}_re``), recorded full-length as the
+    deterministic ``name`` (0 for the pooled parameters)."""
+    value = numpyro.sample(f"{name}_re", dist.HalfNormal(jnp.asarray(tau_scale[idx])))
+    numpyro.deterministic(name, jnp.zeros(n_par).at[idx].set(value))
+    return value
+
+
+def new_subject_spread(tau, omega=None):
+    """sd of a new subject's log-values about the population's in one posture: τ, or √(τ² + ω²) with a joint
+    model's subject × posture deviations (:func:`sample_posture_subject_effects`)."""
+    return tau if omega is None else np.sqrt(tau**2 + omega**2)
+
+
 def sample_subject_effects(mu, c, idx: np.ndarray, tau_scale, n_sub: int, shear=None, shear_ref=None,
                            shear_own: np.ndarray | None = None):
     """Sample τ of the varying parameters and each subject's site; return θ (S, P).
@@ -271,8 +285,7 @@ def sample_subject_effects(mu, c, idx: np.ndarray, tau_scale, n_sub: int, shear=
     of B are ignored), so the map is triangular with unit Jacobian.
     """
     n_par = mu.shape[-1]
-    tau_re = numpyro.sample("tau_re", dist.HalfNormal(jnp.asarray(tau_scale[idx])))
-    numpyro.deterministic("tau", jnp.zeros(n_par).at[idx].set(tau_re))
+    tau_re = sample_spread("tau", tau_scale, idx, n_par)
     mu_v = mu[idx]
     prior_v = dist.Normal(c * mu_v, tau_re**c)
     if shear is None:
@@ -300,10 +313,8 @@ def sample_posture_subject_effects(mu_posture, idx: np.ndarray, tau_scale, n_sub
     pin the subject's values down where they vary at all. ω's prior is τ's.
     """
     n_post, n_par = mu_posture.shape
-    tau_re = numpyro.sample("tau_re", dist.HalfNormal(jnp.asarray(tau_scale[idx])))
-    omega_re = numpyro.sample("omega_re", dist.HalfNormal(jnp.asarray(tau_scale[idx])))
-    numpyro.deterministic("tau", jnp.zeros(n_par).at[idx].set(tau_re))
-    numpyro.deterministic("omega", jnp.zeros(n_par).at[idx].set(omega_re))
+    tau_re = sample_spread("tau", tau_scale, idx, n_par)
+    omega_re = sample_spread("omega", tau_scale, idx, n_par)
     cov = (tau_re[:, None, None] ** 2 * jnp.ones((n_post, n_post))
            + omega_re[:, None, None] ** 2 * jnp.eye(n_post))  # (V, n_post, n_post)
     prior_s = dist.MultivariateNormal(mu_posture[:, idx].T, covariance_matrix=cov)

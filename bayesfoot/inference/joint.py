@@ -27,6 +27,7 @@ from bayesfoot.inference.hierarchical import (
     estimator_nodes,
     make_joint_model,
     model_inputs,
+    new_subject_spread,
     subject_site,
     transmissibility_noise_scale,
 )
@@ -163,12 +164,6 @@ def posture_deviation_start(theta: np.ndarray, varying: np.ndarray) -> dict:
     return out
 
 
-def new_subject_spread(samples: dict) -> np.ndarray:
-    """sd of a new subject's log-values about the population's in one posture: τ, or √(τ² + ω²) with
-    ``--posture-deviation`` (its shared effect and its deviation in that posture)."""
-    return np.sqrt(samples["tau"] ** 2 + samples["omega"] ** 2) if "omega" in samples else samples["tau"]
-
-
 def _without_am(cfg: RunConfig) -> RunConfig:
     return dataclasses.replace(cfg, use_apparent_mass=False, am_discrepancy=False)
 
@@ -224,9 +219,10 @@ def calibrate_joint(
         constant["mu_informed"] = xr.DataArray(setup.mu_informed.astype(int), dims=["posture", "parameter"], coords=pp)
     log(f"posterior predictive from {cfg.predictive_draws} thinned draws per posture ...")
     freqs_full = ds["frequency"].values.astype(float)
+    spread = new_subject_spread(samples["tau"], samples.get("omega"))
     predictive = _stack([
-        posterior_predictive(cfg.model, p, posture_samples(post, i) | {"tau": new_subject_spread(samples)}, o,
-                             freqs_full, cfg.predictive_draws, cfg.seed + 7919 * i, setup.use_am,
+        posterior_predictive(cfg.model, p, posture_samples(post, i) | {"tau": spread}, o, freqs_full,
+                             cfg.predictive_draws, cfg.seed + 7919 * i, setup.use_am,
                              transmissibility_noise_scale(o, cfg), estimator_nodes(o, cfg))
         for i, (p, o) in enumerate(zip(postures, obs))], postures)
     observed = _stack([observed_group(o, setup.use_am) for o in obs], postures)

@@ -314,8 +314,8 @@ def posterior_predictive(
     step = max(1, int(np.ceil(n_chain * n_draw / n_keep)))
     draw_idx = np.arange(0, n_draw, step)
     freqs_am = obs.freqs_am if use_am else np.zeros(0)
-    nodes, stencil = estimator if estimator is not None else (obs.freqs, None)
-    nodes = np.zeros(0) if stencil is None else np.asarray(nodes)
+    stencil = None if estimator is None else estimator[1]
+    nodes = np.zeros(0) if stencil is None else np.asarray(estimator[0])
     f_all = jnp.asarray(np.concatenate([freqs_full, nodes, freqs_am]))
     n_full = len(freqs_full)
     n_t = n_full + len(nodes)  # the transmissibility's frequencies in f_all: the full grid, then the nodes

@@ -12,10 +12,9 @@ from bayesfoot.cli import main
 from bayesfoot.design.population import load_run_posterior
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import RunConfig, diagnose, write_run
-from bayesfoot.inference.hierarchical import subject_site
+from bayesfoot.inference.hierarchical import new_subject_spread, subject_site
 from bayesfoot.inference.joint import (
     joint_postures,
-    new_subject_spread,
     posture_deviation_start,
     prepare_joint_sampler,
 )
@@ -182,8 +181,8 @@ def test_posture_deviation_start_recovers_omega():
 
 def test_new_subject_spread_adds_the_posture_deviation():
     tau, omega = np.array([[0.3, 0.0]]), np.array([[0.4, 0.0]])
-    np.testing.assert_allclose(new_subject_spread({"tau": tau, "omega": omega}), [[0.5, 0.0]])
-    assert new_subject_spread({"tau": tau}) is tau
+    np.testing.assert_allclose(new_subject_spread(tau, omega), [[0.5, 0.0]])
+    assert new_subject_spread(tau) is tau
 
 
 @pytest.mark.parametrize(("options", "message"), [
