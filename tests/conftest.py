@@ -86,6 +86,6 @@ def cli_run_file() -> Path:
 
 @pytest.fixture(scope="session")
 def joint_cli_run_file() -> Path:
-    """``bayesfoot sample --posture all --toe-resonance --am-discrepancy`` on 2 SYNTHETIC subjects;
+    """``bayesfoot sample --posture all`` with ``shared_runs.JOINT_ARGS`` on 2 SYNTHETIC subjects;
     ``shared_runs.cli_output``: as above."""
     return shared_run("joint_cli_run")

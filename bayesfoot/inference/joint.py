@@ -38,7 +38,7 @@ from bayesfoot.inference.observations import (
     frf_note,
     observations_from_dataset,
 )
-from bayesfoot.inference.priors import population_prior
+from bayesfoot.inference.priors import PopulationPrior, population_prior
 from bayesfoot.inference.run import (
     POSTERIOR_DIMS,
     SamplerSetup,
@@ -61,6 +61,7 @@ from bayesfoot.inference.run import (
     unresolved_parameters,
     with_uninformed_tau_scale,
 )
+from bayesfoot.inference.sampling import subject_block
 from bayesfoot.inference.shear import apply_shear, sheared_inputs
 from bayesfoot.models import POSTURES, get_model
 
@@ -133,10 +134,11 @@ def prepare_joint_sampler(
         init["delta"] = mu_p[1:] - mu_p[0]
         if cfg.posture_deviation:
             init |= posture_deviation_start(theta, varying)
-        elif cfg.dense_mass and not cfg.mass_covariate:
-            fisher = np.array([[f.fisher for f in r.subjects] for r in lsq]).sum(axis=0)
+        if cfg.dense_mass and not cfg.mass_covariate:
+            fisher = np.array([[f.fisher for f in r.subjects] for r in lsq])  # (n_post, S, P, P)
             n_obs = 2 * sum(o.t.shape[0] * o.t.shape[1] for o in obs)
-            inv_mass = initial_inverse_mass(fisher, init, varying, centred, prior, n_obs=n_obs)
+            inv_mass = (posture_deviation_inverse_mass(fisher, init, varying, prior, n_obs) if cfg.posture_deviation
+                        else initial_inverse_mass(fisher.sum(axis=0), init, varying, centred, prior, n_obs=n_obs))
     if cfg.shear:  # after the dense-mass start, which uses only τ's start (the shear leaves it as it is)
         model_fn, init, _ = apply_shear(
             model_fn, lambda sh: make_joint_model([m.response_function(p) for p in postures], prior,
@@ -161,6 +163,37 @@ def posture_deviation_start(theta: np.ndarray, varying: np.ndarray) -> dict:
     out = {"omega_re": np.maximum(omega, 0.01)}
     for s in range(theta.shape[1]):
         out[subject_site(s)] = theta[:, s, varying].T.copy()
+    return out
+
+
+def posture_deviation_inverse_mass(
+    fisher: np.ndarray, init: dict, varying: np.ndarray, prior: PopulationPrior, n_obs: int
+) -> dict[tuple[str, ...], np.ndarray]:
+    """Starting inverse mass of ``--posture-deviation`` with dense subject blocks, from per-posture fits.
+
+    Subject s's site holds its values θ_{s,p,v} as (V, n_post), flattened row-major (index v·n_post + p). Its
+    precision is each posture's Gauss–Newton information F_{s,p} (``fisher`` (n_post, S, P, P)) on that
+    posture's values plus the prior's, (τ_v²·J + ω_v²·I)⁻¹ over the postures of each parameter v, at the start's
+    τ and ω. The population sites get :func:`~bayesfoot.inference.run.initial_inverse_mass`'s guess with every
+    varying parameter centred, as this layout samples them.
+    """
+    n_post, n_sub = fisher.shape[:2]
+    tau, omega = np.asarray(init["tau_re"]), np.asarray(init["omega_re"])
+    n_var = tau.size
+    out = initial_inverse_mass(fisher.sum(axis=0), init, varying, np.ones(n_var), prior, n_obs=n_obs)
+    prior_prec = np.linalg.inv(tau[:, None, None] ** 2 * np.ones((n_post, n_post))
+                               + omega[:, None, None] ** 2 * np.eye(n_post))  # (V, n_post, n_post)
+    prec_prior = np.zeros((n_var * n_post, n_var * n_post))
+    for v in range(n_var):
+        block = slice(v * n_post, (v + 1) * n_post)
+        prec_prior[block, block] = prior_prec[v]
+    for s in range(n_sub):
+        prec = prec_prior.copy()
+        for p in range(n_post):
+            idx = np.arange(n_var) * n_post + p
+            prec[np.ix_(idx, idx)] += fisher[p, s][np.ix_(varying, varying)]
+        cov = np.linalg.inv(prec)
+        out[subject_block(s, init)] = 0.5 * (cov + cov.T)
     return out
 
 

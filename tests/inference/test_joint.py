@@ -6,7 +6,7 @@ import pytest
 from numpyro import handlers
 from scipy.integrate import quad
 from scipy.stats import norm
-from shared_runs import JOINT_ARGS, cli_output, joint_dataset, read_with_config
+from shared_runs import cli_output, joint_dataset, read_with_config
 
 from bayesfoot.cli import main
 from bayesfoot.design.population import load_run_posterior
@@ -15,6 +15,7 @@ from bayesfoot.inference import RunConfig, diagnose, write_run
 from bayesfoot.inference.hierarchical import new_subject_spread, subject_site
 from bayesfoot.inference.joint import (
     joint_postures,
+    posture_deviation_inverse_mass,
     posture_deviation_start,
     prepare_joint_sampler,
 )
@@ -64,11 +65,15 @@ def test_change_is_the_log_offset_from_neutral(joint_run):
     np.testing.assert_allclose(post["change_pct"].values, expected, rtol=1e-9, atol=1e-9)
 
 
-def test_subject_deviation_shared_across_postures(joint_run):
-    post = joint_run[0].posterior
-    dev = post["theta"] - post["mu"]  # θ_{s,p} − μ_p
-    np.testing.assert_allclose(dev.sel(posture="forward").values, dev.sel(posture="neutral").values, atol=1e-12)
-    np.testing.assert_allclose(dev.sel(posture="backward").values, dev.sel(posture="neutral").values, atol=1e-12)
+def test_subject_deviation_shared_across_postures(joint_data):
+    """Without ``--posture-deviation`` a subject's θ_{s,p} − μ_p is the same in every posture (the traced model)."""
+    cfg = RunConfig(posture="all", init="prior", **TINY)
+    setup, _, _ = prepare_joint_sampler(joint_data[0], cfg, source="test", log=lambda s: None)
+    tr = handlers.trace(handlers.seed(setup.model_fn, 2)).get_trace()
+    dev = np.asarray(tr["theta"]["value"]) - np.asarray(tr["mu_posture"]["value"])[:, None, :]
+    assert np.abs(dev[0]).max() > 0
+    np.testing.assert_allclose(dev[1], dev[0], atol=1e-12)
+    np.testing.assert_allclose(dev[2], dev[0], atol=1e-12)
 
 
 @pytest.mark.parametrize("deviation", [False, True])
@@ -179,6 +184,39 @@ def test_posture_deviation_start_recovers_omega():
     np.testing.assert_allclose(start[subject_site(7)], theta[:, 7, :].T)
 
 
+def test_posture_deviation_inverse_mass_is_the_inverse_hessian_of_the_subject_density():
+    """Each subject's block is the inverse of the Hessian of −log density of its (V, n_post) site: the prior
+    MVN(μ_v, τ_v²J + ω_v²I) over postures per parameter, plus each posture's quadratic misfit with information F_p."""
+    import jax
+    import jax.numpy as jnp
+    from jax.scipy.stats import multivariate_normal
+
+    from bayesfoot.inference.priors import population_prior
+
+    rng = np.random.default_rng(1)
+    n_post, n_sub, n_par = 3, 2, 16
+    varying = np.array([0, 3, 5])
+    root = rng.normal(size=(n_post, n_sub, n_par, n_par))
+    fisher = np.einsum("psij,pskj->psik", root, root) + np.eye(n_par)
+    init = {"tau_re": np.array([0.3, 0.1, 0.2]), "omega_re": np.array([0.05, 0.02, 0.1]),
+            "sigma_t": np.full((n_post, 5), 0.02), "delta": np.zeros((n_post - 1, n_par))}
+    prior = population_prior("fas8", "neutral", 10.0, 0.5)
+    out = posture_deviation_inverse_mass(fisher, init, varying, prior, n_obs=100)
+    tau, omega = jnp.asarray(init["tau_re"]), jnp.asarray(init["omega_re"])
+    cov = tau[:, None, None] ** 2 + omega[:, None, None] ** 2 * jnp.eye(n_post)
+    for s in range(n_sub):
+        f_vv = jnp.asarray(fisher[:, s][:, varying][:, :, varying])
+
+        def neg_log_density(flat, f_vv=f_vv):
+            x = flat.reshape(len(varying), n_post)  # the site's layout, as NumPyro flattens it
+            prior_part = -multivariate_normal.logpdf(x, jnp.zeros(n_post), cov).sum()
+            return prior_part + 0.5 * jnp.einsum("pi,pij,pj->", x.T, f_vv, x.T)
+
+        hess = jax.hessian(neg_log_density)(jnp.zeros(len(varying) * n_post))
+        np.testing.assert_allclose(out[(subject_site(s),)], np.linalg.inv(np.asarray(hess)), rtol=1e-9, atol=1e-12)
+    assert any("omega_re" in k for k in out)  # ω joins the population block
+
+
 def test_new_subject_spread_adds_the_posture_deviation():
     tau, omega = np.array([[0.3, 0.0]]), np.array([[0.4, 0.0]])
     np.testing.assert_allclose(new_subject_spread(tau, omega), [[0.5, 0.0]])
@@ -194,17 +232,12 @@ def test_posture_deviation_config_errors(options, message):
         RunConfig(posture_deviation=True, **options)
 
 
-def test_cli_sample_all_posture_deviation(joint_data, tmp_path):
-    """``--posture-deviation`` end to end: ω in the file and the summary, θ no longer shared exactly."""
-    from bayesfoot.data import save_measurements
-
-    data = save_measurements(joint_data[0], tmp_path / "data.nc")
-    out = tmp_path / "run.nc"
-    rc = main(["sample", "--data", str(data), "--posture", "all", "--posture-deviation", *JOINT_ARGS,
-               "--no-progress", "--out", str(out)])
-    assert rc == 0
-    idata, cfg = read_with_config(out)
-    assert cfg.posture_deviation
+def test_cli_sample_all_posture_deviation(joint_run, joint_cli_run_file):
+    """``--posture-deviation`` end to end (the shared run, with dense subject blocks): ω in the file and the
+    summary, θ no longer shared exactly."""
+    idata, cfg = joint_run
+    assert cfg.posture_deviation and cfg.dense_mass
+    out = joint_cli_run_file
     post = idata.posterior
     assert post["omega"].dims == ("chain", "draw", "parameter")
     varying = post["tau"].max(("chain", "draw")).values > 0
