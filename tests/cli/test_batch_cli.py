@@ -10,8 +10,9 @@ from bayesfoot.data import load_default_cohort, save_measurements
 distributed = pytest.importorskip("dask.distributed")
 pytestmark = pytest.mark.timeout(600)  # stall guard, with room for a loaded machine
 
+#: tiny fits of a smaller model than the default (no shear, toes' factor or apparent-mass discrepancy)
 TINY = ["--chains", "1", "--warmup", "20", "--draws", "20", "--predictive-draws", "10", "--max-tree-depth", "5",
-        "--init", "prior"]
+        "--init", "prior", "--no-shear", "--no-toe-resonance", "--no-am-discrepancy"]
 
 
 @pytest.fixture(scope="module")

@@ -22,7 +22,10 @@ from bayesfoot.inference.run import read_run
 distributed = pytest.importorskip("dask.distributed")
 pytestmark = pytest.mark.timeout(600)  # stall guard, with room for a loaded machine
 
-BASE = RunConfig(chains=1, warmup=20, draws=20, predictive_draws=10, max_tree_depth=5, init="prior", seed=3)
+#: the plumbing needs a fit, not the default model: without the shear, the toes' factor and the apparent-mass
+#: discrepancy each worker compiles a smaller program
+BASE = RunConfig(chains=1, warmup=20, draws=20, predictive_draws=10, max_tree_depth=5, init="prior", seed=3,
+                 shear=False, toe_resonance=False, am_discrepancy=False)
 BAND = [(10.0, 100.0)]
 
 

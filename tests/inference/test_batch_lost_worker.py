@@ -26,7 +26,8 @@ def test_killed_worker_fit_is_redone(dataset_factory, tmp_path):
 
     ds, _ = dataset_factory(n_subjects=2, posture="backward")
     save_measurements(ds.isel(frequency=slice(None, None, 2)), tmp_path / "one.nc")
-    cfg = RunConfig(chains=1, warmup=20, draws=20, predictive_draws=10, max_tree_depth=5, init="prior")
+    cfg = RunConfig(chains=1, warmup=20, draws=20, predictive_draws=10, max_tree_depth=5, init="prior",
+                    shear=False, toe_resonance=False, am_discrepancy=False)  # a smaller program to compile
     plan = plan_batch([tmp_path / "one.nc"], ["backward"], [(10.0, 100.0)], cfg, tmp_path / "out")
     killed = {}
     cluster = local_cluster(1, allowed_failures=3)
