@@ -145,7 +145,8 @@ def _posture_sections(view, attrs: dict, w: _Writer, suffix: str, tag: str) -> t
     s = Section(f"Parameters{tag}", f"parameters{suffix}")
     pop = tables.population_table(view, model)
     s.table(pop, "Population medians exp(μ) with 90 % intervals next to the thesis values (prior centre, thesis "
-            "Table 17) and the prior 90 % interval; subject spread τ (log units); prior-to-posterior "
+            "Table 17) and the prior 90 % interval; subject spread τ (log units), and with --posture-deviation "
+            "the spread ω of a subject's deviation from posture to posture (log units); prior-to-posterior "
             "contraction 1 − var_post/var_prior; whether the data inform μ (median subject least-squares sd "
             "/ √subjects below half the prior sd).", w.table(pop, f"table_parameters{suffix}.csv"))
     noise = tables.noise_table(view)

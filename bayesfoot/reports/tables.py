@@ -44,7 +44,8 @@ def thesis_log_values(constant) -> np.ndarray:
 def population_table(view: PostureView, model: str) -> pd.DataFrame:
     """Per parameter: thesis value and prior 90 % interval, posterior median and 90 % interval of exp(μ),
     τ (subject spread, log units), the contraction of μ and τ, and whether the data inform μ (the least-squares
-    start's judgement, ``mu_informed``; runs made before it was recorded say "not recorded")."""
+    start's judgement, ``mu_informed``; runs made before it was recorded say "not recorded"). A joint run with
+    ``--posture-deviation`` adds ω, the spread of a subject's deviation from posture to posture (log units)."""
     m = get_model(model)
     mu = draws(view.posterior["mu"])  # (n, P) log scale
     tau = draws(view.posterior["tau"])
@@ -75,6 +76,9 @@ def population_table(view: PostureView, model: str) -> pd.DataFrame:
             "contraction tau": tau_contr[j],
             "subject effect": "random" if varying[j] else "pooled",
         })
+        if "omega" in view.posterior:
+            q_omega = np.quantile(draws(view.posterior["omega"])[:, j], [Q_LO, 0.5, Q_HI])
+            rows[-1] |= {f"omega {k}": q if varying[j] else np.nan for k, q in zip(("5%", "median", "95%"), q_omega)}
     return pd.DataFrame(rows)
 
 

@@ -245,3 +245,19 @@ def test_report_missing_group_is_one_line_error(run_file, tmp_path):
     idata.to_netcdf(str(bad))
     with pytest.raises(BayesfootError, match=re.escape("missing group(s) posterior_predictive")):
         build_report(bad, tmp_path / "r", log=lambda s: None)
+
+
+def test_population_table_shows_omega_of_a_posture_deviation_run(joint_cli_run_file, run_file):
+    """The shared joint run has ``--posture-deviation``: each posture's table gives ω's median and 90 % interval
+    for the random-effect parameters, and none for the pooled ones."""
+    from bayesfoot.inference.run import read_run
+
+    idata = read_run(joint_cli_run_file)
+    pop = tables.population_table(posture_view(idata, "forward"), "fas8")
+    omega = idata.posterior["omega"].stack(s=("chain", "draw")).values  # (P, n)
+    random = (pop["subject effect"] == "random").values
+    assert random.any() and not random.all()
+    np.testing.assert_allclose(pop.loc[random, "omega median"], np.median(omega[random], axis=1))
+    np.testing.assert_allclose(pop.loc[random, "omega 95%"], np.quantile(omega[random], 0.95, axis=1))
+    assert pop.loc[~random, ["omega 5%", "omega median", "omega 95%"]].isna().all().all()
+    assert "omega median" not in tables.population_table(posture_view(az.from_netcdf(run_file), "backward"), "fas8")
