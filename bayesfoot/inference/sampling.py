@@ -11,6 +11,7 @@ import jax
 import numpy as np
 from numpyro.infer import MCMC, NUTS, init_to_median, init_to_value
 
+from bayesfoot.errors import BayesfootError
 from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.hierarchical import SUBJECT_SITE_PREFIX, subject_site, toe_subject_site
 
@@ -68,12 +69,38 @@ def subject_block(s: int, sites) -> tuple[str, ...]:
     return (subject_site(s),) + ((toe_subject_site(s),) if toe_subject_site(s) in sites else ())
 
 
+def check_mass_windows(blocks: list[tuple[tuple[str, ...], int]], warmup: int) -> None:
+    """Refuse unregularised dense blocks that the warm-up's shortest mass window cannot estimate.
+
+    ``blocks``: (sites, number of values) per dense block. NumPyro adapts the mass matrix in the slow windows of
+    :func:`numpyro.infer.hmc_util.build_adaptation_schedule` (the first has 25 draws at any warm-up of 150 or
+    more); a window of n draws gives a covariance of rank at most n − 1, so a block of n or more values is
+    singular without the regularisation. A ``--posture-deviation`` run so made (blocks of 30 values) had a step
+    size of 1e-213 and every transition divergent (BENCHMARKS.md §2b).
+    """
+    from numpyro.infer.hmc_util import build_adaptation_schedule
+
+    slow = build_adaptation_schedule(warmup)[1:-1]
+    if not slow:
+        return
+    shortest = min(w.end - w.start + 1 for w in slow)
+    for sites, size in blocks:
+        if size >= shortest:
+            raise BayesfootError(
+                f"--no-mass-regularization: the dense mass block of {', '.join(sites)} holds {size} values, but "
+                f"the warm-up's shortest mass window has {shortest} draws, so its covariance estimate would be "
+                f"singular: keep the regularisation (--mass-regularization) or use smaller blocks")
+
+
 def run_nuts(
     model_fn, cfg: RunConfig, init_values: dict | None = None, inverse_mass: dict | None = None,
     progress: bool = True,
 ) -> MCMC:
     """Sample the posterior: diagonal mass, or (``cfg.dense_mass``) dense blocks per subject and population."""
     dense = mass_blocks(model_fn, cfg)
+    if dense and not cfg.regularize_mass:
+        sizes = {k: int(np.size(v["value"])) for k, v in model_trace(model_fn).items()}
+        check_mass_windows([(b, sum(sizes[k] for k in b)) for b in dense], cfg.warmup)
     init = init_to_value(values=init_values) if init_values else init_to_median(num_samples=15)
     kernel = NUTS(
         model_fn,

@@ -116,3 +116,28 @@ def test_subject_blocks_only_leave_the_population_sites_diagonal(small_dataset):
     assert blocks == [subject_block(s, setup.init) for s in range(n_sub)]
     population = [k for k in setup.inverse_mass if k not in blocks]
     assert len(population) == 1 and "mu" in population[0] and setup.inverse_mass[population[0]].ndim == 1
+
+
+def test_unregularised_blocks_larger_than_the_shortest_window_are_refused():
+    """500 warm-up iterations: the shortest mass window has 25 draws, so a block of 25 values is singular."""
+    from bayesfoot.errors import BayesfootError
+    from bayesfoot.inference.sampling import check_mass_windows
+
+    check_mass_windows([(("mu",), 16), (("theta_tilde_0",), 24)], 500)
+    with pytest.raises(BayesfootError, match="theta_tilde_0 holds 25 values, but the warm-up's shortest mass "
+                                             "window has 25 draws"):
+        check_mass_windows([(("theta_tilde_0",), 25)], 500)
+    check_mass_windows([(("theta_tilde_0",), 48)], 10)  # no slow window: the mass is not adapted
+
+
+def test_a_posture_deviation_run_with_unregularised_blocks_is_refused_before_sampling(dataset_factory):
+    """--posture-deviation's subject blocks hold V values per posture: 32 with every parameter varying in two."""
+    from bayesfoot.errors import BayesfootError
+    from bayesfoot.inference.joint import prepare_joint_sampler
+
+    ds, _ = dataset_factory(n_subjects=2, postures=["neutral", "backward"])
+    cfg = RunConfig(posture="all", posture_deviation=True, random_effects="all", dense_mass=True,
+                    dense_population=False, regularize_mass=False, init="prior", chains=1)
+    setup = prepare_joint_sampler(ds, cfg, source="test", log=lambda s: None)[0]
+    with pytest.raises(BayesfootError, match="holds 32 values"):
+        run_nuts(setup.model_fn, cfg, init_values=setup.init, inverse_mass=setup.inverse_mass, progress=False)
