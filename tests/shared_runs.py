@@ -28,11 +28,12 @@ SHARED_RUNS_VAR = "BAYESFOOT_TEST_SHARED_RUNS"
 #: the single-posture run: 2 chains x (25 + 25), 20 predictive draws; otherwise the defaults (dense subject blocks,
 #: regularised at this warm-up length, each subject's own toe resonance; the test data carry no H1 kernel moments)
 TINY = dict(chains=2, warmup=25, draws=25, predictive_draws=20, max_tree_depth=5, precision="float64")
-#: the joint run through the command line, with the toes' factor, the apparent-mass discrepancy, each subject's
-#: deviation per posture and dense subject blocks, which the joint model leaves off by default (its default
-#: likelihood and layout are checked on the traced model in test_joint.py)
+#: the joint run through the command line: its defaults (each subject's deviation per posture, dense subject
+#: blocks), with the toes' factor and the apparent-mass discrepancy, which the joint model leaves off by default
+#: (the likelihood and layout without them, and without the deviations, are checked on the traced model in
+#: test_joint.py)
 JOINT_ARGS = ["--chains", "1", "--warmup", "10", "--draws", "8", "--predictive-draws", "4", "--max-tree-depth", "4",
-              "--toe-resonance", "--am-discrepancy", "--posture-deviation", "--dense-mass", "subjects"]
+              "--toe-resonance", "--am-discrepancy"]
 #: the single-posture run through the command line: the float32 sampler process (with its diagonal mass),
 #: --strict, the gain discrepancy, and the toes left out of the likelihood
 CLI_ARGS = ["--chains", "2", "--warmup", "15", "--draws", "10", "--predictive-draws", "4", "--max-tree-depth", "5",

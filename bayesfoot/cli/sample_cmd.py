@@ -30,20 +30,18 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
     """Likelihood, random-effect and NUTS options of a posterior run (``sample`` and ``batch``)."""
     p.add_argument("--posture-effect-scale", type=float, default=0.5,
                    help="--posture all: prior sd of a posture's log-change vs neutral (default: 0.5)")
-    p.add_argument("--posture-deviation", action="store_true",
+    p.add_argument("--posture-deviation", action=argparse.BooleanOptionalAction, default=None,
                    help="--posture all: let each subject's values deviate per posture from its shared effect "
-                        "(sd omega per parameter, learned), instead of every subject changing exactly as the "
-                        "population does. Experimental: on the synthetic cohort it recovered the posture changes "
-                        "but did not converge (BENCHMARKS.md section 2b)")
+                        "(sd omega per parameter, learned); --no-posture-deviation makes every subject change "
+                        "exactly as the population does (default: on for --posture all; BENCHMARKS.md section 2b)")
     p.add_argument("--chains", type=int, default=4)
     p.add_argument("--warmup", type=int, default=500)
     p.add_argument("--draws", type=int, default=500)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--frequency-stride", type=int, default=None, metavar="N",
-                   help="fit every N-th transmissibility frequency of the band (default for one posture 2: a "
-                        "Hann-window Welch estimate's errors at neighbouring bins are correlated, 0.45 on the "
-                        "synthetic cohort; 1 for --posture all). The summary prints the residuals' correlation "
-                        "between neighbouring fitted frequencies")
+                   help="fit every N-th transmissibility frequency of the band (default 2: a Hann-window Welch "
+                        "estimate's errors at neighbouring bins are correlated, 0.45 on the synthetic cohort). The "
+                        "summary prints the residuals' correlation between neighbouring fitted frequencies")
     p.add_argument("--no-frf-correction", action="store_true",
                    help="compare the data with the model's FRF itself, not with what the H1 estimator measures of "
                         "it (the default where the data give the estimator's kernel moments: the synthetic "
@@ -58,16 +56,15 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--coherence-weighting", action="store_true", help="weight residuals by gamma^2/(1-gamma^2)")
     p.add_argument("--mass-covariate", action="store_true", help="add a body-mass effect on every log-parameter")
     p.add_argument("--target-accept", type=float, default=None,
-                   help="NUTS target acceptance probability (default for one posture 0.7 in float32, 0.75 in "
-                        "float64; 0.85 for --posture all)")
+                   help="NUTS target acceptance probability (default 0.7 in float32, 0.75 in float64)")
     p.add_argument("--max-tree-depth", type=int, default=8)
     p.add_argument("--mass-regularization", dest="regularize_mass", action=argparse.BooleanOptionalAction,
                    default=None,
                    help="shrink the warm-up's covariance estimate towards 1e-3 I, as NumPyro and Stan do. Default "
-                        "off for the default dense subject blocks in float64 with --warmup 300 or more, else on. "
-                        "Without it, on the bundled synthetic cohort, the leapfrog step grew threefold and the steps "
-                        "per draw halved, with the same posterior (with --dense-mass it needs --precision float64; "
-                        "BENCHMARKS.md section 5)")
+                        "off for one posture's default dense subject blocks in float64 with --warmup 300 or more, "
+                        "else on. Without it, on the bundled synthetic cohort, the leapfrog step grew threefold and "
+                        "the steps per draw halved, with the same posterior (with --dense-mass it needs --precision "
+                        "float64; BENCHMARKS.md section 5)")
     p.add_argument("--random-effects", choices=("informed", "all"), default="informed",
                    help="subject random effects on the parameters the data inform (default) or on all")
     p.add_argument("--informed-threshold", type=float, default=INFORMED_THRESHOLD,
@@ -108,13 +105,12 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--shear", action=argparse.BooleanOptionalAction, default=None,
                    help="sample the subjects' parameters in coordinates that follow their trade-off with the pooled "
                         "ones (with --random-effects all: with their own uninformed ones; slopes from the posterior "
-                        "mode's Hessian; the same model). Default on, unless --posture all: without it a pooled "
-                        "parameter can mix slowly or diverge")
+                        "mode's Hessian; the same model). Default on, unless --posture all (whose posture deviations "
+                        "it cannot shear): without it a pooled parameter can mix slowly or diverge")
     p.add_argument("--dense-mass", nargs="?", const="all", choices=("all", "subjects", "diagonal"), default=None,
                    help="dense mass blocks per subject and (all, the value without one) over the population sites, "
                         "or (subjects) per subject only, the population sites diagonal, or (diagonal) none; started "
-                        "from the least-squares information (default: subjects for one posture in float64, else "
-                        "diagonal)")
+                        "from the least-squares information (default: subjects in float64, diagonal in float32)")
     p.add_argument("--precision", choices=PRECISIONS, default=None,
                    help="arithmetic of the NUTS run (default float64). float32 (with a diagonal mass matrix: dense "
                         "blocks diverge in it) samples in a process of its own, about twice as fast per "
@@ -125,8 +121,7 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                    help="start chains from per-subject least squares (default) or the prior centre")
     p.add_argument("--lsq-weighting", choices=("noise", "equal"), default=None,
                    help="weighting of the least-squares start: each area and the apparent mass by its estimated "
-                        "noise, as the likelihood (default, one posture), or every residual alike, as the thesis "
-                        "(default for --posture all)")
+                        "noise, as the likelihood (default), or every residual alike, as the thesis")
     p.add_argument("--predictive-draws", type=int, default=200, help="thinned draws kept for predictions")
 
 

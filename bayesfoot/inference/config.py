@@ -52,7 +52,7 @@ class RunConfig:
     (those no subject's data resolve), while the ones between the thresholds vary non-centred.
     Noise: one scale per area on real and imaginary parts, HalfNormal(sigma_scale),
     and one for the apparent mass, independent from frequency to frequency.
-    ``frequency_stride`` (default 2 for one posture, 1 for "all"): the likelihood uses every that-many-th
+    ``frequency_stride`` (default 2): the likelihood uses every that-many-th
     transmissibility frequency of the band. A Welch estimate with a Hann window (the synthetic cohort's and
     ``bayesfoot frf``'s) has errors at neighbouring bins correlated by about 0.45 and two bins apart by 0.03
     (BENCHMARKS.md §2, "Neighbouring frequencies"), so the white-noise likelihood over every bin counted about
@@ -99,48 +99,52 @@ class RunConfig:
     relative to neutral; 0.5 makes a change beyond ×/÷2.7 a 5 % prior event, while
     thesis Table 17 changes reach 36 % (0.31 log units). Centred on no change, so
     P(change > 0) starts at one half and is moved by the data alone.
-    ``posture_deviation`` (joint model only; default off): a subject's values differ between postures by more
-    than the population's change, θ_{s,p} = μ_p + b_s + e_{s,p} with e ~ Normal(0, ω) and ω learned per
+    ``posture_deviation`` (joint model only; default on for "all"): a subject's values differ between postures by
+    more than the population's change, θ_{s,p} = μ_p + b_s + e_{s,p} with e ~ Normal(0, ω) and ω learned per
     parameter (its prior is τ's). Without it every subject changes exactly as the population does, which the
-    SYNTHETIC cohort's subject × posture deviations (sd 0.05 log units, DATA.md) contradict. On that cohort it put
-    28 of 32 true changes vs neutral inside their 90 % intervals (6 without it) and fitted ω at 0.04–0.06, but the
-    run did not converge (R-hat 1.30 in the pooled toe-region medians), so it is off (BENCHMARKS.md §2b).
+    SYNTHETIC cohort's subject × posture deviations (sd 0.05 log units, DATA.md) contradict. On that cohort, with
+    the other joint defaults below, 22 of 32 true changes vs neutral lay inside their 90 % intervals (9 without
+    it), and the run took 9 minutes with one divergent transition (BENCHMARKS.md §2b).
     ``shear`` (default: on for one posture): sample each subject's site in coordinates sheared along the
     pooled parameters, with slopes from the Hessian at the posterior mode (inference.shear);
     the model is the same, only the sampler's coordinates change. Without it the default
     of that time (the thesis's likelihood) failed a convergence check on three of
     four SYNTHETIC cohorts, at the pooled μ[k_g]; with it every one passed, with and
     without the toe factor and the apparent-mass discrepancy (BENCHMARKS.md §2).
-    The joint model (posture "all") keeps all three off by default: with them on it did
-    not converge at full size (R-hat 1.07, 98 % of draws at the maximum tree depth,
-    BENCHMARKS.md §2b), and without them it did.
-    Mass matrix (``dense_mass``; default for one posture in float64: a dense block per subject, the population
-    sites diagonal, ``dense_population`` False; otherwise diagonal), started from the least-squares
+    The joint model (posture "all") keeps all three off by default: with them on, and without the posture
+    deviations, it did not converge at full size (R-hat 1.07, 98 % of draws at the maximum tree depth,
+    BENCHMARKS.md §2b); the shear cannot be combined with the posture deviations.
+    Mass matrix (``dense_mass``; default in float64: a dense block per subject, the population
+    sites diagonal, ``dense_population`` False; in float32 diagonal), started from the least-squares
     Gauss–Newton information and adapted in warm-up. ``dense_population`` True adds a dense block over the
     population sites (the default when ``dense_mass`` is set without it). With NumPyro's regularisation the
     diagonal one gave 1.6–1.7× the ESS per second of the dense blocks (BENCHMARKS.md §5); without it the
     subjects' dense blocks took 15 steps per draw where the diagonal took 63.
-    ``regularize_mass`` (NumPyro's and Stan's; default on, except off for the default dense subject blocks in
-    float64 with at least :data:`FULL_WARMUP` warm-up iterations): the warm-up's covariance estimate from a window of n
-    draws becomes (n/(n+5))·C + 10⁻³·(5/(n+5))·I, which puts a floor of about 2.4·10⁻⁵ (an sd of 0.005) under
-    every variance. The subjects' best-determined log-parameters have posterior sds of 0.001–0.004 on the bundled
-    SYNTHETIC cohort, so their mass is far too light and the step shrinks to fit them. False uses the window's
-    covariance as it is: in float64 the step rose from about 0.03 to 0.096 and the steps per draw fell from 127
-    to 63 (BENCHMARKS.md §5, "The mass matrix's regularisation"). It is kept on below FULL_WARMUP (300), the
+    ``regularize_mass`` (NumPyro's and Stan's; default on, except off for one posture's default dense subject blocks
+    in float64 with at least :data:`FULL_WARMUP` warm-up iterations): the warm-up's covariance estimate from a
+    window of n draws becomes (n/(n+5))·C + 10⁻³·(5/(n+5))·I, which puts a floor of about 2.4·10⁻⁵ (an sd of 0.005)
+    under every variance. The subjects' best-determined log-parameters have posterior sds of 0.001–0.004 on the
+    bundled SYNTHETIC cohort, so their mass is far too light and the step shrinks to fit them. False uses the
+    window's covariance as it is: in float64 the step rose from about 0.03 to 0.096 and the steps per draw fell from
+    127 to 63 (BENCHMARKS.md §5, "The mass matrix's regularisation"). It is kept on below FULL_WARMUP (300), the
     shortest length measured without it, because a short warm-up's windows hold too few draws to estimate a dense
     block on their own; and with dense blocks in float32 every transition diverged (so that combination is refused).
-    ``lsq_weighting`` (default "noise" for one posture): the least-squares start weights each area and the
+    The joint model keeps it on: with the posture deviations a subject's block holds 3·V values (30 on the bundled
+    cohort), more than the 25 draws of the warm-up's first mass window, whose estimate is then singular
+    (sampling.check_mass_windows refuses that).
+    ``lsq_weighting`` (default "noise"): the least-squares start weights each area and the
     apparent mass by its estimated noise, as the likelihood does (inference.lsq). "equal" weights every
     residual alike, as the thesis did: then the normalised apparent mass, whose misfit is tens of times the
     transmissibilities' on the SYNTHETIC cohort, drives the fit, and the front-of-foot parameters go to their
-    bounds. The joint model keeps "equal", the start its defaults were measured with.
-    ``target_accept`` (default for one posture 0.7 in float32, 0.75 in float64): with the noise-weighted start and
+    bounds.
+    ``target_accept`` (default 0.7 in float32, 0.75 in float64): with the noise-weighted start and
     0.85, a third of the draws of two chains hit the maximum tree depth on the bundled SYNTHETIC cohort (every draw
     took 127 or 255 steps); with 0.8 (NumPyro's own default), 2 % did on one machine and 7.6 % on another (the same
     seed: the chains differ with the CPU's rounding), which fails the 5 % check. The trajectories need just over
     127 steps when a chain's step size falls below about 0.027. With 0.75 two float64 seeds passed (0.9 % and
     0.4 %, no divergences) with the same posterior; float32 adapts smaller steps, and at 0.75 one run of three
-    failed (9.3 %), at 0.7 neither seed of two did (BENCHMARKS.md §2 and §5). The joint model keeps 0.85.
+    failed (9.3 %), at 0.7 neither seed of two did (BENCHMARKS.md §2 and §5). The joint model's 0.75 was measured
+    with one seed (BENCHMARKS.md §2b).
     ``precision`` (default "float64"; "float32" was the default for one posture until the dense subject blocks,
     which diverge in float32, became it): "float32" runs NUTS in a float32
     process of its own (about twice as fast per gradient); the draws' derived quantities (θ, τ, the
@@ -183,7 +187,7 @@ class RunConfig:
     pool_threshold: float | None = None  # with random_effects "all": pool the parameters at or above it
     discrepancy: str = "none"
     posture_effect_scale: float = 0.5
-    posture_deviation: bool = False  # "all": each subject's values deviate per posture from its shared effect
+    posture_deviation: bool | None = None  # None: on for "all"; each subject's values deviate per posture
     exclude_areas: tuple[str, ...] = ()
     toe_resonance: bool | None = None  # None: on unless the toes are excluded or posture is "all"
     toe_resonance_per_subject: bool | None = None  # None: on for one posture with the toe resonance
@@ -209,18 +213,18 @@ class RunConfig:
 
         for name, value in (("precision", "float64"),
                             ("toe_resonance", single and "toes" not in self.exclude_areas),
-                            ("am_discrepancy", single and self.use_apparent_mass), ("shear", single),
-                            ("lsq_weighting", "noise" if single else "equal"),
-                            ("frequency_stride", 2 if single else 1)):
+                            ("am_discrepancy", single and self.use_apparent_mass), ("posture_deviation", not single),
+                            ("lsq_weighting", "noise"), ("frequency_stride", 2)):
             use_default(name, value)
+        use_default("shear", single and not self.posture_deviation)
         use_default("toe_resonance_per_subject", single and self.toe_resonance)
         if self.dense_mass is None:  # the default's dense blocks are the subjects' own; float32 keeps the diagonal
-            use_default("dense_mass", single and self.precision == "float64")
+            use_default("dense_mass", self.precision == "float64")
             use_default("dense_population", not self.dense_mass)
         use_default("dense_population", True)
         use_default("regularize_mass", not (single and self.dense_mass and not self.dense_population
                                             and self.precision == "float64" and self.warmup >= FULL_WARMUP))
-        use_default("target_accept", (0.7 if self.precision == "float32" else 0.75) if single else 0.85)
+        use_default("target_accept", 0.7 if self.precision == "float32" else 0.75)
         object.__setattr__(self, "defaulted", tuple(sorted(defaulted)))
         lo, hi = self.band_hz
         if not (0 < lo < hi):
@@ -265,8 +269,9 @@ class RunConfig:
         if self.posture_deviation and single:
             raise BayesfootError("--posture-deviation is available for --posture all, not one posture")
         if self.posture_deviation and self.shear:
-            raise BayesfootError("--posture-deviation samples each subject's values per posture, which the shear's "
-                                 "coordinates do not cover: drop --shear")
+            raise BayesfootError("--posture-deviation (on by default for --posture all) samples each subject's "
+                                 "values per posture, which the shear's coordinates do not cover: drop --shear or "
+                                 "add --no-posture-deviation")
         if self.am_discrepancy_subject and not single:
             raise BayesfootError("--am-discrepancy-subject is available for one posture, not --posture all")
         if self.am_discrepancy_subject and (self.likelihood != "normal" or self.discrepancy == "ar1"):

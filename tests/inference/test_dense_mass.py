@@ -18,8 +18,8 @@ def test_default_is_dense_subject_blocks_for_one_posture_in_float64():
     assert RunConfig(warmup=100).regularize_mass  # too few draws per window to estimate a block on its own
     float32 = RunConfig(precision="float32")  # dense blocks diverge in float32: it keeps the diagonal
     assert not float32.dense_mass and float32.regularize_mass
-    joint = RunConfig(posture="all")
-    assert not joint.dense_mass and joint.regularize_mass and not joint.toe_resonance_per_subject
+    joint = RunConfig(posture="all")  # its posture deviations' blocks (3 V values) need the regularisation
+    assert joint.dense_mass and not joint.dense_population and joint.regularize_mass
     assert RunConfig(dense_mass=True).dense_population  # --dense-mass alone: the population block too
 
 

@@ -49,11 +49,11 @@ def test_a_stride_that_leaves_one_frequency_is_refused(small_dataset):
         observations_from_dataset(small_dataset[0], "backward", (10.0, 100.0), AREAS, stride=30)
 
 
-def test_default_is_two_for_one_posture_and_one_for_the_joint_model():
+def test_default_is_two_for_one_posture_and_for_the_joint_model():
     assert RunConfig().frequency_stride == 2
-    assert RunConfig(posture="all").frequency_stride == 1
+    assert RunConfig(posture="all").frequency_stride == 2
     assert RunConfig(frequency_stride=3).frequency_stride == 3
-    assert RunConfig().for_job("all", (10.0, 100.0)).frequency_stride == 1  # resolved again for the joint model
+    assert RunConfig(frequency_stride=1).for_job("all", (10.0, 100.0)).frequency_stride == 1  # the user's own
     assert RunConfig.from_json(RunConfig().to_json()) == RunConfig()
     older = json.loads(RunConfig().to_json())
     del older["frequency_stride"]

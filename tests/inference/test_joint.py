@@ -67,7 +67,7 @@ def test_change_is_the_log_offset_from_neutral(joint_run):
 
 def test_subject_deviation_shared_across_postures(joint_data):
     """Without ``--posture-deviation`` a subject's θ_{s,p} − μ_p is the same in every posture (the traced model)."""
-    cfg = RunConfig(posture="all", init="prior", **TINY)
+    cfg = RunConfig(posture="all", init="prior", posture_deviation=False, **TINY)
     setup, _, _ = prepare_joint_sampler(joint_data[0], cfg, source="test", log=lambda s: None)
     tr = handlers.trace(handlers.seed(setup.model_fn, 2)).get_trace()
     dev = np.asarray(tr["theta"]["value"]) - np.asarray(tr["mu_posture"]["value"])[:, None, :]
@@ -221,6 +221,16 @@ def test_new_subject_spread_adds_the_posture_deviation():
     tau, omega = np.array([[0.3, 0.0]]), np.array([[0.4, 0.0]])
     np.testing.assert_allclose(new_subject_spread(tau, omega), [[0.5, 0.0]])
     assert new_subject_spread(tau) is tau
+
+
+@pytest.mark.parametrize(("flags", "expected"), [([], True), (["--posture-deviation"], True),
+                                               (["--no-posture-deviation"], False)])
+def test_cli_posture_deviation_flag(flags, expected):
+    from bayesfoot.cli import build_parser
+    from bayesfoot.cli.sample_cmd import run_config_from_args
+
+    args = build_parser().parse_args(["sample", "--posture", "all", *flags])
+    assert run_config_from_args(args, "all", (10.0, 100.0)).posture_deviation is expected
 
 
 @pytest.mark.parametrize(("options", "message"), [

@@ -150,7 +150,8 @@ def test_prepared_sampler_starts_at_the_same_point(dataset_factory, postures):
     def prepare(shear):
         log = []
         if posture == "all":
-            setup = prepare_joint_sampler(ds, RunConfig(posture=posture, shear=shear), log=log.append)[0]
+            setup = prepare_joint_sampler(ds, RunConfig(posture=posture, shear=shear, posture_deviation=False),
+                                          log=log.append)[0]
         else:
             setup = prepare_sampler(ds, RunConfig(posture=posture, shear=shear), log=log.append)
         lp = jax.jit(lambda: log_density(setup.model_fn, (), {}, setup.init)[0])()
@@ -247,7 +248,7 @@ def test_prepared_sampler_with_every_parameter_varying_shears_along_their_own(da
     def prepare(shear):
         log = []
         if len(postures) > 1:
-            cfg = RunConfig(posture="all", shear=shear, random_effects="all")
+            cfg = RunConfig(posture="all", shear=shear, random_effects="all", posture_deviation=False)
             setup = prepare_joint_sampler(ds, cfg, log=log.append)[0]
         else:
             cfg = RunConfig(posture="backward", shear=shear, random_effects="all", toe_resonance=False)

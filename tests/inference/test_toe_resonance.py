@@ -61,17 +61,21 @@ def test_on_by_default_unless_the_toes_are_excluded():
     assert RunConfig.from_json(cfg().to_json()) == cfg()  # stored resolved, read back the same
 
 
-def test_the_joint_model_keeps_the_earlier_defaults():
-    """Posture "all": toe factor, apparent-mass discrepancy and shear off unless asked for (BENCHMARKS.md §2b)."""
+def test_the_joint_model_defaults():
+    """Posture "all": toe factor, apparent-mass discrepancy and shear off unless asked for, the posture deviations
+    on; the start, stride, target and dense blocks as for one posture, the blocks regularised (BENCHMARKS.md §2b)."""
     from bayesfoot.inference.batch import FitJob
 
     joint = RunConfig(posture="all")
     assert not (joint.toe_resonance or joint.am_discrepancy or joint.shear)
-    assert joint.lsq_weighting == "equal" and RunConfig().lsq_weighting == "noise"
-    assert joint.target_accept == 0.85 and RunConfig().target_accept == 0.75
-    assert joint.precision == "float64" and not joint.dense_mass and RunConfig().dense_mass
+    assert joint.posture_deviation and not RunConfig().posture_deviation
+    assert joint.lsq_weighting == "noise" == RunConfig().lsq_weighting
+    assert joint.target_accept == 0.75 == RunConfig().target_accept
+    assert joint.frequency_stride == 2 == RunConfig().frequency_stride
+    assert joint.precision == "float64" and joint.dense_mass and not joint.dense_population
+    assert joint.regularize_mass and not RunConfig().regularize_mass
     assert not joint.toe_resonance_per_subject and RunConfig().toe_resonance_per_subject
-    assert RunConfig(posture="all", toe_resonance=True, shear=True).toe_resonance
+    assert RunConfig(posture="all", toe_resonance=True, shear=True, posture_deviation=False).shear
     job = FitJob("data.nc", "0" * 64, "all", (10.0, 100.0))
     assert job.run_config(RunConfig()) == joint  # a batch resolves a joint fit's unset options as posture "all"
     chosen = job.run_config(RunConfig(toe_resonance=True, shear=False))  # the user's own choices are kept
