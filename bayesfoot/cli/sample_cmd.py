@@ -87,9 +87,9 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                         "prior from the thesis's 93-147 Hz toe peaks). Default on, unless --exclude-areas toes or "
                         "--posture all")
     p.add_argument("--toe-resonance-per-subject", action=argparse.BooleanOptionalAction, default=None,
-                   help="give each subject its own toe f_r and damping, log-normal about the population's (default "
-                        "on for one posture with the toe resonance: with one factor for the cohort the toes' misfit "
-                        "biased the pooled k_g; BENCHMARKS.md section 2)")
+                   help="give each subject its own toe f_r and damping (in each posture, for --posture all), "
+                        "log-normal about the population's (default on with the toe resonance: with one factor for "
+                        "the cohort the toes' misfit biased the pooled k_g; BENCHMARKS.md section 2)")
     p.add_argument("--am-discrepancy", action=argparse.BooleanOptionalAction, default=None,
                    help="multiply the model's apparent mass by a smooth complex factor 1 + delta(f) shared by the "
                         "subjects (cubic splines, prior sd 0.25), for a body model that cannot fit the measured "

@@ -77,8 +77,9 @@ class RunConfig:
     population-level f_r and ζ and priors from the thesis's toe peaks
     (inference.priors.toe_resonance_prior). ``toe_resonance_per_subject``: each subject has its own f_r and ζ,
     log-normal about the population's (centred: each subject's toes pin them down), with spread priors from
-    the thesis's toe peak band (inference.priors.toe_spread_prior); one posture only. On by default for one
-    posture with the toe resonance: with one toe factor for the cohort the toes' misfit pulled the pooled k_g,
+    the thesis's toe peak band (inference.priors.toe_spread_prior); in a joint model each posture has its own
+    values, with one pair of spreads. On by default with the toe resonance: for one posture, with one toe factor
+    for the cohort the toes' misfit pulled the pooled k_g,
     which missed its truth on four SYNTHETIC cohorts of four; with each subject's own it did not, and with the
     H1 estimator modelled (``frf_correction``) neither did c_f (BENCHMARKS.md §2, "The H1 estimator's bias").
     ``am_discrepancy`` (default: on for one posture when the apparent mass is fitted): the apparent mass
@@ -190,7 +191,7 @@ class RunConfig:
     posture_deviation: bool | None = None  # None: on for "all"; each subject's values deviate per posture
     exclude_areas: tuple[str, ...] = ()
     toe_resonance: bool | None = None  # None: on unless the toes are excluded or posture is "all"
-    toe_resonance_per_subject: bool | None = None  # None: on for one posture with the toe resonance
+    toe_resonance_per_subject: bool | None = None  # None: on with the toe resonance
     am_discrepancy: bool | None = None  # None: on when the apparent mass is fitted, unless posture is "all"
     am_discrepancy_subject: bool = False
     am_discrepancy_basis: int = 10
@@ -217,7 +218,7 @@ class RunConfig:
                             ("lsq_weighting", "noise"), ("frequency_stride", 2)):
             use_default(name, value)
         use_default("shear", single and not self.posture_deviation)
-        use_default("toe_resonance_per_subject", single and self.toe_resonance)
+        use_default("toe_resonance_per_subject", self.toe_resonance)
         if self.dense_mass is None:  # the default's dense blocks are the subjects' own; float32 keeps the diagonal
             use_default("dense_mass", self.precision == "float64")
             use_default("dense_population", not self.dense_mass)
@@ -256,8 +257,6 @@ class RunConfig:
             raise BayesfootError(f"--exclude-areas names an area twice: {', '.join(self.exclude_areas)}")
         if self.toe_resonance and "toes" in self.exclude_areas:
             raise BayesfootError("--toe-resonance models the toes: it cannot be combined with --exclude-areas toes")
-        if self.toe_resonance_per_subject and not single:
-            raise BayesfootError("--toe-resonance-per-subject is available for one posture, not --posture all")
         if self.toe_resonance_per_subject and not self.toe_resonance:
             raise BayesfootError("--toe-resonance-per-subject needs the toe resonance: drop --no-toe-resonance "
                                  "(and --exclude-areas toes)")

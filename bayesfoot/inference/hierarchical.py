@@ -361,18 +361,21 @@ def toe_subject_site(s: int) -> str:
 
 
 def sample_subject_toe_resonance(noise: dict, n_sub: int) -> dict:
-    """``noise`` with each subject's toe f_r and ζ (S, 1) in place of the population's.
+    """``noise`` with each subject's toe f_r and ζ (S, 1) in place of the population's ((n_post, S, 1) in a joint
+    model, whose population values are per posture (n_post,)).
 
     (log f_r,s, log ζ_s) ~ Normal((log f_r, log ζ), (s_f, s_ζ)), spreads ~ HalfNormal
-    (priors.toe_spread_prior); centred, because each subject's toes pin their own values down.
+    (priors.toe_spread_prior), one pair for every posture; centred, because each subject's toes pin their own
+    values down. Subject s's site holds (2,) logs, or (n_post, 2) in a joint model (each posture's own).
     """
     out, scales = dict(noise), toe_spread_prior()
     sd = jnp.stack([numpyro.sample(sd_site, dist.HalfNormal(scales[sd_site])) for sd_site, _ in
                     TOE_SUBJECT_SITES.values()])
-    loc = jnp.log(jnp.stack([noise[pop_site] for pop_site in TOE_SUBJECT_SITES]))
-    logs = jnp.stack([numpyro.sample(toe_subject_site(s), dist.Normal(loc, sd)) for s in range(n_sub)])  # (S, 2)
+    loc = jnp.log(jnp.stack([noise[pop_site] for pop_site in TOE_SUBJECT_SITES], axis=-1))  # (2,) or (n_post, 2)
+    logs = jnp.stack([numpyro.sample(toe_subject_site(s), dist.Normal(loc, sd)) for s in range(n_sub)])
     for i, (pop_site, (_, value_site)) in enumerate(TOE_SUBJECT_SITES.items()):
-        out[pop_site] = numpyro.deterministic(value_site, jnp.exp(logs[:, i]))[:, None]
+        values = jnp.moveaxis(logs[..., i], 0, -1)  # (S,) or (n_post, S)
+        out[pop_site] = numpyro.deterministic(value_site, jnp.exp(values))[..., None]
     return out
 
 
@@ -488,6 +491,8 @@ def make_joint_model(
             theta = theta + beta * ref.log_mass_ratio[:, None]
         numpyro.deterministic("theta", theta)
         noise = sample_noise_scales(cfg, (n_post,), n_area, ref.am_obs is not None)
+        if cfg.toe_resonance_per_subject:
+            noise = sample_subject_toe_resonance(noise, n_sub)
         ll_subject, total = jnp.zeros(n_sub), 0.0
         for p in range(n_post):
             ll_p, tot_p = posture_loglik(batched[p], theta[p], inputs[p], cfg, {k: v[p] for k, v in noise.items()})

@@ -59,6 +59,8 @@ from bayesfoot.inference.run import (
     sample_posterior,
     start_from_fits,
     unresolved_parameters,
+    with_subject_toe_start,
+    with_toe_block,
     with_uninformed_tau_scale,
 )
 from bayesfoot.inference.sampling import subject_block
@@ -67,12 +69,15 @@ from bayesfoot.models import POSTURES, get_model
 
 #: posterior variables that carry a posture dimension (after chain, draw) in a joint run
 PER_POSTURE = ("mu", "theta", "sigma_t", "sigma_am", "gain_sd", "gain_slope_sd", "rho_t", "rho_am", "toe_fr_hz",
-               "toe_zeta", am_discrepancy.SITE)
+               "toe_zeta", "toe_fr_subject_hz", "toe_zeta_subject", am_discrepancy.SITE)
+#: posterior variables that every posture's predictive uses as they are (the subjects' toe spreads)
+SHARED_BY_POSTURES = ("toe_fr_sd", "toe_zeta_sd")
 
 
 def posture_samples(post: dict, i: int) -> dict:
-    """Posture i's slice of the per-posture posterior draws (chain, draw, posture, ...)."""
-    return {k: v[:, :, i] for k, v in post.items() if k in PER_POSTURE}
+    """Posture i's slice of the per-posture posterior draws (chain, draw, posture, ...), with the shared ones."""
+    return ({k: v[:, :, i] for k, v in post.items() if k in PER_POSTURE}
+            | {k: v for k, v in post.items() if k in SHARED_BY_POSTURES})
 
 
 def joint_postures(ds: xr.Dataset, source: str) -> tuple[str, ...]:
@@ -132,6 +137,8 @@ def prepare_joint_sampler(
                                cfg.am_discrepancy_basis if cfg.am_discrepancy else 0,
                                None if toe[0] is None else np.array(toe))
         init["delta"] = mu_p[1:] - mu_p[0]
+        if cfg.toe_resonance_per_subject:
+            init = with_subject_toe_start(init, len(obs[0].subjects), np.array(toe))
         if cfg.posture_deviation:
             init |= posture_deviation_start(theta, varying)
         if cfg.dense_mass and not cfg.mass_covariate:
@@ -192,7 +199,7 @@ def posture_deviation_inverse_mass(
         for p in range(n_post):
             idx = np.arange(n_var) * n_post + p
             prec[np.ix_(idx, idx)] += fisher[p, s][np.ix_(varying, varying)]
-        cov = np.linalg.inv(prec)
+        cov = with_toe_block(np.linalg.inv(prec), init, s)
         out[subject_block(s, init)] = 0.5 * (cov + cov.T)
     return out
 

@@ -153,14 +153,25 @@ def lsq_toe_values(lsq: LsqResult) -> np.ndarray | None:
 
 def with_subject_toe_start(init: dict, n_sub: int, toe_start: np.ndarray | None = None) -> dict:
     """``init`` plus the start of ``--toe-resonance-per-subject``: each subject at its least-squares f_r and ζ
-    (``toe_start``, (S, 2) logs), or without those at the population's."""
+    (``toe_start``, (S, 2) logs; (n_post, S, 2) in a joint model), or without those at the population's."""
     out = dict(init)
     for sd_site, _ in TOE_SUBJECT_SITES.values():
         out[sd_site] = 0.5 * toe_spread_prior()[sd_site]
-    pop = np.log([init[pop_site] for pop_site in TOE_SUBJECT_SITES])
+    pop = np.log(np.stack([init[pop_site] for pop_site in TOE_SUBJECT_SITES], axis=-1))  # (2,) or (n_post, 2)
     for s in range(n_sub):
-        out[toe_subject_site(s)] = pop.copy() if toe_start is None else np.asarray(toe_start[s], dtype=float).copy()
+        own = pop if toe_start is None else np.asarray(toe_start, dtype=float)[..., s, :]
+        out[toe_subject_site(s)] = own.copy()
     return out
+
+
+def with_toe_block(cov: np.ndarray, init: dict, s: int) -> np.ndarray:
+    """Subject s's starting inverse mass block ``cov`` extended by its toe log-values when ``init`` has them
+    (``--toe-resonance-per-subject``; their own block, :data:`TOE_START_VARIANCE` each)."""
+    if toe_subject_site(s) not in init:
+        return cov
+    n_toe = np.size(init[toe_subject_site(s)])
+    return np.block([[cov, np.zeros((len(cov), n_toe))],
+                     [np.zeros((n_toe, len(cov))), TOE_START_VARIANCE * np.eye(n_toe)]])
 
 
 def start_from_fits(
@@ -236,9 +247,7 @@ def initial_inverse_mass(
     for s in range(n_sub):
         f_vv = fisher[s][np.ix_(varying, varying)]
         prec = d[:, None] * f_vv * d[None, :] + np.diag(tau ** (-2 * centred))
-        cov = np.linalg.inv(prec)
-        if toe_subject_site(s) in init:  # its block also holds the subject's toe log-values (sampling.mass_blocks)
-            cov = np.block([[cov, np.zeros((len(cov), 2))], [np.zeros((2, len(cov))), TOE_START_VARIANCE * np.eye(2)]])
+        cov = with_toe_block(np.linalg.inv(prec), init, s)  # the block holds the toe values too (sampling.mass_blocks)
         out[subject_block(s, init)] = 0.5 * (cov + cov.T)
     pooled_info = np.einsum("sjj->j", fisher) + prior.scale**-2
     var_mu = 1.0 / pooled_info

@@ -1,5 +1,6 @@
 """``--toe-resonance``: the toes' response times a soft-tissue factor with population f_r and ζ."""
 
+import jax
 import numpy as np
 import pytest
 from numpyro import handlers
@@ -9,8 +10,9 @@ from shared_runs import read_with_config
 from bayesfoot.data.synthetic import _sdof
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import RunConfig
-from bayesfoot.inference.hierarchical import model_inputs, posture_loglik
+from bayesfoot.inference.hierarchical import model_inputs, posture_loglik, subject_site, toe_subject_site
 from bayesfoot.inference.observations import observations_from_dataset
+from bayesfoot.inference.run import TOE_START_VARIANCE, lsq_toe_values, with_subject_toe_start
 from bayesfoot.models import get_model
 
 AREAS = get_model("fas8").outputs
@@ -88,11 +90,49 @@ def test_joint_model_has_a_resonance_per_posture(dataset_factory):
     from bayesfoot.inference.joint import prepare_joint_sampler
 
     ds, _ = dataset_factory(n_subjects=2, postures=["neutral", "backward"])
-    cfg = RunConfig(posture="all", toe_resonance=True)
+    cfg = RunConfig(posture="all", toe_resonance=True, toe_resonance_per_subject=False)
     setup, postures, _ = prepare_joint_sampler(ds, cfg, source="test", log=lambda s: None)
     trace = handlers.trace(handlers.seed(setup.model_fn, 0)).get_trace()
     assert trace["toe_fr_hz"]["value"].shape == (2,) and trace["toe_zeta"]["value"].shape == (2,)
     assert setup.init["toe_fr_hz"].shape == (2,)
+
+
+def test_joint_model_has_each_subjects_resonance_per_posture(dataset_factory):
+    """``--posture all --toe-resonance`` (each subject's own by default): subject s's site holds its (n_post, 2)
+    logs, started at each posture's least-squares values; its dense block holds them after its θ values; the
+    log-likelihood uses each subject's factor in each posture."""
+    from bayesfoot.inference.joint import prepare_joint_sampler
+
+    ds, _ = dataset_factory(n_subjects=2, postures=["neutral", "backward"])
+    cfg = RunConfig(posture="all", toe_resonance=True)
+    assert cfg.toe_resonance_per_subject
+    setup, postures, obs = prepare_joint_sampler(ds, cfg, source="test", log=lambda s: None)
+    values = {k: np.asarray(v) for k, v in setup.init.items()}
+    trace = handlers.trace(handlers.substitute(handlers.seed(setup.model_fn, 0), data=values)).get_trace()
+    assert trace["toe_fr_subject_hz"]["value"].shape == (2, 2) and trace["toe_fr_sd"]["value"].shape == ()
+    logs = np.stack([setup.init[toe_subject_site(s)] for s in range(2)], axis=1)  # (n_post, S, 2)
+    np.testing.assert_allclose(logs[0], lsq_toe_values(setup.lsq))  # the reference posture's fits
+    np.testing.assert_allclose(np.asarray(trace["toe_fr_subject_hz"]["value"]), np.exp(logs[..., 0]))
+    fits = np.random.default_rng(0).normal(size=(2, 2, 2))  # (n_post, S, 2): each subject starts at its own
+    start = with_subject_toe_start({"toe_fr_hz": np.ones(2), "toe_zeta": np.ones(2)}, 2, fits)
+    np.testing.assert_array_equal(start[toe_subject_site(1)], fits[:, 1])
+    n_var = len(setup.varying)
+    for s in range(2):
+        block = setup.inverse_mass[(subject_site(s), toe_subject_site(s))]
+        assert block.shape == (2 * n_var + 4,) * 2  # θ in 2 postures, then 2 postures × (log f_r, log ζ)
+        np.testing.assert_allclose(block[-4:, -4:], TOE_START_VARIANCE * np.eye(4))
+    # the likelihood of posture p is that posture's own with each subject's factor
+    theta = np.asarray(trace["theta"]["value"])
+    fr, zeta = (np.asarray(trace[k]["value"]) for k in ("toe_fr_subject_hz", "toe_zeta_subject"))
+    total = 0.0
+    for p, (name, o) in enumerate(zip(postures, obs)):
+        inputs = model_inputs(o, cfg, np.ones(16), setup.varying)
+        batched = jax.vmap(get_model("fas8").response_function(name), in_axes=(0, 0, None))
+        noise = {k: np.asarray(trace[k]["value"])[p] for k in ("sigma_t", "sigma_am")}
+        _, tot = posture_loglik(batched, theta[p], inputs, cfg,
+                                noise | {"toe_fr_hz": fr[p][:, None], "toe_zeta": zeta[p][:, None]})
+        total += float(tot)
+    np.testing.assert_allclose(float(trace["likelihood"]["fn"].log_factor), total, rtol=1e-10)
 
 
 def test_per_subject_loglik_uses_each_subjects_resonance(dataset_factory):
@@ -119,8 +159,6 @@ def test_per_subject_loglik_uses_each_subjects_resonance(dataset_factory):
 
 
 def test_per_subject_option_errors():
-    with pytest.raises(BayesfootError, match="one posture, not --posture all"):
-        RunConfig(posture="all", toe_resonance_per_subject=True)
     with pytest.raises(BayesfootError, match="needs the toe resonance"):
         RunConfig(toe_resonance=False, toe_resonance_per_subject=True)
     from bayesfoot.cli import build_parser
