@@ -114,7 +114,9 @@ class RunConfig:
     without the toe factor and the apparent-mass discrepancy (BENCHMARKS.md §2).
     The joint model (posture "all") keeps all three off by default: with them on, and without the posture
     deviations, it did not converge at full size (R-hat 1.07, 98 % of draws at the maximum tree depth,
-    BENCHMARKS.md §2b); the shear cannot be combined with the posture deviations.
+    BENCHMARKS.md §2b); the shear cannot be combined with the posture deviations. With them and each subject's
+    own toe factor it recovered the SYNTHETIC truth as one posture's default does, but every draw hit the
+    maximum tree depth (R-hat 1.02; BENCHMARKS.md §2b, run E).
     Mass matrix (``dense_mass``; default in float64: a dense block per subject, the population
     sites diagonal, ``dense_population`` False; in float32 diagonal), started from the least-squares
     Gauss–Newton information and adapted in warm-up. ``dense_population`` True adds a dense block over the
