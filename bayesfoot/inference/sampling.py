@@ -73,10 +73,10 @@ def check_mass_windows(blocks: list[tuple[tuple[str, ...], int]], warmup: int) -
     """Refuse unregularised dense blocks that the warm-up's shortest mass window cannot estimate.
 
     ``blocks``: (sites, number of values) per dense block. NumPyro adapts the mass matrix in the slow windows of
-    :func:`numpyro.infer.hmc_util.build_adaptation_schedule` (the first has 25 draws at any warm-up of 150 or
-    more); a window of n draws gives a covariance of rank at most n − 1, so a block of n or more values is
-    singular without the regularisation. A ``--posture-deviation`` run so made (blocks of 30 values) had a step
-    size of 1e-213 and every transition divergent (BENCHMARKS.md §2b).
+    :func:`numpyro.infer.hmc_util.build_adaptation_schedule` (the shortest has 25 draws at 150, 200, 500, 1000
+    and 5000 warm-up iterations); a window of n draws gives a covariance of rank at most n − 1, so a block of n or
+    more values is singular without the regularisation. A ``--posture-deviation`` run so made (blocks of 30
+    values) had a step size of 1e-213 and every transition divergent (BENCHMARKS.md §2b).
     """
     from numpyro.infer.hmc_util import build_adaptation_schedule
 
