@@ -56,7 +56,8 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--coherence-weighting", action="store_true", help="weight residuals by gamma^2/(1-gamma^2)")
     p.add_argument("--mass-covariate", action="store_true", help="add a body-mass effect on every log-parameter")
     p.add_argument("--target-accept", type=float, default=None,
-                   help="NUTS target acceptance probability (default 0.7 in float32, 0.75 in float64)")
+                   help="NUTS target acceptance probability (default for one posture 0.7 in float32, 0.75 in "
+                        "float64; 0.85 for --posture all)")
     p.add_argument("--max-tree-depth", type=int, default=8)
     p.add_argument("--mass-regularization", dest="regularize_mass", action=argparse.BooleanOptionalAction,
                    default=None,

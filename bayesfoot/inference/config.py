@@ -140,14 +140,15 @@ class RunConfig:
     residual alike, as the thesis did: then the normalised apparent mass, whose misfit is tens of times the
     transmissibilities' on the SYNTHETIC cohort, drives the fit, and the front-of-foot parameters go to their
     bounds.
-    ``target_accept`` (default 0.7 in float32, 0.75 in float64): with the noise-weighted start and
-    0.85, a third of the draws of two chains hit the maximum tree depth on the bundled SYNTHETIC cohort (every draw
-    took 127 or 255 steps); with 0.8 (NumPyro's own default), 2 % did on one machine and 7.6 % on another (the same
-    seed: the chains differ with the CPU's rounding), which fails the 5 % check. The trajectories need just over
-    127 steps when a chain's step size falls below about 0.027. With 0.75 two float64 seeds passed (0.9 % and
-    0.4 %, no divergences) with the same posterior; float32 adapts smaller steps, and at 0.75 one run of three
-    failed (9.3 %), at 0.7 neither seed of two did (BENCHMARKS.md §2 and §5). The joint model's 0.75 was measured
-    with one seed (BENCHMARKS.md §2b).
+    ``target_accept`` (default for one posture 0.7 in float32, 0.75 in float64; 0.85 for "all"): with the
+    noise-weighted start and 0.85, a third of the draws of two chains hit the maximum tree depth on the bundled
+    SYNTHETIC cohort (every draw took 127 or 255 steps); with 0.8 (NumPyro's own default), 2 % did on one machine
+    and 7.6 % on another (the same seed: the chains differ with the CPU's rounding), which fails the 5 % check. The
+    trajectories need just over 127 steps when a chain's step size falls below about 0.027. With 0.75 two float64
+    seeds passed (0.9 % and 0.4 %, no divergences) with the same posterior; float32 adapts smaller steps, and at
+    0.75 one run of three failed (9.3 %), at 0.7 neither seed of two did (BENCHMARKS.md §2 and §5). The joint model
+    takes 0.85: with its other defaults 0.75 gave one divergent transition, 0.85 none, with every check passed (one
+    seed each, BENCHMARKS.md §2b).
     ``precision`` (default "float64"; "float32" was the default for one posture until the dense subject blocks,
     which diverge in float32, became it): "float32" runs NUTS in a float32
     process of its own (about twice as fast per gradient); the draws' derived quantities (θ, τ, the
@@ -227,7 +228,7 @@ class RunConfig:
         use_default("dense_population", True)
         use_default("regularize_mass", not (single and self.dense_mass and not self.dense_population
                                             and self.precision == "float64" and self.warmup >= FULL_WARMUP))
-        use_default("target_accept", 0.7 if self.precision == "float32" else 0.75)
+        use_default("target_accept", (0.7 if self.precision == "float32" else 0.75) if single else 0.85)
         object.__setattr__(self, "defaulted", tuple(sorted(defaulted)))
         lo, hi = self.band_hz
         if not (0 < lo < hi):

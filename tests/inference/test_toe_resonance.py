@@ -65,14 +65,15 @@ def test_on_by_default_unless_the_toes_are_excluded():
 
 def test_the_joint_model_defaults():
     """Posture "all": toe factor, apparent-mass discrepancy and shear off unless asked for, the posture deviations
-    on; the start, stride, target and dense blocks as for one posture, the blocks regularised (BENCHMARKS.md §2b)."""
+    on; the start, stride and dense blocks as for one posture, the blocks regularised, target 0.85 (BENCHMARKS.md
+    §2b)."""
     from bayesfoot.inference.batch import FitJob
 
     joint = RunConfig(posture="all")
     assert not (joint.toe_resonance or joint.am_discrepancy or joint.shear)
     assert joint.posture_deviation and not RunConfig().posture_deviation
     assert joint.lsq_weighting == "noise" == RunConfig().lsq_weighting
-    assert joint.target_accept == 0.75 == RunConfig().target_accept
+    assert joint.target_accept == 0.85 and RunConfig().target_accept == 0.75
     assert joint.frequency_stride == 2 == RunConfig().frequency_stride
     assert joint.precision == "float64" and joint.dense_mass and not joint.dense_population
     assert joint.regularize_mass and not RunConfig().regularize_mass
