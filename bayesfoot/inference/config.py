@@ -105,7 +105,7 @@ class RunConfig:
     parameter (its prior is τ's). Without it every subject changes exactly as the population does, which the
     SYNTHETIC cohort's subject × posture deviations (sd 0.05 log units, DATA.md) contradict. On that cohort, with
     the other joint defaults below, 22 of 32 true changes vs neutral lay inside their 90 % intervals (9 without
-    it), and the run took 9 minutes with one divergent transition (BENCHMARKS.md §2b).
+    it); at target acceptance 0.85 the run took 8 minutes and passed every check (BENCHMARKS.md §2b, run F).
     ``shear`` (default: on for one posture): sample each subject's site in coordinates sheared along the
     pooled parameters, with slopes from the Hessian at the posterior mode (inference.shear);
     the model is the same, only the sampler's coordinates change. Without it the default
