@@ -18,6 +18,7 @@ from collections.abc import Callable
 import arviz as az
 import numpy as np
 import pandas as pd
+import scipy.linalg
 import xarray as xr
 
 from bayesfoot.errors import BayesfootError
@@ -190,10 +191,7 @@ def posture_deviation_inverse_mass(
     out = initial_inverse_mass(fisher.sum(axis=0), init, varying, np.ones(n_var), prior, n_obs=n_obs)
     prior_prec = np.linalg.inv(tau[:, None, None] ** 2 * np.ones((n_post, n_post))
                                + omega[:, None, None] ** 2 * np.eye(n_post))  # (V, n_post, n_post)
-    prec_prior = np.zeros((n_var * n_post, n_var * n_post))
-    for v in range(n_var):
-        block = slice(v * n_post, (v + 1) * n_post)
-        prec_prior[block, block] = prior_prec[v]
+    prec_prior = scipy.linalg.block_diag(*prior_prec)  # row-major (v, p): one (n_post, n_post) block per v
     for s in range(n_sub):
         prec = prec_prior.copy()
         for p in range(n_post):

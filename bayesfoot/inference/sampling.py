@@ -37,12 +37,13 @@ def configure_host_devices(chains: int) -> None:
         os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={max(chains, 1)}".strip()
 
 
-def mass_blocks(model_fn, cfg: RunConfig) -> list[tuple[str, ...]] | bool:
+def mass_blocks(model_fn, cfg: RunConfig, trace: dict | None = None) -> list[tuple[str, ...]] | bool:
     """Dense mass blocks: one over the population-level sites (unless ``cfg.dense_population`` is False: then
-    they are diagonal), one per subject (:func:`subject_block`)."""
+    they are diagonal), one per subject (:func:`subject_block`). ``trace``: the model's :func:`model_trace`,
+    if already made."""
     if not cfg.dense_mass:
         return False
-    latent = latent_sites(model_fn)
+    latent = latent_sites(model_fn, trace)
     pop = POPULATION_BLOCK + tuple(s for s in OPTIONAL_POPULATION_SITES if s in latent)
     n_sub = sum(k.startswith(SUBJECT_SITE_PREFIX) for k in latent)
     return ([pop] if cfg.dense_population else []) + [subject_block(s, latent) for s in range(n_sub)]
@@ -58,9 +59,10 @@ def model_trace(model_fn) -> dict:
     return handlers.trace(handlers.substitute(handlers.seed(model_fn, 0), substitute_fn=init_to_uniform)).get_trace()
 
 
-def latent_sites(model_fn) -> list[str]:
-    """Names of the model's sampled (unobserved) sites (:func:`model_trace`)."""
-    return [k for k, v in model_trace(model_fn).items() if v["type"] == "sample" and not v.get("is_observed", False)]
+def latent_sites(model_fn, trace: dict | None = None) -> list[str]:
+    """Names of the model's sampled (unobserved) sites (from ``trace``, or a new :func:`model_trace`)."""
+    trace = model_trace(model_fn) if trace is None else trace
+    return [k for k, v in trace.items() if v["type"] == "sample" and not v.get("is_observed", False)]
 
 
 def subject_block(s: int, sites) -> tuple[str, ...]:
@@ -97,9 +99,10 @@ def run_nuts(
     progress: bool = True,
 ) -> MCMC:
     """Sample the posterior: diagonal mass, or (``cfg.dense_mass``) dense blocks per subject and population."""
-    dense = mass_blocks(model_fn, cfg)
+    trace = model_trace(model_fn) if cfg.dense_mass else None  # one trace for the blocks and their sizes
+    dense = mass_blocks(model_fn, cfg, trace)
     if dense and not cfg.regularize_mass:
-        sizes = {k: int(np.size(v["value"])) for k, v in model_trace(model_fn).items()}
+        sizes = {k: int(np.size(v["value"])) for k, v in trace.items()}
         check_mass_windows([(b, sum(sizes[k] for k in b)) for b in dense], cfg.warmup)
     init = init_to_value(values=init_values) if init_values else init_to_median(num_samples=15)
     kernel = NUTS(
