@@ -52,12 +52,19 @@ def format_table(entries: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def batch_base_config(args: argparse.Namespace, postures: list[str]):
+    """The batch's shared settings; each fit sets its posture and band (``RunConfig.for_job``). They are read for
+    the joint model when the batch has a joint fit, so that its own options (``--posture-deviation``) are
+    accepted; a single-posture fit then leaves those at their defaults."""
+    return run_config_from_args(args, "all" if "all" in postures else "backward", (10.0, 100.0))
+
+
 def run_batch_cmd(args: argparse.Namespace) -> int:
     from bayesfoot.data import default_cohort_path
     from bayesfoot.inference.batch import MANIFEST_NAME, plan_batch, run_batch
     from bayesfoot.models import POSTURES
 
-    base = run_config_from_args(args, "backward", (10.0, 100.0))  # posture and band are set per fit
+    base = batch_base_config(args, args.posture or list(POSTURES))
     plan = plan_batch(args.data or [default_cohort_path()], args.posture or list(POSTURES),
                       [tuple(b) for b in (args.band or [(10.0, 100.0)])], base, args.out, overwrite=args.overwrite)
     synthetic = sorted({j.data for j in plan.jobs if j.synthetic})

@@ -319,9 +319,12 @@ class RunConfig:
         """These settings for another posture and band, with the options left unset resolved for that posture.
 
         ``dataclasses.replace`` alone would keep them as resolved for this posture, although
-        some defaults differ for the joint model (posture "all").
+        some defaults differ for the joint model (posture "all"). The joint model's own option
+        ``posture_deviation`` applies to a joint fit only: another posture's fit gets its default (off).
         """
         unset = {name: None for name in self.defaulted}
+        if posture != "all":
+            unset["posture_deviation"] = None
         return dataclasses.replace(self, posture=posture, band_hz=tuple(band_hz), defaulted=(), **unset)
 
     def to_json(self) -> str:

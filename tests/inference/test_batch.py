@@ -203,3 +203,21 @@ def test_batch_refuses_the_float32_sampler(data_dir, tmp_path):
     plan = plan_batch([data_dir / "two.nc"], ["neutral"], BAND, BASE, tmp_path / "out")
     job = plan.jobs[0].run_config(plan.base)
     assert (job.precision, job.target_accept) == ("float64", 0.75) and not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("postures", [["neutral", "all"], ["all"]])
+def test_posture_deviation_applies_to_the_joint_fits(data_dir, tmp_path, postures):
+    """``bayesfoot batch --posture-deviation`` is accepted with a joint fit in the batch, and reaches that fit
+    only; without one it is refused as for ``bayesfoot sample``."""
+    from bayesfoot.cli import build_parser
+    from bayesfoot.cli.batch_cmd import batch_base_config
+
+    args = build_parser().parse_args(["batch", "--posture", *postures, "--posture-deviation", "--out", "o"])
+    base = batch_base_config(args, postures)
+    plan = plan_batch([data_dir / "two.nc"], postures, BAND, base, tmp_path / "out")
+    got = {j.posture: j.run_config(plan.base).posture_deviation for j in plan.jobs}
+    assert got == {p: p == "all" for p in postures}
+    with pytest.raises(BayesfootError, match="--posture-deviation is available for --posture all"):
+        batch_base_config(build_parser().parse_args(["batch", "--posture", "neutral", "--posture-deviation",
+                                                              "--out", "o"]),
+                          ["neutral"])
