@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import TYPE_CHECKING
 
 from bayesfoot.cli.sample_cmd import add_model_args, add_sampler_args, run_config_from_args
+
+if TYPE_CHECKING:
+    from bayesfoot.inference.config import RunConfig
 
 
 def register(subparsers) -> None:
@@ -52,7 +56,7 @@ def format_table(entries: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def batch_base_config(args: argparse.Namespace, postures: list[str]):
+def batch_base_config(args: argparse.Namespace, postures: list[str]) -> RunConfig:
     """The batch's shared settings; each fit sets its posture and band (``RunConfig.for_job``). They are read for
     the joint model when the batch has a joint fit, so that its own options (``--posture-deviation``) are
     accepted; a single-posture fit then leaves those at their defaults."""
@@ -64,8 +68,9 @@ def run_batch_cmd(args: argparse.Namespace) -> int:
     from bayesfoot.inference.batch import MANIFEST_NAME, plan_batch, run_batch
     from bayesfoot.models import POSTURES
 
-    base = batch_base_config(args, args.posture or list(POSTURES))
-    plan = plan_batch(args.data or [default_cohort_path()], args.posture or list(POSTURES),
+    postures = args.posture or list(POSTURES)
+    base = batch_base_config(args, postures)
+    plan = plan_batch(args.data or [default_cohort_path()], postures,
                       [tuple(b) for b in (args.band or [(10.0, 100.0)])], base, args.out, overwrite=args.overwrite)
     synthetic = sorted({j.data for j in plan.jobs if j.synthetic})
     if synthetic:
