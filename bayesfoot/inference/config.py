@@ -270,10 +270,6 @@ class RunConfig:
             raise BayesfootError("--am-discrepancy-subject needs the shared one: drop --no-am-discrepancy")
         if self.posture_deviation and single:
             raise BayesfootError("--posture-deviation is available for --posture all, not one posture")
-        if self.posture_deviation and self.shear:
-            raise BayesfootError("--posture-deviation (on by default for --posture all) samples each subject's "
-                                 "values per posture, which the shear's coordinates do not cover: drop --shear or "
-                                 "add --no-posture-deviation")
         if self.am_discrepancy_subject and not single:
             raise BayesfootError("--am-discrepancy-subject is available for one posture, not --posture all")
         if self.am_discrepancy_subject and (self.likelihood != "normal" or self.discrepancy == "ar1"):

@@ -62,8 +62,9 @@ class ModelInputs(NamedTuple):
     toe_index: int  # index of the toes area (its soft-tissue factor with --toe-resonance), −1 if none
     am_basis: jnp.ndarray | None = None  # (F_am, K) spline basis of the apparent-mass discrepancy, if modelled
     am_subject_basis: jnp.ndarray | None = None  # (F_am, K_s) the same of each subject's own (am_discrepancy_subject)
-    shear: jnp.ndarray | None = None  # (S, V, Q) slopes of the subject sites on φ (pooled μ or own θ_s)
-    shear_ref: jnp.ndarray | None = None  # (Q,) or (S, Q): the φ at which the shear is zero
+    shear: jnp.ndarray | None = None  # (S, V, Q) slopes of the subject sites on φ (pooled μ or own θ_s);
+    # with posture deviations (S, V·n_post, n_post·Q) on every posture's pooled μ_p (posture_shear_shift)
+    shear_ref: jnp.ndarray | None = None  # (Q,), (S, Q) or (n_post·Q,): the φ at which the shear is zero
     shear_own: np.ndarray | None = None  # (Q,) varying-parameter indices: the non-centred θ_s the shear follows
     t_stencil: jnp.ndarray | None = None  # (F, E) complex: the model at E nodes -> the H1 estimate's expectation
     t_log_jacobian: jnp.ndarray | float = 0.0  # (S, A) Σ_f 2 log t_scale: real and imaginary part per datum
@@ -303,7 +304,20 @@ def sample_subject_effects(mu, c, idx: np.ndarray, tau_scale, n_sub: int, shear=
     return jnp.broadcast_to(mu, (n_sub, n_par)).at[:, idx].set(theta_v)
 
 
-def sample_posture_subject_effects(mu_posture, idx: np.ndarray, tau_scale, n_sub: int):
+def posture_shear_shift(slopes, mu_posture, reference, idx: np.ndarray):
+    """Each subject's shift h_s (S, V, n_post) of the posture-deviation layout's sheared sites.
+
+    ``slopes`` (S, V·n_post, n_post·Q) are d θ_s / d φ at the mode, rows the site's row-major (v, p) order,
+    columns the pooled parameters φ_{p,q} = μ_{p,q} posture-major; ``reference`` (n_post·Q,) is φ₀ there.
+    Exponential in φ as :func:`shear_shift` is.
+    """
+    n_post, n_par = mu_posture.shape
+    phi = mu_posture[:, np.setdiff1d(np.arange(n_par), idx)].reshape(-1)
+    return jnp.einsum("sik,k->si", slopes, jnp.expm1(phi - reference)).reshape(slopes.shape[0], len(idx), n_post)
+
+
+def sample_posture_subject_effects(mu_posture, idx: np.ndarray, tau_scale, n_sub: int, shear=None,
+                                   shear_ref=None):
     """Sample τ and ω of the varying parameters and each subject's own value in every posture; θ (n_post, S, P).
 
     θ_{s,p,v} = μ_{p,v} + b_{s,v} + e_{s,p,v} with a subject effect b ~ Normal(0, τ_v) that every posture
@@ -311,14 +325,24 @@ def sample_posture_subject_effects(mu_posture, idx: np.ndarray, tau_scale, n_sub
     θ_{s,·,v} (V, n_post), multivariate normal about μ_{·,v} with covariance τ_v²·J + ω_v²·I (J all ones).
     Every varying parameter is sampled centred (whatever the layout's centring), because each posture's data
     pin the subject's values down where they vary at all. ω's prior is τ's.
+
+    With ``shear`` the site holds u_s = θ_s − h_s (:func:`posture_shear_shift`), whose density is θ_s's at
+    u_s + h_s; h_s depends on the pooled μ_p only, so the map has unit Jacobian and the model is the same.
     """
     n_post, n_par = mu_posture.shape
     tau_re = sample_spread("tau", tau_scale, idx, n_par)
     omega_re = sample_spread("omega", tau_scale, idx, n_par)
     cov = (tau_re[:, None, None] ** 2 * jnp.ones((n_post, n_post))
            + omega_re[:, None, None] ** 2 * jnp.eye(n_post))  # (V, n_post, n_post)
-    prior_s = dist.MultivariateNormal(mu_posture[:, idx].T, covariance_matrix=cov)
-    values = jnp.stack([numpyro.sample(subject_site(s), prior_s) for s in range(n_sub)])  # (S, V, n_post)
+    loc = mu_posture[:, idx].T
+    if shear is None:
+        prior_s = dist.MultivariateNormal(loc, covariance_matrix=cov)
+        values = jnp.stack([numpyro.sample(subject_site(s), prior_s) for s in range(n_sub)])  # (S, V, n_post)
+    else:
+        shift = posture_shear_shift(shear, mu_posture, shear_ref, idx)
+        values = jnp.stack([numpyro.sample(subject_site(s), dist.MultivariateNormal(loc - shift[s],
+                                                                                    covariance_matrix=cov))
+                            + shift[s] for s in range(n_sub)])
     return jnp.broadcast_to(mu_posture[:, None, :], (n_post, n_sub, n_par)).at[:, :, idx].set(
         jnp.transpose(values, (2, 0, 1)))
 
@@ -482,7 +506,8 @@ def make_joint_model(
         offsets = jnp.concatenate([jnp.zeros((1, n_par)), delta])
         numpyro.deterministic("mu_posture", mu + offsets)
         if cfg.posture_deviation:
-            theta = sample_posture_subject_effects(mu + offsets, ref.varying, prior.tau_scale, n_sub)
+            theta = sample_posture_subject_effects(mu + offsets, ref.varying, prior.tau_scale, n_sub, ref.shear,
+                                                   ref.shear_ref)
         else:
             theta = sample_subject_effects(mu, ref.centred, ref.varying, prior.tau_scale, n_sub, ref.shear,
                                            ref.shear_ref, ref.shear_own)[None] + offsets[:, None, :]

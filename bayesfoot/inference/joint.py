@@ -152,7 +152,7 @@ def prepare_joint_sampler(
             model_fn, lambda sh: make_joint_model([m.response_function(p) for p in postures], prior,
                                                   [sheared_inputs(i, sh) for i in inputs], cfg,
                                                   cfg.posture_effect_scale),
-            init, varying, m.n_params, len(obs[0].subjects), log, centred)
+            init, varying, m.n_params, len(obs[0].subjects), log, centred, bool(cfg.posture_deviation))
     # each posture's population medians are judged by its own data (against the reference's prior sd)
     mu_informed = np.array([population_informed(r, prior.scale) for r in lsq]) if lsq else None
     setup = SamplerSetup(obs[0], prior, model_fn, init, inv_mass, lsq[0] if lsq else None, informed, varying,

@@ -48,11 +48,19 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from bayesfoot.inference.hierarchical import TOE_SUBJECT_SITES, own_shear_shift, shear_shift, subject_site
+from bayesfoot.inference.hierarchical import (
+    TOE_SUBJECT_SITES,
+    own_shear_shift,
+    posture_shear_shift,
+    shear_shift,
+    subject_site,
+    toe_subject_site,
+)
 from bayesfoot.inference.potential import flat_potential, hessian_vector_product, minimise
 
-#: scales of a hierarchy (τ, and the toe resonance's spread over subjects), held at their start in the mode search
-HIERARCHY_SCALES = ("tau_re",) + tuple(sd for sd, _ in TOE_SUBJECT_SITES.values())
+#: scales of a hierarchy (τ, ω of the posture deviations, the toe resonance's spread over subjects), held at their
+#: start in the mode search
+HIERARCHY_SCALES = ("tau_re", "omega_re") + tuple(sd for sd, _ in TOE_SUBJECT_SITES.values())
 
 
 class Shear(NamedTuple):
@@ -97,16 +105,8 @@ def shear_slopes(model_fn, init: dict, varying: np.ndarray, n_par: int, n_sub: i
     """
     t0 = time.perf_counter()
     pooled = np.setdiff1d(np.arange(n_par), varying)
-    potential, x0, index = flat_potential(model_fn, init)
-    held = np.concatenate([np.atleast_1d(index[k]) for k in HIERARCHY_SCALES if k in index])
-    free = np.setdiff1d(np.arange(x0.size), held)
-    x, sol, value_and_grad = minimise(potential, x0, free, max_iter)
-
-    def hvp_ones(idx):  # H·v with v = 1 at the coordinates idx
-        v = np.zeros(x.size)
-        v[idx] = 1.0
-        return hessian_vector_product(value_and_grad, x, v, step)
-
+    x0, x, sol, value_and_grad, index = _mode_given_scales(model_fn, init, max_iter)
+    hvp_ones = _hvp_ones(value_and_grad, x, step)
     sites = np.stack([index[subject_site(s)] for s in range(n_sub)])  # (S, V)
     n_v = len(varying)
     h_ss = np.empty((n_sub, n_v, n_v))
@@ -129,6 +129,72 @@ def shear_slopes(model_fn, init: dict, varying: np.ndarray, n_par: int, n_sub: i
                  own)
 
 
+def _mode_given_scales(model_fn, init: dict, max_iter: int) -> tuple:
+    """(start, mode, optimiser result, jitted value-and-gradient, site indices) of the flat potential,
+    maximised over everything but the scales of a hierarchy (:data:`HIERARCHY_SCALES`), held at their start."""
+    potential, x0, index = flat_potential(model_fn, init)
+    held = np.concatenate([np.atleast_1d(index[k]) for k in HIERARCHY_SCALES if k in index])
+    free = np.setdiff1d(np.arange(x0.size), held)
+    x, sol, value_and_grad = minimise(potential, x0, free, max_iter)
+    return x0, x, sol, value_and_grad, index
+
+
+def _hvp_ones(value_and_grad, x: np.ndarray, step: float):
+    """H(x)·v for v = 1 at the coordinates ``idx`` (int) or v = ``idx`` itself (a float vector of x's size)."""
+    def hvp(idx):
+        idx = np.asarray(idx)
+        v = idx if idx.dtype.kind == "f" else np.zeros(x.size)
+        if idx.dtype.kind != "f":
+            v[idx] = 1.0
+        return hessian_vector_product(value_and_grad, x, v, step)
+    return hvp
+
+
+def posture_directions(index: dict, pooled: np.ndarray, size: int) -> np.ndarray:
+    """Unit moves (n_post·Q, size) of each posture's pooled μ_{p,q} in the flat coordinates, posture-major.
+
+    μ_p = μ + δ_p with δ_ref = 0: moving μ_ref alone is μ up and every δ_p down by the same amount;
+    moving μ_p (p > 0) is δ_p up.
+    """
+    mu, delta = index["mu"], np.atleast_2d(index["delta"])  # (P,), (n_post − 1, P)
+    out = np.zeros((1 + delta.shape[0], len(pooled), size))
+    for k, q in enumerate(pooled):
+        out[0, k, mu[q]] = 1.0
+        out[0, k, delta[:, q]] = -1.0
+        for p in range(delta.shape[0]):
+            out[1 + p, k, delta[p, q]] = 1.0
+    return out.reshape(-1, size)
+
+
+def posture_deviation_slopes(model_fn, init: dict, varying: np.ndarray, n_par: int, n_sub: int,
+                             max_iter: int = 5000, step: float = 1e-5) -> Shear:
+    """Slopes of each subject's values in every posture on every posture's pooled μ_p, at the mode given τ, ω.
+
+    The layout of ``--posture-deviation`` (:func:`~bayesfoot.inference.hierarchical.sample_posture_subject_effects`):
+    subject s's site holds its (V, n_post) values, and each posture's pooled μ_p trades off against them. The
+    slopes are −H_ss⁻¹ H_sφ as :func:`shear_slopes` takes them, with the subject's toe site (when it has one)
+    in its block H_ss, so that the values' slopes are those with the toes free to follow; only the values are
+    sheared. Returns slopes (S, V·n_post, n_post·Q) and φ₀ (n_post·Q,) (:func:`~bayesfoot.inference.hierarchical.
+    posture_shear_shift`).
+    """
+    t0 = time.perf_counter()
+    pooled = np.setdiff1d(np.arange(n_par), varying)
+    x0, x, sol, value_and_grad, index = _mode_given_scales(model_fn, init, max_iter)
+    hvp = _hvp_ones(value_and_grad, x, step)
+    sites = np.stack([np.ravel(index[subject_site(s)]) for s in range(n_sub)])  # (S, V·n_post)
+    n_values = sites.shape[1]
+    if toe_subject_site(0) in index:
+        sites = np.concatenate([sites, np.stack([np.ravel(index[toe_subject_site(s)]) for s in range(n_sub)])], 1)
+    h_ss = np.stack([hvp(sites[:, j])[sites] for j in range(sites.shape[1])], axis=-1)
+    moves = posture_directions(index, pooled, x.size)
+    h_sq = np.stack([hvp(v)[sites] for v in moves], axis=-1)
+    slopes = _conditional_slopes(h_ss, h_sq)[:, :n_values]
+    mu_posture = x[index["mu"]] + np.concatenate([np.zeros((1, n_par)), x[np.atleast_2d(index["delta"])]])
+    reference = mu_posture[:, pooled].reshape(-1)
+    gain = float(value_and_grad(jnp.asarray(x0))[0]) - float(sol.fun)
+    return Shear(slopes, reference, pooled, x, gain, int(sol.nit), bool(sol.success), time.perf_counter() - t0)
+
+
 def _conditional_slopes(h_ss: np.ndarray, h_sq: np.ndarray) -> np.ndarray:
     """−H_ss⁻¹ H_sφ per subject (S, V, Q); zero for a subject whose block is not positive definite."""
     slopes = np.zeros_like(h_sq)
@@ -139,15 +205,20 @@ def _conditional_slopes(h_ss: np.ndarray, h_sq: np.ndarray) -> np.ndarray:
     return slopes
 
 
-def sheared_init(init: dict, shear: Shear, n_sub: int, varying: np.ndarray | None = None) -> dict:
+def sheared_init(init: dict, shear: Shear, n_sub: int, varying: np.ndarray | None = None,
+                 posture_deviation: bool = False) -> dict:
     """The start ``init`` (plain coordinates θ̃_s) in sheared coordinates u_s = θ̃_s − h_s(φ).
 
-    ``varying`` (the subject-varying parameters) is needed when the shear follows the subjects' own θ_s.
+    ``varying`` (the subject-varying parameters) is needed when the shear follows the subjects' own θ_s, or
+    with ``posture_deviation`` (:func:`posture_deviation_slopes`).
     """
     out = dict(init)
     mu = np.asarray(init["mu"])
     slopes = jnp.asarray(shear.slopes)
-    if shear.own is None:
+    if posture_deviation:
+        mu_posture = mu + np.concatenate([np.zeros((1, mu.size)), np.atleast_2d(init["delta"])])
+        shift = posture_shear_shift(slopes, jnp.asarray(mu_posture), shear.reference, varying)
+    elif shear.own is None:
         shift = shear_shift(slopes, mu[shear.pooled], shear.reference)
     else:  # the followed components are not shifted, so their θ̃_s is their u_s
         tilde = jnp.stack([jnp.asarray(init[subject_site(s)]) for s in range(n_sub)])
@@ -159,28 +230,31 @@ def sheared_init(init: dict, shear: Shear, n_sub: int, varying: np.ndarray | Non
 
 
 def apply_shear(model_fn, rebuild, init: dict | None, varying: np.ndarray, n_par: int, n_sub: int,
-                log, centred: np.ndarray | None = None) -> tuple:
+                log, centred: np.ndarray | None = None, posture_deviation: bool = False) -> tuple:
     """(model, start, shear) in sheared coordinates; ``rebuild(shear)`` makes the model with the slopes.
 
-    With pooled parameters the subject sites follow them; without (every parameter
-    varies), the centred components follow the subject's own non-centred ones.
-    Nothing to shear without a start, or when every parameter varies with one
-    centring: the inputs come back unchanged, with shear None.
+    With pooled parameters the subject sites follow them (every posture's, with
+    ``posture_deviation``); without (every parameter varies), the centred components
+    follow the subject's own non-centred ones. Nothing to shear without a start, or
+    when every parameter varies with one centring: the inputs come back unchanged,
+    with shear None.
     """
     n_pooled = n_par - len(varying)
-    own = own_coordinates(centred, n_pooled)
+    own = None if posture_deviation else own_coordinates(centred, n_pooled)
     if init is None or (n_pooled == 0 and own is None):
         log("shear: nothing to shear (no least-squares start, or no pooled parameter and no uninformed one)")
         return model_fn, init, None
-    along = "the pooled parameters" if own is None else "their own uninformed parameters"
+    along = ("every posture's pooled parameters" if posture_deviation else
+             "the pooled parameters" if own is None else "their own uninformed parameters")
     log(f"shear: finding the posterior mode for the subject sites' slopes on {along} ...")
-    shear = shear_slopes(model_fn, init, varying, n_par, n_sub, centred=centred)
+    shear = (posture_deviation_slopes(model_fn, init, varying, n_par, n_sub) if posture_deviation
+             else shear_slopes(model_fn, init, varying, n_par, n_sub, centred=centred))
     log(f"shear: done in {shear.seconds:.1f} s ({shear.iterations} optimiser iterations; log density at the mode "
         f"{shear.log_density_gain:+.0f} above the start), largest slope {np.abs(shear.slopes).max():.3f}")
     if not shear.converged:
         log("shear: the optimiser stopped at its iteration limit short of the mode; the slopes are approximate "
             "(the model is still exact, only the sampler's coordinates are less well aligned)")
-    return rebuild(shear), sheared_init(init, shear, n_sub, varying), shear
+    return rebuild(shear), sheared_init(init, shear, n_sub, varying, posture_deviation), shear
 
 
 def sheared_inputs(inputs, shear: Shear):

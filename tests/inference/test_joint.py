@@ -235,7 +235,6 @@ def test_cli_posture_deviation_flag(flags, expected):
 
 @pytest.mark.parametrize(("options", "message"), [
     (dict(posture="backward"), "--posture-deviation is available for --posture all"),
-    (dict(posture="all", shear=True), "drop --shear"),
 ])
 def test_posture_deviation_config_errors(options, message):
     with pytest.raises(BayesfootError, match=message):

@@ -7,7 +7,13 @@ import pytest
 from numpyro.infer.util import log_density
 
 from bayesfoot.inference import RunConfig
-from bayesfoot.inference.hierarchical import make_numpyro_model, model_inputs, shear_shift, subject_site
+from bayesfoot.inference.hierarchical import (
+    make_numpyro_model,
+    model_inputs,
+    shear_shift,
+    subject_site,
+    toe_subject_site,
+)
 from bayesfoot.inference.joint import prepare_joint_sampler
 from bayesfoot.inference.observations import observations_from_dataset
 from bayesfoot.inference.potential import flat_potential
@@ -17,6 +23,8 @@ from bayesfoot.inference.sampling import latent_sites
 from bayesfoot.inference.shear import (
     Shear,
     apply_shear,
+    posture_deviation_slopes,
+    posture_directions,
     shear_slopes,
     sheared_init,
     sheared_inputs,
@@ -141,16 +149,18 @@ def test_nothing_to_shear_without_pooled_parameters():
     assert (model, init, shear) == ("model", {"mu": 0}, None) and "nothing to shear" in messages[0]
 
 
-@pytest.mark.parametrize("postures", [["backward"], ["neutral", "backward"]])
-def test_prepared_sampler_starts_at_the_same_point(dataset_factory, postures):
-    """``shear=True`` wires the slopes in (single-posture and joint): same log density at the transformed start."""
+@pytest.mark.parametrize(("postures", "deviation"), [(["backward"], False), (["neutral", "backward"], False),
+                                                     (["neutral", "backward"], True)])
+def test_prepared_sampler_starts_at_the_same_point(dataset_factory, postures, deviation):
+    """``shear=True`` wires the slopes in (single-posture, joint, joint with posture deviations): same log
+    density at the transformed start."""
     ds, _ = dataset_factory(n_subjects=3, noise=0.02, postures=postures)
     posture = postures[0] if len(postures) == 1 else "all"
 
     def prepare(shear):
         log = []
         if posture == "all":
-            setup = prepare_joint_sampler(ds, RunConfig(posture=posture, shear=shear, posture_deviation=False),
+            setup = prepare_joint_sampler(ds, RunConfig(posture=posture, shear=shear, posture_deviation=deviation),
                                           log=log.append)[0]
         else:
             setup = prepare_sampler(ds, RunConfig(posture=posture, shear=shear), log=log.append)
@@ -264,3 +274,77 @@ def test_prepared_sampler_with_every_parameter_varying_shears_along_their_own(da
     # blocks can be laid out (sampling them raised NotImplementedError with --dense-mass)
     sites = latent_sites(sheared.model_fn)
     assert all(subject_site(s) in sites for s in range(3))
+
+
+def _posture_deviation_setup(ds, **options):
+    """(setup, observations) of the plain posture-deviation layout on ``ds`` (neutral and backward)."""
+    cfg = RunConfig(posture="all", posture_deviation=True, shear=False, **options)
+    setup, _, obs = prepare_joint_sampler(ds, cfg, log=lambda m: None)
+    return setup, obs
+
+
+def test_posture_directions_move_one_posture_value(dataset_factory):
+    """Each direction moves one posture's pooled μ_p = μ + δ_p by one and no other posture's, nor anything else."""
+    ds, _ = dataset_factory(n_subjects=2, noise=0.02, postures=["neutral", "forward", "backward"])
+    setup, _ = _posture_deviation_setup(ds, use_apparent_mass=False, toe_resonance=False)
+    _, x0, index = flat_potential(setup.model_fn, setup.init)
+    pooled = np.setdiff1d(np.arange(16), setup.varying)
+    moves = posture_directions(index, pooled, x0.size)
+    assert moves.shape == (3 * len(pooled), x0.size)
+    for row, move in enumerate(moves):
+        mu, delta = move[index["mu"]], move[index["delta"]]
+        mu_posture = mu + np.vstack([np.zeros(16), delta])
+        want = np.zeros((3, 16))
+        want[row // len(pooled), pooled[row % len(pooled)]] = 1.0
+        np.testing.assert_array_equal(mu_posture, want)
+        assert np.count_nonzero(move) == np.count_nonzero(move[np.r_[index["mu"], index["delta"].ravel()]])
+
+
+def test_posture_sheared_model_is_the_same_density(dataset_factory):
+    """Posture deviations: log p_sheared(u, …) = log p_plain(θ = u + h(μ_p), …) and θ is the same, for arbitrary
+    slopes and reference."""
+    ds, _ = dataset_factory(n_subjects=3, noise=0.02, postures=["neutral", "backward"])
+    setup, obs = _posture_deviation_setup(ds, toe_resonance=False)
+    n_var, pooled = len(setup.varying), np.setdiff1d(np.arange(16), setup.varying)
+    rng = np.random.default_rng(7)
+    shear = Shear(slopes=0.3 * rng.normal(size=(3, 2 * n_var, 2 * len(pooled))),
+                  reference=0.2 * rng.normal(size=2 * len(pooled)) + np.tile(setup.init["mu"][pooled], 2),
+                  pooled=pooled, mode=np.zeros(0), log_density_gain=0.0, iterations=0, converged=True, seconds=0.0)
+    sheared_values = sheared_init(setup.init, shear, 3, setup.varying, posture_deviation=True)
+    assert not np.allclose(sheared_values[subject_site(0)], setup.init[subject_site(0)])
+    cfg = RunConfig(posture="all", posture_deviation=True, shear=True, toe_resonance=False)
+    m = get_model("fas8")
+    from bayesfoot.inference.hierarchical import make_joint_model
+    inputs = [sheared_inputs(model_inputs(o, cfg, np.ones(n_var), setup.varying), shear) for o in obs]
+    sheared_model = make_joint_model([m.response_function(p) for p in ("neutral", "backward")], setup.prior,
+                                     inputs, cfg, cfg.posture_effect_scale)
+
+    def density_and_theta(model, values):
+        lp, trace = log_density(model, (), {}, values)
+        return lp, trace["theta"]["value"]
+
+    lp_plain, theta_plain = jax.jit(lambda: density_and_theta(setup.model_fn, setup.init))()
+    lp_shear, theta_shear = jax.jit(lambda: density_and_theta(sheared_model, sheared_values))()
+    np.testing.assert_allclose(float(lp_shear), float(lp_plain), rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(theta_shear), np.asarray(theta_plain), rtol=1e-12)
+
+
+def test_posture_slopes_are_the_conditional_slopes_at_the_mode(dataset_factory):
+    """Posture deviations with each subject's toe site: the slopes are the value rows of −H_bb⁻¹ H_bφ from the
+    full autodiff Hessian, b = the subject's values and toe site, φ = every posture's pooled μ_p."""
+    ds, _ = dataset_factory(n_subjects=2, noise=0.02, postures=["neutral", "backward"])
+    setup, _ = _posture_deviation_setup(ds, use_apparent_mass=False, toe_resonance=True)
+    pooled = np.setdiff1d(np.arange(16), setup.varying)
+    shear = posture_deviation_slopes(setup.model_fn, setup.init, setup.varying, 16, 2)
+    potential, x0, index = flat_potential(setup.model_fn, setup.init)
+    assert toe_subject_site(0) in index
+    hess = np.asarray(jax.jit(jax.hessian(potential))(jnp.asarray(shear.mode)))
+    h_phi = hess @ posture_directions(index, pooled, x0.size).T  # columns: d/dμ_{p,q}
+    for s in range(2):
+        values = np.ravel(index[subject_site(s)])
+        block = np.r_[values, np.ravel(index[toe_subject_site(s)])]
+        want = -np.linalg.solve(hess[np.ix_(block, block)], h_phi[block])[:len(values)]
+        np.testing.assert_allclose(shear.slopes[s], want, atol=1e-5 * max(1.0, np.abs(want).max()))
+    mu_p = shear.mode[index["mu"]] + np.vstack([np.zeros(16), shear.mode[index["delta"]]])
+    np.testing.assert_allclose(shear.reference, mu_p[:, pooled].ravel())
+    assert np.abs(shear.slopes).max() > 1e-4
