@@ -66,6 +66,8 @@ class ModelInputs(NamedTuple):
     # with posture deviations (S, V·n_post, n_post·Q) on every posture's pooled μ_p (posture_shear_shift)
     shear_ref: jnp.ndarray | None = None  # (Q,), (S, Q) or (n_post·Q,): the φ at which the shear is zero
     shear_own: np.ndarray | None = None  # (Q,) varying-parameter indices: the non-centred θ_s the shear follows
+    shear_scale: jnp.ndarray | None = None  # (S, V·n_post [+ n_post·2]) posture-deviation shear: each subject's
+    # values (then toe logs) are sampled in these units (posture_shear_shift, sample_subject_toe_resonance)
     t_stencil: jnp.ndarray | None = None  # (F, E) complex: the model at E nodes -> the H1 estimate's expectation
     t_log_jacobian: jnp.ndarray | float = 0.0  # (S, A) Σ_f 2 log t_scale: real and imaginary part per datum
 
@@ -317,7 +319,7 @@ def posture_shear_shift(slopes, mu_posture, reference, idx: np.ndarray):
 
 
 def sample_posture_subject_effects(mu_posture, idx: np.ndarray, tau_scale, n_sub: int, shear=None,
-                                   shear_ref=None):
+                                   shear_ref=None, scale=None):
     """Sample τ and ω of the varying parameters and each subject's own value in every posture; θ (n_post, S, P).
 
     θ_{s,p,v} = μ_{p,v} + b_{s,v} + e_{s,p,v} with a subject effect b ~ Normal(0, τ_v) that every posture
@@ -326,8 +328,10 @@ def sample_posture_subject_effects(mu_posture, idx: np.ndarray, tau_scale, n_sub
     Every varying parameter is sampled centred (whatever the layout's centring), because each posture's data
     pin the subject's values down where they vary at all. ω's prior is τ's.
 
-    With ``shear`` the site holds u_s = θ_s − h_s (:func:`posture_shear_shift`), whose density is θ_s's at
-    u_s + h_s; h_s depends on the pooled μ_p only, so the map has unit Jacobian and the model is the same.
+    With ``shear`` the site holds u_s = (θ_s − h_s) / d_s (:func:`posture_shear_shift`), with fixed units d_s
+    (``scale`` (S, V·n_post), default 1): h_s depends on the pooled μ_p only, so the map's Jacobian is the
+    constant Π d_s and the model is the same. The units keep the values' spread (sds down to 10⁻⁴ on the
+    SYNTHETIC cohort) far above the floor NumPyro's mass regularisation adds (:mod:`.shear`).
     """
     n_post, n_par = mu_posture.shape
     tau_re = sample_spread("tau", tau_scale, idx, n_par)
@@ -340,9 +344,11 @@ def sample_posture_subject_effects(mu_posture, idx: np.ndarray, tau_scale, n_sub
         values = jnp.stack([numpyro.sample(subject_site(s), prior_s) for s in range(n_sub)])  # (S, V, n_post)
     else:
         shift = posture_shear_shift(shear, mu_posture, shear_ref, idx)
-        values = jnp.stack([numpyro.sample(subject_site(s), dist.MultivariateNormal(loc - shift[s],
-                                                                                    covariance_matrix=cov))
-                            + shift[s] for s in range(n_sub)])
+        unit = jnp.ones_like(shift) if scale is None else jnp.reshape(scale, shift.shape)
+        values = jnp.stack([
+            numpyro.sample(subject_site(s), dist.MultivariateNormal(
+                (loc - shift[s]) / unit[s], covariance_matrix=cov / (unit[s][:, :, None] * unit[s][:, None, :])))
+            * unit[s] + shift[s] for s in range(n_sub)])
     return jnp.broadcast_to(mu_posture[:, None, :], (n_post, n_sub, n_par)).at[:, :, idx].set(
         jnp.transpose(values, (2, 0, 1)))
 
@@ -384,19 +390,26 @@ def toe_subject_site(s: int) -> str:
     return f"{TOE_SUBJECT_SITE_PREFIX}{s}"
 
 
-def sample_subject_toe_resonance(noise: dict, n_sub: int) -> dict:
+def sample_subject_toe_resonance(noise: dict, n_sub: int, scale=None) -> dict:
     """``noise`` with each subject's toe f_r and ζ (S, 1) in place of the population's ((n_post, S, 1) in a joint
     model, whose population values are per posture (n_post,)).
 
     (log f_r,s, log ζ_s) ~ Normal((log f_r, log ζ), (s_f, s_ζ)), spreads ~ HalfNormal
     (priors.toe_spread_prior), one pair for every posture; centred, because each subject's toes pin their own
-    values down. Subject s's site holds (2,) logs, or (n_post, 2) in a joint model (each posture's own).
+    values down. Subject s's site holds (2,) logs, or (n_post, 2) in a joint model (each posture's own); with
+    ``scale`` (S, site size) it holds them in those fixed units (logs / scale), as a sheared subject's values are
+    (:func:`sample_posture_subject_effects`).
     """
     out, scales = dict(noise), toe_spread_prior()
     sd = jnp.stack([numpyro.sample(sd_site, dist.HalfNormal(scales[sd_site])) for sd_site, _ in
                     TOE_SUBJECT_SITES.values()])
     loc = jnp.log(jnp.stack([noise[pop_site] for pop_site in TOE_SUBJECT_SITES], axis=-1))  # (2,) or (n_post, 2)
-    logs = jnp.stack([numpyro.sample(toe_subject_site(s), dist.Normal(loc, sd)) for s in range(n_sub)])
+    if scale is None:
+        logs = jnp.stack([numpyro.sample(toe_subject_site(s), dist.Normal(loc, sd)) for s in range(n_sub)])
+    else:
+        unit = jnp.reshape(scale, (n_sub,) + loc.shape)
+        logs = jnp.stack([numpyro.sample(toe_subject_site(s), dist.Normal(loc / unit[s], sd / unit[s])) * unit[s]
+                          for s in range(n_sub)])
     for i, (pop_site, (_, value_site)) in enumerate(TOE_SUBJECT_SITES.items()):
         values = jnp.moveaxis(logs[..., i], 0, -1)  # (S,) or (n_post, S)
         out[pop_site] = numpyro.deterministic(value_site, jnp.exp(values))[..., None]
@@ -505,9 +518,13 @@ def make_joint_model(
         delta = numpyro.sample("delta", dist.Normal(jnp.zeros((n_post - 1, n_par)), delta_scale))
         offsets = jnp.concatenate([jnp.zeros((1, n_par)), delta])
         numpyro.deterministic("mu_posture", mu + offsets)
+        values_scale = toe_scale = None  # the sheared posture-deviation sites' units: values, then toe logs
+        if cfg.posture_deviation and ref.shear_scale is not None:
+            n_values = len(ref.varying) * n_post
+            values_scale, toe_scale = ref.shear_scale[:, :n_values], ref.shear_scale[:, n_values:]
         if cfg.posture_deviation:
             theta = sample_posture_subject_effects(mu + offsets, ref.varying, prior.tau_scale, n_sub, ref.shear,
-                                                   ref.shear_ref)
+                                                   ref.shear_ref, values_scale)
         else:
             theta = sample_subject_effects(mu, ref.centred, ref.varying, prior.tau_scale, n_sub, ref.shear,
                                            ref.shear_ref, ref.shear_own)[None] + offsets[:, None, :]
@@ -517,7 +534,7 @@ def make_joint_model(
         numpyro.deterministic("theta", theta)
         noise = sample_noise_scales(cfg, (n_post,), n_area, ref.am_obs is not None)
         if cfg.toe_resonance_per_subject:
-            noise = sample_subject_toe_resonance(noise, n_sub)
+            noise = sample_subject_toe_resonance(noise, n_sub, toe_scale)
         ll_subject, total = jnp.zeros(n_sub), 0.0
         for p in range(n_post):
             ll_p, tot_p = posture_loglik(batched[p], theta[p], inputs[p], cfg, {k: v[p] for k, v in noise.items()})

@@ -65,7 +65,7 @@ from bayesfoot.inference.run import (
     with_uninformed_tau_scale,
 )
 from bayesfoot.inference.sampling import subject_block
-from bayesfoot.inference.shear import apply_shear, sheared_inputs
+from bayesfoot.inference.shear import apply_shear, scaled_inverse_mass, sheared_inputs
 from bayesfoot.models import POSTURES, get_model
 
 #: posterior variables that carry a posture dimension (after chain, draw) in a joint run
@@ -148,11 +148,12 @@ def prepare_joint_sampler(
             inv_mass = (posture_deviation_inverse_mass(fisher, init, varying, prior, n_obs) if cfg.posture_deviation
                         else initial_inverse_mass(fisher.sum(axis=0), init, varying, centred, prior, n_obs=n_obs))
     if cfg.shear:  # after the dense-mass start, which uses only τ's start (the shear leaves it as it is)
-        model_fn, init, _ = apply_shear(
+        model_fn, init, shear = apply_shear(
             model_fn, lambda sh: make_joint_model([m.response_function(p) for p in postures], prior,
                                                   [sheared_inputs(i, sh) for i in inputs], cfg,
                                                   cfg.posture_effect_scale),
             init, varying, m.n_params, len(obs[0].subjects), log, centred, bool(cfg.posture_deviation))
+        inv_mass = scaled_inverse_mass(inv_mass, shear, len(obs[0].subjects))
     # each posture's population medians are judged by its own data (against the reference's prior sd)
     mu_informed = np.array([population_informed(r, prior.scale) for r in lsq]) if lsq else None
     setup = SamplerSetup(obs[0], prior, model_fn, init, inv_mass, lsq[0] if lsq else None, informed, varying,

@@ -75,6 +75,7 @@ class Shear(NamedTuple):
     converged: bool  # whether the optimiser met its tolerance (else it stopped at ``max_iter``)
     seconds: float
     own: np.ndarray | None = None  # (Q,) indices into the varying parameters: the non-centred ones it follows
+    scale: np.ndarray | None = None  # (S, block) posture deviations: the units of each subject's values, toe logs
 
 
 def own_coordinates(centred: np.ndarray | None, n_pooled: int) -> np.ndarray | None:
@@ -189,10 +190,39 @@ def posture_deviation_slopes(model_fn, init: dict, varying: np.ndarray, n_par: i
     moves = posture_directions(index, pooled, x.size)
     h_sq = np.stack([hvp(v)[sites] for v in moves], axis=-1)
     slopes = _conditional_slopes(h_ss, h_sq)[:, :n_values]
+    scale = _conditional_sds(h_ss)
     mu_posture = x[index["mu"]] + np.concatenate([np.zeros((1, n_par)), x[np.atleast_2d(index["delta"])]])
     reference = mu_posture[:, pooled].reshape(-1)
     gain = float(value_and_grad(jnp.asarray(x0))[0]) - float(sol.fun)
-    return Shear(slopes, reference, pooled, x, gain, int(sol.nit), bool(sol.success), time.perf_counter() - t0)
+    return Shear(slopes, reference, pooled, x, gain, int(sol.nit), bool(sol.success), time.perf_counter() - t0,
+                 scale=scale)
+
+
+def _conditional_sds(h_ss: np.ndarray) -> np.ndarray:
+    """sqrt diag(H_ss⁻¹) per subject (S, V): each coordinate's sd given the population at the mode (1 where the
+    block is not positive definite)."""
+    out = np.ones(h_ss.shape[:2])
+    for s in range(h_ss.shape[0]):
+        block = 0.5 * (h_ss[s] + h_ss[s].T)
+        if np.all(np.linalg.eigvalsh(block) > 0):
+            out[s] = np.sqrt(np.diag(np.linalg.inv(block)))
+    return out
+
+
+def scaled_inverse_mass(inverse_mass: dict | None, shear: Shear | None, n_sub: int) -> dict | None:
+    """A starting inverse mass (plain units) in the units of a posture-deviation shear's subject sites.
+
+    Subject s's dense block (its values, then its toe logs: ``sampling.subject_block``) is divided by d dᵀ;
+    the shift does not change a covariance. Unchanged without such a shear or without a start.
+    """
+    if inverse_mass is None or shear is None or shear.scale is None:
+        return inverse_mass
+    out, subject_of = dict(inverse_mass), {subject_site(s): s for s in range(n_sub)}
+    for key, block in inverse_mass.items():
+        if key[0] in subject_of:
+            unit = shear.scale[subject_of[key[0]]]
+            out[key] = np.asarray(block) / np.outer(unit, unit)
+    return out
 
 
 def _conditional_slopes(h_ss: np.ndarray, h_sq: np.ndarray) -> np.ndarray:
@@ -210,15 +240,24 @@ def sheared_init(init: dict, shear: Shear, n_sub: int, varying: np.ndarray | Non
     """The start ``init`` (plain coordinates θ̃_s) in sheared coordinates u_s = θ̃_s − h_s(φ).
 
     ``varying`` (the subject-varying parameters) is needed when the shear follows the subjects' own θ_s, or
-    with ``posture_deviation`` (:func:`posture_deviation_slopes`).
+    with ``posture_deviation`` (:func:`posture_deviation_slopes`): then u_s = (θ_s − h_s) / d_s and the toe
+    logs are divided by their units too.
     """
     out = dict(init)
     mu = np.asarray(init["mu"])
     slopes = jnp.asarray(shear.slopes)
     if posture_deviation:
         mu_posture = mu + np.concatenate([np.zeros((1, mu.size)), np.atleast_2d(init["delta"])])
-        shift = posture_shear_shift(slopes, jnp.asarray(mu_posture), shear.reference, varying)
-    elif shear.own is None:
+        shift = np.asarray(posture_shear_shift(slopes, jnp.asarray(mu_posture), shear.reference, varying))
+        unit = np.ones((n_sub, shift[0].size)) if shear.scale is None else shear.scale
+        for s in range(n_sub):
+            out[subject_site(s)] = (np.asarray(init[subject_site(s)]) - shift[s]) / unit[s, :shift[s].size].reshape(
+                shift[s].shape)
+            if toe_subject_site(s) in init:
+                toe = np.asarray(init[toe_subject_site(s)])
+                out[toe_subject_site(s)] = toe / unit[s, shift[s].size:].reshape(toe.shape)
+        return out
+    if shear.own is None:
         shift = shear_shift(slopes, mu[shear.pooled], shear.reference)
     else:  # the followed components are not shifted, so their θ̃_s is their u_s
         tilde = jnp.stack([jnp.asarray(init[subject_site(s)]) for s in range(n_sub)])
@@ -249,8 +288,9 @@ def apply_shear(model_fn, rebuild, init: dict | None, varying: np.ndarray, n_par
     log(f"shear: finding the posterior mode for the subject sites' slopes on {along} ...")
     shear = (posture_deviation_slopes(model_fn, init, varying, n_par, n_sub) if posture_deviation
              else shear_slopes(model_fn, init, varying, n_par, n_sub, centred=centred))
+    units = "" if shear.scale is None else f", the sites' units {shear.scale.min():.1e}–{shear.scale.max():.1e}"
     log(f"shear: done in {shear.seconds:.1f} s ({shear.iterations} optimiser iterations; log density at the mode "
-        f"{shear.log_density_gain:+.0f} above the start), largest slope {np.abs(shear.slopes).max():.3f}")
+        f"{shear.log_density_gain:+.0f} above the start), largest slope {np.abs(shear.slopes).max():.3f}{units}")
     if not shear.converged:
         log("shear: the optimiser stopped at its iteration limit short of the mode; the slopes are approximate "
             "(the model is still exact, only the sampler's coordinates are less well aligned)")
@@ -260,4 +300,4 @@ def apply_shear(model_fn, rebuild, init: dict | None, varying: np.ndarray, n_par
 def sheared_inputs(inputs, shear: Shear):
     """``ModelInputs`` carrying the shear's slopes, reference and (when it follows the subjects' own θ_s) which."""
     return inputs._replace(shear=jnp.asarray(shear.slopes), shear_ref=jnp.asarray(shear.reference),
-                           shear_own=shear.own)
+                           shear_own=shear.own, shear_scale=None if shear.scale is None else jnp.asarray(shear.scale))

@@ -25,6 +25,7 @@ from bayesfoot.inference.shear import (
     apply_shear,
     posture_deviation_slopes,
     posture_directions,
+    scaled_inverse_mass,
     shear_slopes,
     sheared_init,
     sheared_inputs,
@@ -151,11 +152,16 @@ def test_nothing_to_shear_without_pooled_parameters():
 
 @pytest.mark.parametrize(("postures", "deviation"), [(["backward"], False), (["neutral", "backward"], False),
                                                      (["neutral", "backward"], True)])
-def test_prepared_sampler_starts_at_the_same_point(dataset_factory, postures, deviation):
+def test_prepared_sampler_starts_at_the_same_point(dataset_factory, postures, deviation, monkeypatch):
     """``shear=True`` wires the slopes in (single-posture, joint, joint with posture deviations): same log
-    density at the transformed start."""
+    density at the transformed start, up to the constant log-Jacobian of the posture-deviation sites' units."""
+    from bayesfoot.inference import joint as joint_module
+
     ds, _ = dataset_factory(n_subjects=3, noise=0.02, postures=postures)
     posture = postures[0] if len(postures) == 1 else "all"
+
+    shears = []
+    monkeypatch.setattr(joint_module, "apply_shear", lambda *a, **k: shears.append(apply_shear(*a, **k)) or shears[-1])
 
     def prepare(shear):
         log = []
@@ -171,7 +177,9 @@ def test_prepared_sampler_starts_at_the_same_point(dataset_factory, postures, de
     sheared, lp_shear, log = prepare(True)
     assert any(m.startswith("shear: done") for m in log)
     assert not np.allclose(sheared.init[subject_site(0)], plain.init[subject_site(0)])
-    np.testing.assert_allclose(lp_shear, lp_plain, rtol=1e-10)
+    units = shears[-1][2].scale if shears else None
+    assert (units is not None) == deviation
+    np.testing.assert_allclose(lp_shear, lp_plain + (0.0 if units is None else np.log(units).sum()), rtol=1e-10)
 
 
 def test_cli_option():
@@ -301,37 +309,56 @@ def test_posture_directions_move_one_posture_value(dataset_factory):
 
 
 def test_posture_sheared_model_is_the_same_density(dataset_factory):
-    """Posture deviations: log p_sheared(u, …) = log p_plain(θ = u + h(μ_p), …) and θ is the same, for arbitrary
-    slopes and reference."""
+    """Posture deviations: log p_sheared(u, …) = log p_plain(θ = d·u + h(μ_p), …) + Σ log d, and θ and the toe
+    values are the same, for arbitrary slopes, reference and units d (the toe site's too)."""
     ds, _ = dataset_factory(n_subjects=3, noise=0.02, postures=["neutral", "backward"])
-    setup, obs = _posture_deviation_setup(ds, toe_resonance=False)
+    setup, obs = _posture_deviation_setup(ds, toe_resonance=True)
     n_var, pooled = len(setup.varying), np.setdiff1d(np.arange(16), setup.varying)
+    n_toe = np.size(setup.init[toe_subject_site(0)])
     rng = np.random.default_rng(7)
     shear = Shear(slopes=0.3 * rng.normal(size=(3, 2 * n_var, 2 * len(pooled))),
                   reference=0.2 * rng.normal(size=2 * len(pooled)) + np.tile(setup.init["mu"][pooled], 2),
-                  pooled=pooled, mode=np.zeros(0), log_density_gain=0.0, iterations=0, converged=True, seconds=0.0)
+                  pooled=pooled, mode=np.zeros(0), log_density_gain=0.0, iterations=0, converged=True, seconds=0.0,
+                  scale=np.exp(rng.uniform(-8, 0, size=(3, 2 * n_var + n_toe))))
     sheared_values = sheared_init(setup.init, shear, 3, setup.varying, posture_deviation=True)
-    assert not np.allclose(sheared_values[subject_site(0)], setup.init[subject_site(0)])
-    cfg = RunConfig(posture="all", posture_deviation=True, shear=True, toe_resonance=False)
+    for site in (subject_site(0), toe_subject_site(0)):
+        assert not np.allclose(sheared_values[site], setup.init[site])
+    cfg = RunConfig(posture="all", posture_deviation=True, shear=True, toe_resonance=True)
     m = get_model("fas8")
     from bayesfoot.inference.hierarchical import make_joint_model
     inputs = [sheared_inputs(model_inputs(o, cfg, np.ones(n_var), setup.varying), shear) for o in obs]
     sheared_model = make_joint_model([m.response_function(p) for p in ("neutral", "backward")], setup.prior,
                                      inputs, cfg, cfg.posture_effect_scale)
 
-    def density_and_theta(model, values):
+    def density_and_values(model, values):
         lp, trace = log_density(model, (), {}, values)
-        return lp, trace["theta"]["value"]
+        return lp, trace["theta"]["value"], trace["toe_fr_subject_hz"]["value"]
 
-    lp_plain, theta_plain = jax.jit(lambda: density_and_theta(setup.model_fn, setup.init))()
-    lp_shear, theta_shear = jax.jit(lambda: density_and_theta(sheared_model, sheared_values))()
-    np.testing.assert_allclose(float(lp_shear), float(lp_plain), rtol=1e-12)
-    np.testing.assert_allclose(np.asarray(theta_shear), np.asarray(theta_plain), rtol=1e-12)
+    lp_plain, *plain = jax.jit(lambda: density_and_values(setup.model_fn, setup.init))()
+    lp_shear, *sheared = jax.jit(lambda: density_and_values(sheared_model, sheared_values))()
+    np.testing.assert_allclose(float(lp_shear), float(lp_plain) + np.log(shear.scale).sum(), rtol=1e-12)
+    for a, b in zip(sheared, plain):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-10)
+
+
+def test_scaled_inverse_mass_is_the_covariance_in_the_sites_units():
+    """Subject s's block (values, then toe logs) is divided by d_s d_sᵀ; other blocks and no-unit shears keep it."""
+    rng = np.random.default_rng(3)
+    units = np.exp(rng.normal(size=(2, 3)))
+    blocks = {(subject_site(s), toe_subject_site(s)): np.cov(rng.normal(size=(3, 20))) for s in range(2)}
+    inv_mass = blocks | {("mu",): np.ones(4)}
+    shear = Shear(np.zeros((2, 2, 1)), np.zeros(1), np.array([0]), np.zeros(0), 0.0, 0, True, 0.0, scale=units)
+    out = scaled_inverse_mass(inv_mass, shear, 2)
+    for s, key in enumerate(blocks):
+        np.testing.assert_allclose(out[key], np.diag(1 / units[s]) @ blocks[key] @ np.diag(1 / units[s]))
+    np.testing.assert_array_equal(out[("mu",)], np.ones(4))
+    assert scaled_inverse_mass(inv_mass, shear._replace(scale=None), 2) is inv_mass
 
 
 def test_posture_slopes_are_the_conditional_slopes_at_the_mode(dataset_factory):
     """Posture deviations with each subject's toe site: the slopes are the value rows of −H_bb⁻¹ H_bφ from the
-    full autodiff Hessian, b = the subject's values and toe site, φ = every posture's pooled μ_p."""
+    full autodiff Hessian, b = the subject's values and toe site, φ = every posture's pooled μ_p; the sites'
+    units are sqrt diag(H_bb⁻¹)."""
     ds, _ = dataset_factory(n_subjects=2, noise=0.02, postures=["neutral", "backward"])
     setup, _ = _posture_deviation_setup(ds, use_apparent_mass=False, toe_resonance=True)
     pooled = np.setdiff1d(np.arange(16), setup.varying)
@@ -345,6 +372,8 @@ def test_posture_slopes_are_the_conditional_slopes_at_the_mode(dataset_factory):
         block = np.r_[values, np.ravel(index[toe_subject_site(s)])]
         want = -np.linalg.solve(hess[np.ix_(block, block)], h_phi[block])[:len(values)]
         np.testing.assert_allclose(shear.slopes[s], want, atol=1e-5 * max(1.0, np.abs(want).max()))
+        np.testing.assert_allclose(shear.scale[s], np.sqrt(np.diag(np.linalg.inv(hess[np.ix_(block, block)]))),
+                                   rtol=1e-4)
     mu_p = shear.mode[index["mu"]] + np.vstack([np.zeros(16), shear.mode[index["delta"]]])
     np.testing.assert_allclose(shear.reference, mu_p[:, pooled].ravel())
     assert np.abs(shear.slopes).max() > 1e-4
