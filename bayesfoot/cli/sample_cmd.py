@@ -36,7 +36,9 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                         "exactly as the population does (default: on for --posture all; BENCHMARKS.md section 2b)")
     p.add_argument("--chains", type=int, default=4)
     p.add_argument("--warmup", type=int, default=500)
-    p.add_argument("--draws", type=int, default=500)
+    p.add_argument("--draws", type=int, default=None,
+                   help="draws per chain after the warm-up (default 500; 1000 for --posture all, whose slowest "
+                        "pooled parameter needs them for a bulk ESS of 400)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--frequency-stride", type=int, default=None, metavar="N",
                    help="fit every N-th transmissibility frequency of the band (default 2: a Hann-window Welch "
@@ -86,7 +88,7 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--toe-resonance", action=argparse.BooleanOptionalAction, default=None,
                    help="multiply the toes' response by a soft-tissue resonance (population f_r and damping, "
                         "prior from the thesis's 93-147 Hz toe peaks). Default on, unless --exclude-areas toes or "
-                        "--posture all")
+                        "--posture all --no-posture-deviation")
     p.add_argument("--toe-resonance-per-subject", action=argparse.BooleanOptionalAction, default=None,
                    help="give each subject its own toe f_r and damping (in each posture, for --posture all), "
                         "log-normal about the population's (default on with the toe resonance: with one factor for "
@@ -106,8 +108,11 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--shear", action=argparse.BooleanOptionalAction, default=None,
                    help="sample the subjects' parameters in coordinates that follow their trade-off with the pooled "
                         "ones (with --random-effects all: with their own uninformed ones; slopes from the posterior "
-                        "mode's Hessian; the same model). Default on, unless --posture all (whose posture deviations "
-                        "it cannot shear): without it a pooled parameter can mix slowly or diverge")
+                        "mode's Hessian; the same model; with --posture all each subject's values in every posture "
+                        "follow every posture's pooled ones, in units of their sd at the mode). Default on, for "
+                        "--posture all with its posture deviations (not with --no-posture-deviation): without it a "
+                        "pooled parameter can mix slowly or diverge, and the joint model with the toe factor hit the "
+                        "maximum tree depth at every draw")
     p.add_argument("--dense-mass", nargs="?", const="all", choices=("all", "subjects", "diagonal"), default=None,
                    help="dense mass blocks per subject and (all, the value without one) over the population sites, "
                         "or (subjects) per subject only, the population sites diagonal, or (diagonal) none; started "

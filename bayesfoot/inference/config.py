@@ -103,20 +103,24 @@ class RunConfig:
     ``posture_deviation`` (joint model only; default on for "all"): a subject's values differ between postures by
     more than the population's change, θ_{s,p} = μ_p + b_s + e_{s,p} with e ~ Normal(0, ω) and ω learned per
     parameter (its prior is τ's). Without it every subject changes exactly as the population does, which the
-    SYNTHETIC cohort's subject × posture deviations (sd 0.05 log units, DATA.md) contradict. On that cohort, with
-    the other joint defaults below, 22 of 32 true changes vs neutral lay inside their 90 % intervals (9 without
-    it); at target acceptance 0.85 the run took 8 minutes and passed every check (BENCHMARKS.md §2b, run F).
-    ``shear`` (default: on for one posture): sample each subject's site in coordinates sheared along the
-    pooled parameters, with slopes from the Hessian at the posterior mode (inference.shear);
+    SYNTHETIC cohort's subject × posture deviations (sd 0.05 log units, DATA.md) contradict. On that cohort, then
+    without the toe factor and the shear, 22 of 32 true changes vs neutral lay inside their 90 % intervals (9
+    without it); with them 26 of 32 (BENCHMARKS.md §2b, runs F and G).
+    ``shear`` (default: on for one posture, and for "all" with the posture deviations): sample each subject's
+    site in coordinates sheared along the pooled parameters, with slopes from the Hessian at the posterior mode
+    (inference.shear);
     the model is the same, only the sampler's coordinates change. Without it the default
     of that time (the thesis's likelihood) failed a convergence check on three of
     four SYNTHETIC cohorts, at the pooled μ[k_g]; with it every one passed, with and
     without the toe factor and the apparent-mass discrepancy (BENCHMARKS.md §2).
-    The joint model (posture "all") keeps all three off by default: with them on, and without the posture
-    deviations, it did not converge at full size (R-hat 1.07, 98 % of draws at the maximum tree depth,
-    BENCHMARKS.md §2b); the shear cannot be combined with the posture deviations. With them and each subject's
-    own toe factor it recovered the SYNTHETIC truth as one posture's default does, but every draw hit the
-    maximum tree depth (R-hat 1.02; BENCHMARKS.md §2b, run E).
+    The joint model (posture "all") has the toe factor (each subject's own) and the shear by default when it has
+    its posture deviations (the default), and no apparent-mass discrepancy. There the shear moves each subject's
+    values in every posture with every posture's pooled μ_p and samples them in units of their sd at the mode,
+    above the floor of NumPyro's mass regularisation (inference.shear). With the toe factor but without the
+    shear every draw hit the maximum tree depth (R-hat 1.02; BENCHMARKS.md §2b, run E); with both it passed
+    every check in 18 minutes on the SYNTHETIC cohort and recovered its truth as E did (run G). Without the
+    posture deviations all three stay off: with them on it did not converge at full size (R-hat 1.07, 98 % of
+    draws at the maximum tree depth, BENCHMARKS.md §2b).
     Mass matrix (``dense_mass``; default in float64: a dense block per subject, the population
     sites diagonal, ``dense_population`` False; in float32 diagonal), started from the least-squares
     Gauss–Newton information and adapted in warm-up. ``dense_population`` True adds a dense block over the
@@ -176,7 +180,7 @@ class RunConfig:
     use_apparent_mass: bool = True
     chains: int = 4
     warmup: int = 500
-    draws: int = 500
+    draws: int | None = None  # None: 500 for one posture, 1000 for "all" (BENCHMARKS.md §2b, run G)
     seed: int = 0
     target_accept: float | None = None  # None: one posture 0.7 in float32, 0.75 in float64; 0.85 for "all"
     max_tree_depth: int = 8
@@ -193,7 +197,7 @@ class RunConfig:
     posture_effect_scale: float = 0.5
     posture_deviation: bool | None = None  # None: on for "all"; each subject's values deviate per posture
     exclude_areas: tuple[str, ...] = ()
-    toe_resonance: bool | None = None  # None: on unless the toes are excluded or posture is "all"
+    toe_resonance: bool | None = None  # None: on unless the toes are excluded, or "all" without posture deviations
     toe_resonance_per_subject: bool | None = None  # None: on with the toe resonance
     am_discrepancy: bool | None = None  # None: on when the apparent mass is fitted, unless posture is "all"
     am_discrepancy_subject: bool = False
@@ -207,7 +211,7 @@ class RunConfig:
     defaulted: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        single = self.posture != "all"  # the joint model keeps the earlier defaults (docstring)
+        single = self.posture != "all"
         defaulted = set(self.defaulted)
 
         def use_default(name: str, value) -> None:
@@ -215,12 +219,15 @@ class RunConfig:
                 object.__setattr__(self, name, value)
                 defaulted.add(name)
 
+        use_default("posture_deviation", not single)
+        use_default("draws", 500 if single else 1000)
+        # the joint model's toe factor and shear need its posture deviations (docstring)
         for name, value in (("precision", "float64"),
-                            ("toe_resonance", single and "toes" not in self.exclude_areas),
-                            ("am_discrepancy", single and self.use_apparent_mass), ("posture_deviation", not single),
+                            ("toe_resonance", (single or self.posture_deviation) and "toes" not in self.exclude_areas),
+                            ("am_discrepancy", single and self.use_apparent_mass),
                             ("lsq_weighting", "noise"), ("frequency_stride", 2)):
             use_default(name, value)
-        use_default("shear", single and not self.posture_deviation)
+        use_default("shear", single or self.posture_deviation)
         use_default("toe_resonance_per_subject", self.toe_resonance)
         if self.dense_mass is None:  # the default's dense blocks are the subjects' own; float32 keeps the diagonal
             use_default("dense_mass", self.precision == "float64")

@@ -147,7 +147,7 @@ def prepare_joint_sampler(
             n_obs = 2 * sum(o.t.shape[0] * o.t.shape[1] for o in obs)
             inv_mass = (posture_deviation_inverse_mass(fisher, init, varying, prior, n_obs) if cfg.posture_deviation
                         else initial_inverse_mass(fisher.sum(axis=0), init, varying, centred, prior, n_obs=n_obs))
-    if cfg.shear:  # after the dense-mass start, which uses only τ's start (the shear leaves it as it is)
+    if cfg.shear:  # after the dense-mass start, which it puts in the sheared sites' units (with the deviations)
         model_fn, init, shear = apply_shear(
             model_fn, lambda sh: make_joint_model([m.response_function(p) for p in postures], prior,
                                                   [sheared_inputs(i, sh) for i in inputs], cfg,

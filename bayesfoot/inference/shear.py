@@ -38,6 +38,17 @@ against an uninformed one (non-centred, θ_s = μ + τ z_s). The centred compone
 then follow the subject's own θ_s of the non-centred ones, h_s = B_s (e^(θ_s − θ_s⁰) − 1)
 with B_s = −H_cc⁻¹ H_cz / τ; the followed components are not shifted, so the map is
 still triangular with unit Jacobian (:func:`own_coordinates`).
+
+With the posture deviations of the joint model (``--posture all``) a subject's site
+holds its values in every posture, and each posture's pooled μ_p trades off against
+them: on the SYNTHETIC cohort the pooled μ_p[c_f] correlated 0.85–0.94 with every
+subject's values (BENCHMARKS.md §2b, run E). :func:`posture_deviation_slopes` takes
+their slopes on all n_post·Q pooled μ_p at the mode. Those values are also sampled in
+units of their sd at the mode (and so are the subject's toe logs): their sds go down
+to 10⁻⁴, and NumPyro's mass regularisation adds about 2.4·10⁻⁵ to every variance
+(an sd of 0.005), so in plain units the adapted mass was far too wide along them and
+the step stayed near 0.015. Sheared and in those units, the run took 63 leapfrog
+steps per draw instead of 255 and passed every check (run G).
 """
 
 from __future__ import annotations
@@ -175,8 +186,9 @@ def posture_deviation_slopes(model_fn, init: dict, varying: np.ndarray, n_par: i
     subject s's site holds its (V, n_post) values, and each posture's pooled μ_p trades off against them. The
     slopes are −H_ss⁻¹ H_sφ as :func:`shear_slopes` takes them, with the subject's toe site (when it has one)
     in its block H_ss, so that the values' slopes are those with the toes free to follow; only the values are
-    sheared. Returns slopes (S, V·n_post, n_post·Q) and φ₀ (n_post·Q,) (:func:`~bayesfoot.inference.hierarchical.
-    posture_shear_shift`).
+    shifted. Returns slopes (S, V·n_post, n_post·Q) and φ₀ (n_post·Q,) (:func:`~bayesfoot.inference.hierarchical.
+    posture_shear_shift`), and the units of the subject's block, values then toe logs (``scale``, S × block):
+    each coordinate's sd given the population at the mode, sqrt diag(H_ss⁻¹).
     """
     t0 = time.perf_counter()
     pooled = np.setdiff1d(np.arange(n_par), varying)

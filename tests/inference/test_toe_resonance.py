@@ -64,20 +64,24 @@ def test_on_by_default_unless_the_toes_are_excluded():
 
 
 def test_the_joint_model_defaults():
-    """Posture "all": toe factor, apparent-mass discrepancy and shear off unless asked for, the posture deviations
-    on; the start, stride and dense blocks as for one posture, the blocks regularised, target 0.85 (BENCHMARKS.md
-    §2b)."""
+    """Posture "all": the posture deviations on, and with them each subject's toe factor and the shear; the
+    apparent-mass discrepancy off; without the deviations no toe factor or shear unless asked for; the start,
+    stride and dense blocks as for one posture, the blocks regularised, target 0.85, 1000 draws (BENCHMARKS.md §2b,
+    runs G and I)."""
     from bayesfoot.inference.batch import FitJob
 
     joint = RunConfig(posture="all")
-    assert not (joint.toe_resonance or joint.am_discrepancy or joint.shear)
+    assert joint.toe_resonance and joint.toe_resonance_per_subject and joint.shear and not joint.am_discrepancy
     assert joint.posture_deviation and not RunConfig().posture_deviation
+    shared = RunConfig(posture="all", posture_deviation=False)
+    assert not (shared.toe_resonance or shared.shear or shared.am_discrepancy)
+    assert not RunConfig(posture="all", exclude_areas=("toes",)).toe_resonance
     assert joint.lsq_weighting == "noise" == RunConfig().lsq_weighting
     assert joint.target_accept == 0.85 and RunConfig().target_accept == 0.75
+    assert joint.draws == 1000 and RunConfig().draws == 500 and RunConfig(posture="all", draws=20).draws == 20
     assert joint.frequency_stride == 2 == RunConfig().frequency_stride
     assert joint.precision == "float64" and joint.dense_mass and not joint.dense_population
     assert joint.regularize_mass and not RunConfig().regularize_mass
-    assert not joint.toe_resonance_per_subject and RunConfig().toe_resonance_per_subject
     assert RunConfig(posture="all", toe_resonance=True, shear=True, posture_deviation=False).shear
     job = FitJob("data.nc", "0" * 64, "all", (10.0, 100.0))
     assert job.run_config(RunConfig()) == joint  # a batch resolves a joint fit's unset options as posture "all"
