@@ -136,9 +136,9 @@ class RunConfig:
     127 to 63 (BENCHMARKS.md §5, "The mass matrix's regularisation"). It is kept on below FULL_WARMUP (300), the
     shortest length measured without it, because a short warm-up's windows hold too few draws to estimate a dense
     block on their own; and with dense blocks in float32 every transition diverged (so that combination is refused).
-    The joint model keeps it on: with the posture deviations a subject's block holds 3·V values (30 on the bundled
-    cohort), more than the 25 draws of the warm-up's first mass window, whose estimate is then singular
-    (sampling.check_mass_windows refuses that).
+    The joint model keeps it on: with the posture deviations a subject's block holds 3·V values and its toe logs
+    (42 on the bundled cohort), more than the 25 draws of the warm-up's first mass window, whose estimate is then
+    singular (sampling.check_mass_windows refuses that).
     ``lsq_weighting`` (default "noise"): the least-squares start weights each area and the
     apparent mass by its estimated noise, as the likelihood does (inference.lsq). "equal" weights every
     residual alike, as the thesis did: then the normalised apparent mass, whose misfit is tens of times the

@@ -137,7 +137,7 @@ def test_a_posture_deviation_run_with_unregularised_blocks_is_refused_before_sam
 
     ds, _ = dataset_factory(n_subjects=2, postures=["neutral", "backward"])
     cfg = RunConfig(posture="all", posture_deviation=True, random_effects="all", dense_mass=True,
-                    dense_population=False, regularize_mass=False, init="prior", chains=1)
+                    dense_population=False, regularize_mass=False, init="prior", chains=1, toe_resonance=False)
     setup = prepare_joint_sampler(ds, cfg, source="test", log=lambda s: None)[0]
     with pytest.raises(BayesfootError, match="holds 32 values"):
         run_nuts(setup.model_fn, cfg, init_values=setup.init, inverse_mass=setup.inverse_mass, progress=False)

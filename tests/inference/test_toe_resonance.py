@@ -109,7 +109,7 @@ def test_joint_model_has_each_subjects_resonance_per_posture(dataset_factory):
     from bayesfoot.inference.joint import prepare_joint_sampler
 
     ds, _ = dataset_factory(n_subjects=2, postures=["neutral", "backward"])
-    cfg = RunConfig(posture="all", toe_resonance=True)
+    cfg = RunConfig(posture="all", toe_resonance=True, shear=False)  # plain units (the shear's: test_shear.py)
     assert cfg.toe_resonance_per_subject
     setup, postures, obs = prepare_joint_sampler(ds, cfg, source="test", log=lambda s: None)
     values = {k: np.asarray(v) for k, v in setup.init.items()}
