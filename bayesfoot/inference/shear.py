@@ -152,12 +152,10 @@ def _mode_given_scales(model_fn, init: dict, max_iter: int) -> tuple:
 
 
 def _hvp_ones(value_and_grad, x: np.ndarray, step: float):
-    """H(x)·v for v = 1 at the coordinates ``idx`` (int) or v = ``idx`` itself (a float vector of x's size)."""
+    """H(x)·v with v = 1 at the coordinates ``idx`` (the columns of every subject's block at once)."""
     def hvp(idx):
-        idx = np.asarray(idx)
-        v = idx if idx.dtype.kind == "f" else np.zeros(x.size)
-        if idx.dtype.kind != "f":
-            v[idx] = 1.0
+        v = np.zeros(x.size)
+        v[idx] = 1.0
         return hessian_vector_product(value_and_grad, x, v, step)
     return hvp
 
@@ -193,14 +191,14 @@ def posture_deviation_slopes(model_fn, init: dict, varying: np.ndarray, n_par: i
     t0 = time.perf_counter()
     pooled = np.setdiff1d(np.arange(n_par), varying)
     x0, x, sol, value_and_grad, index = _mode_given_scales(model_fn, init, max_iter)
-    hvp = _hvp_ones(value_and_grad, x, step)
+    hvp_ones = _hvp_ones(value_and_grad, x, step)
     sites = np.stack([np.ravel(index[subject_site(s)]) for s in range(n_sub)])  # (S, V·n_post)
     n_values = sites.shape[1]
     if toe_subject_site(0) in index:
         sites = np.concatenate([sites, np.stack([np.ravel(index[toe_subject_site(s)]) for s in range(n_sub)])], 1)
-    h_ss = np.stack([hvp(sites[:, j])[sites] for j in range(sites.shape[1])], axis=-1)
+    h_ss = np.stack([hvp_ones(sites[:, j])[sites] for j in range(sites.shape[1])], axis=-1)
     moves = posture_directions(index, pooled, x.size)
-    h_sq = np.stack([hvp(v)[sites] for v in moves], axis=-1)
+    h_sq = np.stack([hessian_vector_product(value_and_grad, x, v, step)[sites] for v in moves], axis=-1)
     slopes = _conditional_slopes(h_ss, h_sq)[:, :n_values]
     scale = _conditional_sds(h_ss)
     mu_posture = x[index["mu"]] + np.concatenate([np.zeros((1, n_par)), x[np.atleast_2d(index["delta"])]])

@@ -8,6 +8,7 @@ from numpyro.infer.util import log_density
 
 from bayesfoot.inference import RunConfig
 from bayesfoot.inference.hierarchical import (
+    make_joint_model,
     make_numpyro_model,
     model_inputs,
     shear_shift,
@@ -160,8 +161,13 @@ def test_prepared_sampler_starts_at_the_same_point(dataset_factory, postures, de
     ds, _ = dataset_factory(n_subjects=3, noise=0.02, postures=postures)
     posture = postures[0] if len(postures) == 1 else "all"
 
-    shears = []
-    monkeypatch.setattr(joint_module, "apply_shear", lambda *a, **k: shears.append(apply_shear(*a, **k)) or shears[-1])
+    shears = []  # what the joint sampler's apply_shear returned, for the sites' units
+
+    def recording_apply_shear(*args, **kwargs):
+        shears.append(apply_shear(*args, **kwargs))
+        return shears[-1]
+
+    monkeypatch.setattr(joint_module, "apply_shear", recording_apply_shear)
 
     def prepare(shear):
         log = []
@@ -325,7 +331,6 @@ def test_posture_sheared_model_is_the_same_density(dataset_factory):
         assert not np.allclose(sheared_values[site], setup.init[site])
     cfg = RunConfig(posture="all", posture_deviation=True, shear=True, toe_resonance=True)
     m = get_model("fas8")
-    from bayesfoot.inference.hierarchical import make_joint_model
     inputs = [sheared_inputs(model_inputs(o, cfg, np.ones(n_var), setup.varying), shear) for o in obs]
     sheared_model = make_joint_model([m.response_function(p) for p in ("neutral", "backward")], setup.prior,
                                      inputs, cfg, cfg.posture_effect_scale)
