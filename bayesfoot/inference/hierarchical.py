@@ -306,6 +306,18 @@ def sample_subject_effects(mu, c, idx: np.ndarray, tau_scale, n_sub: int, shear=
     return jnp.broadcast_to(mu, (n_sub, n_par)).at[:, idx].set(theta_v)
 
 
+def posture_offsets(delta):
+    """Each posture's change of μ (n_post, P): 0 for the reference posture, then δ_p (``delta`` (n_post − 1, P))."""
+    delta = jnp.atleast_2d(delta)
+    return jnp.concatenate([jnp.zeros((1, delta.shape[-1])), delta])
+
+
+def split_site_units(scale, n_values: int) -> tuple:
+    """A posture-deviation shear's units (S, block) split into the values' (S, n_values) and the toe logs' (the
+    rest; empty without a toe site), in the order of the subject's dense block (values, then toe logs)."""
+    return scale[:, :n_values], scale[:, n_values:]
+
+
 def posture_shear_shift(slopes, mu_posture, reference, idx: np.ndarray):
     """Each subject's shift h_s (S, V, n_post) of the posture-deviation layout's sheared sites.
 
@@ -512,16 +524,15 @@ def make_joint_model(
     n_par = prior.loc.shape[0]
     n_area = ref.t_obs.shape[-1]
     batched = [jax.vmap(fn, in_axes=(0, 0, None)) for fn in response_fns]
+    values_scale = toe_scale = None  # the sheared posture-deviation sites' units: values, then toe logs
+    if cfg.posture_deviation and ref.shear_scale is not None:
+        values_scale, toe_scale = split_site_units(ref.shear_scale, len(ref.varying) * n_post)
 
     def model():
         mu = numpyro.sample("mu", dist.Normal(jnp.asarray(prior.loc), jnp.asarray(prior.scale)))
         delta = numpyro.sample("delta", dist.Normal(jnp.zeros((n_post - 1, n_par)), delta_scale))
-        offsets = jnp.concatenate([jnp.zeros((1, n_par)), delta])
+        offsets = posture_offsets(delta)
         numpyro.deterministic("mu_posture", mu + offsets)
-        values_scale = toe_scale = None  # the sheared posture-deviation sites' units: values, then toe logs
-        if cfg.posture_deviation and ref.shear_scale is not None:
-            n_values = len(ref.varying) * n_post
-            values_scale, toe_scale = ref.shear_scale[:, :n_values], ref.shear_scale[:, n_values:]
         if cfg.posture_deviation:
             theta = sample_posture_subject_effects(mu + offsets, ref.varying, prior.tau_scale, n_sub, ref.shear,
                                                    ref.shear_ref, values_scale)

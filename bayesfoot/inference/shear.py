@@ -62,8 +62,10 @@ import numpy as np
 from bayesfoot.inference.hierarchical import (
     TOE_SUBJECT_SITES,
     own_shear_shift,
+    posture_offsets,
     posture_shear_shift,
     shear_shift,
+    split_site_units,
     subject_site,
     toe_subject_site,
 )
@@ -201,7 +203,7 @@ def posture_deviation_slopes(model_fn, init: dict, varying: np.ndarray, n_par: i
     h_sq = np.stack([hessian_vector_product(value_and_grad, x, v, step)[sites] for v in moves], axis=-1)
     slopes = _conditional_slopes(h_ss, h_sq)[:, :n_values]
     scale = _conditional_sds(h_ss)
-    mu_posture = x[index["mu"]] + np.concatenate([np.zeros((1, n_par)), x[np.atleast_2d(index["delta"])]])
+    mu_posture = np.asarray(x[index["mu"]] + posture_offsets(x[index["delta"]]))
     reference = mu_posture[:, pooled].reshape(-1)
     gain = float(value_and_grad(jnp.asarray(x0))[0]) - float(sol.fun)
     return Shear(slopes, reference, pooled, x, gain, int(sol.nit), bool(sol.success), time.perf_counter() - t0,
@@ -257,15 +259,16 @@ def sheared_init(init: dict, shear: Shear, n_sub: int, varying: np.ndarray | Non
     mu = np.asarray(init["mu"])
     slopes = jnp.asarray(shear.slopes)
     if posture_deviation:
-        mu_posture = mu + np.concatenate([np.zeros((1, mu.size)), np.atleast_2d(init["delta"])])
-        shift = np.asarray(posture_shear_shift(slopes, jnp.asarray(mu_posture), shear.reference, varying))
+        shift = np.asarray(posture_shear_shift(slopes, mu + posture_offsets(init["delta"]), shear.reference,
+                                               varying))  # (S, V, n_post)
         unit = np.ones((n_sub, shift[0].size)) if shear.scale is None else shear.scale
+        values_unit, toe_unit = split_site_units(unit, shift[0].size)
         for s in range(n_sub):
-            out[subject_site(s)] = (np.asarray(init[subject_site(s)]) - shift[s]) / unit[s, :shift[s].size].reshape(
+            out[subject_site(s)] = (np.asarray(init[subject_site(s)]) - shift[s]) / values_unit[s].reshape(
                 shift[s].shape)
             if toe_subject_site(s) in init:
                 toe = np.asarray(init[toe_subject_site(s)])
-                out[toe_subject_site(s)] = toe / unit[s, shift[s].size:].reshape(toe.shape)
+                out[toe_subject_site(s)] = toe / toe_unit[s].reshape(toe.shape)
         return out
     if shear.own is None:
         shift = shear_shift(slopes, mu[shear.pooled], shear.reference)
