@@ -142,7 +142,7 @@ def prepare_joint_sampler(
             init = with_subject_toe_start(init, len(obs[0].subjects), np.array(toe))
         if cfg.posture_deviation:
             init |= posture_deviation_start(theta, varying)
-        if cfg.dense_mass and not cfg.mass_covariate:
+        if not cfg.mass_covariate:  # with a diagonal mass, the sampler starts at this one's diagonal
             fisher = np.array([[f.fisher for f in r.subjects] for r in lsq])  # (n_post, S, P, P)
             n_obs = 2 * sum(o.t.shape[0] * o.t.shape[1] for o in obs)
             inv_mass = (posture_deviation_inverse_mass(fisher, init, varying, prior, n_obs) if cfg.posture_deviation
@@ -184,12 +184,16 @@ def posture_deviation_inverse_mass(
     precision is each posture's Gauss–Newton information F_{s,p} (``fisher`` (n_post, S, P, P)) on that
     posture's values plus the prior's, (τ_v²·J + ω_v²·I)⁻¹ over the postures of each parameter v, at the start's
     τ and ω. The population sites get :func:`~bayesfoot.inference.run.initial_inverse_mass`'s guess with every
-    varying parameter centred, as this layout samples them.
+    varying parameter centred, as this layout samples them, except the posture offsets δ_p of the varying
+    parameters: given the subjects' values, μ_p − μ_ref is their mean deviation, of variance 2ω²/S. The guess's
+    2τ²/S was up to 450 times that, the start's stiffest direction once the toes' was mended (BENCHMARKS.md §2b,
+    "The joint run's early warm-up").
     """
     n_post, n_sub = fisher.shape[:2]
     tau, omega = np.asarray(init["tau_re"]), np.asarray(init["omega_re"])
     n_var = tau.size
-    out = initial_inverse_mass(fisher.sum(axis=0), init, varying, np.ones(n_var), prior, n_obs=n_obs)
+    out = initial_inverse_mass(fisher.sum(axis=0), init, varying, np.ones(n_var), prior, n_obs=n_obs,
+                               delta_var_varying=2.0 * omega**2 / n_sub)
     prior_prec = np.linalg.inv(tau[:, None, None] ** 2 * np.ones((n_post, n_post))
                                + omega[:, None, None] ** 2 * np.eye(n_post))  # (V, n_post, n_post)
     prec_prior = scipy.linalg.block_diag(*prior_prec)  # row-major (v, p): one (n_post, n_post) block per v

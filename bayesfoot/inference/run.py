@@ -228,7 +228,8 @@ TOE_START_VARIANCE = 0.01
 
 
 def initial_inverse_mass(
-    fisher: np.ndarray, init: dict, varying: np.ndarray, centred: np.ndarray, prior: PopulationPrior, n_obs: int
+    fisher: np.ndarray, init: dict, varying: np.ndarray, centred: np.ndarray, prior: PopulationPrior, n_obs: int,
+    delta_var_varying: np.ndarray | None = None,
 ) -> dict[tuple[str, ...], np.ndarray]:
     """Starting inverse mass matrix (approximate posterior covariance) from the LSQ fits.
 
@@ -236,9 +237,9 @@ def initial_inverse_mass(
     precision D·F·D + diag(τ^(−2c)), F the Gauss–Newton information of the varying
     parameters, D = diag(τ^(1−c)). Population-level sites get a diagonal guess (log
     scale for τ and the noise scales; posture offsets δ of a joint model get twice
-    the variance of μ). ``fisher``: (S, P, P) per-subject information (summed over
-    postures for a joint model). Warm-up adaptation refines all of it; a good
-    start shortens the early, costly trees.
+    the variance of μ, or ``delta_var_varying`` (V,) for the varying parameters). ``fisher``: (S, P, P)
+    per-subject information (summed over postures for a joint model). Warm-up adaptation refines all of it; a
+    good start shortens the early, costly trees.
     """
     tau = init["tau_re"]
     d = tau ** (1 - centred)
@@ -257,7 +258,10 @@ def initial_inverse_mass(
     extra = tuple(k for k in OPTIONAL_POPULATION_SITES if k in init)
     for k in extra:  # log-scale variances: noise scales are sharp; gain spreads are learned from 21 subjects
         if k == "delta":
-            pop.append(np.tile(2.0 * var_mu, np.shape(init[k])[0]))
+            var_delta = 2.0 * var_mu
+            if delta_var_varying is not None:
+                var_delta[varying] = delta_var_varying
+            pop.append(np.tile(var_delta, np.shape(init[k])[0]))
         elif k.startswith("rho"):  # logit scale
             pop.append(np.full(np.size(init[k]), 0.1))
         elif k.startswith("toe_"):

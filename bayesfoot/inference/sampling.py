@@ -71,6 +71,11 @@ def subject_block(s: int, sites) -> tuple[str, ...]:
     return (subject_site(s),) + ((toe_subject_site(s),) if toe_subject_site(s) in sites else ())
 
 
+def diagonal_outside(inverse_mass: dict, dense: list[tuple[str, ...]]) -> dict:
+    """``inverse_mass`` with each block that is not in ``dense`` reduced to its diagonal."""
+    return {k: (v if k in dense else np.diagonal(v) if np.ndim(v) == 2 else v) for k, v in inverse_mass.items()}
+
+
 def check_mass_windows(blocks: list[tuple[tuple[str, ...], int]], warmup: int) -> None:
     """Refuse unregularised dense blocks that the warm-up's shortest mass window cannot estimate.
 
@@ -98,9 +103,15 @@ def run_nuts(
     model_fn, cfg: RunConfig, init_values: dict | None = None, inverse_mass: dict | None = None,
     progress: bool = True,
 ) -> MCMC:
-    """Sample the posterior: diagonal mass, or (``cfg.dense_mass``) dense blocks per subject and population."""
+    """Sample the posterior: diagonal mass, or (``cfg.dense_mass``) dense blocks per subject and population.
+
+    ``inverse_mass``: a start by blocks of sites; a block the sampler keeps diagonal starts at its diagonal.
+    """
     trace = model_trace(model_fn) if cfg.dense_mass else None  # one trace for the blocks and their sizes
     dense = mass_blocks(model_fn, cfg, trace)
+    if inverse_mass is not None:
+        dense = dense or []  # NumPyro reads a start by blocks only with a list of dense ones
+        inverse_mass = diagonal_outside(inverse_mass, dense)
     if dense and not cfg.regularize_mass:
         sizes = {k: int(np.size(v["value"])) for k, v in trace.items()}
         check_mass_windows([(b, sum(sizes[k] for k in b)) for b in dense], cfg.warmup)

@@ -54,6 +54,7 @@ steps per draw instead of 255 and passed every check (run G).
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
 from typing import NamedTuple
 
 import jax.numpy as jnp
@@ -74,6 +75,14 @@ from bayesfoot.inference.potential import flat_potential, hessian_vector_product
 #: scales of a hierarchy (τ, ω of the posture deviations, the toe resonance's spread over subjects), held at their
 #: start in the mode search
 HIERARCHY_SCALES = ("tau_re", "omega_re") + tuple(sd for sd, _ in TOE_SUBJECT_SITES.values())
+
+
+#: variance at the mode of a posture-deviation shear's coordinates (its ``scale`` is sqrt(diag(H_bb⁻¹) / this)).
+#: NumPyro's regularisation, Stan's, shrinks each adapted dense block toward 10⁻³·I, so in these units its target
+#: is the mode's own variance: a block estimated from fewer draws than it has coordinates (the warm-up's first
+#: windows, 25 and 50 draws, against 42 coordinates) keeps about the right scale in the directions its draws miss,
+#: where in units of variance 1 it fell to 1.7·10⁻⁴ of it (BENCHMARKS.md §2b, "The joint run's early warm-up")
+UNIT_VARIANCE = 1e-3
 
 
 class Shear(NamedTuple):
@@ -188,7 +197,7 @@ def posture_deviation_slopes(model_fn, init: dict, varying: np.ndarray, n_par: i
     in its block H_ss, so that the values' slopes are those with the toes free to follow; only the values are
     shifted. Returns slopes (S, V·n_post, n_post·Q) and φ₀ (n_post·Q,) (:func:`~bayesfoot.inference.hierarchical.
     posture_shear_shift`), and the units of the subject's block, values then toe logs (``scale``, S × block):
-    each coordinate's sd given the population at the mode, sqrt diag(H_ss⁻¹).
+    each coordinate's sd given the population at the mode, sqrt diag(H_ss⁻¹), over sqrt(:data:`UNIT_VARIANCE`).
     """
     t0 = time.perf_counter()
     pooled = np.setdiff1d(np.arange(n_par), varying)
@@ -202,7 +211,7 @@ def posture_deviation_slopes(model_fn, init: dict, varying: np.ndarray, n_par: i
     moves = posture_directions(index, pooled, x.size)
     h_sq = np.stack([hessian_vector_product(value_and_grad, x, v, step)[sites] for v in moves], axis=-1)
     slopes = _conditional_slopes(h_ss, h_sq)[:, :n_values]
-    scale = _conditional_sds(h_ss)
+    scale = _conditional_sds(h_ss) / np.sqrt(UNIT_VARIANCE)
     mu_posture = np.asarray(x[index["mu"]] + posture_offsets(x[index["delta"]]))
     reference = mu_posture[:, pooled].reshape(-1)
     gain = float(value_and_grad(jnp.asarray(x0))[0]) - float(sol.fun)
@@ -214,10 +223,8 @@ def _conditional_sds(h_ss: np.ndarray) -> np.ndarray:
     """sqrt diag(H_ss⁻¹) per subject (S, V): each coordinate's sd given the population at the mode (1 where the
     block is not positive definite)."""
     out = np.ones(h_ss.shape[:2])
-    for s in range(h_ss.shape[0]):
-        block = 0.5 * (h_ss[s] + h_ss[s].T)
-        if np.all(np.linalg.eigvalsh(block) > 0):
-            out[s] = np.sqrt(np.diag(np.linalg.inv(block)))
+    for s, block in _positive_definite_blocks(h_ss):
+        out[s] = np.sqrt(np.diag(np.linalg.inv(block)))
     return out
 
 
@@ -225,26 +232,40 @@ def scaled_inverse_mass(inverse_mass: dict | None, shear: Shear | None, n_sub: i
     """A starting inverse mass (plain units) in the units of a posture-deviation shear's subject sites.
 
     Subject s's dense block (its values, then its toe logs: ``sampling.subject_block``) is divided by d dᵀ;
-    the shift does not change a covariance. Unchanged without such a shear or without a start.
+    the shift does not change a covariance. The toe logs' part is then :data:`UNIT_VARIANCE`·I, their variance at
+    the mode in these units by definition: the start's guess for them (``run.TOE_START_VARIANCE``, a prior-sized sd
+    of 0.1) is up to 10⁵ times that, and left so, it held the step of the warm-up's first 100 iterations at 0.002
+    (BENCHMARKS.md §2b, "The joint run's early warm-up"). Unchanged without such a shear or a start.
     """
     if inverse_mass is None or shear is None or shear.scale is None:
         return inverse_mass
     out, subject_of = dict(inverse_mass), {subject_site(s): s for s in range(n_sub)}
+    n_values = shear.slopes.shape[1]
     for key, block in inverse_mass.items():
         if key[0] in subject_of:
             unit = shear.scale[subject_of[key[0]]]
-            out[key] = np.asarray(block) / np.outer(unit, unit)
+            scaled = np.asarray(block) / np.outer(unit, unit)
+            scaled[n_values:, :] = scaled[:, n_values:] = 0.0
+            scaled[n_values:, n_values:] = UNIT_VARIANCE * np.eye(len(unit) - n_values)
+            out[key] = scaled
     return out
 
 
 def _conditional_slopes(h_ss: np.ndarray, h_sq: np.ndarray) -> np.ndarray:
     """−H_ss⁻¹ H_sφ per subject (S, V, Q); zero for a subject whose block is not positive definite."""
     slopes = np.zeros_like(h_sq)
+    for s, block in _positive_definite_blocks(h_ss):  # a subject off its mode keeps the plain coordinates
+        slopes[s] = -np.linalg.solve(block, h_sq[s])
+    return slopes
+
+
+def _positive_definite_blocks(h_ss: np.ndarray) -> Iterator[tuple[int, np.ndarray]]:
+    """(s, symmetrised H_ss) for each subject whose block is positive definite (differenced Hessians are
+    symmetric only to rounding)."""
     for s in range(h_ss.shape[0]):
         block = 0.5 * (h_ss[s] + h_ss[s].T)
-        if np.all(np.linalg.eigvalsh(block) > 0):  # a subject off its mode keeps the plain coordinates
-            slopes[s] = -np.linalg.solve(block, h_sq[s])
-    return slopes
+        if np.all(np.linalg.eigvalsh(block) > 0):
+            yield s, block
 
 
 def sheared_init(init: dict, shear: Shear, n_sub: int, varying: np.ndarray | None = None,

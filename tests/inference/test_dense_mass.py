@@ -54,6 +54,31 @@ def test_mass_regularization_reaches_the_kernel(monkeypatch, flag, expected):
     assert RunConfig.from_json(cfg.to_json()) == cfg
 
 
+def test_a_diagonal_mass_starts_at_the_start_blocks_diagonals(monkeypatch):
+    """With a diagonal mass (the joint default), a start by blocks reaches NUTS as each block's diagonal, with a
+    list of dense blocks (empty) so that NumPyro reads it by blocks; with dense blocks they stay whole."""
+    import bayesfoot.inference.sampling as sampling
+
+    block = ("theta_tilde_0", "toe_log_subject_0")
+    start = {block: np.array([[2.0, 0.5], [0.5, 3.0]]), ("mu", "tau_re", "sigma_t"): np.ones(3)}
+    seen = {}
+
+    class Built(Exception):
+        pass
+
+    def kernel(model_fn, **kwargs):
+        seen.update(kwargs)
+        raise Built
+
+    monkeypatch.setattr(sampling, "NUTS", kernel)
+    with pytest.raises(Built):
+        run_nuts(lambda: None, RunConfig(posture="all", dense_mass=False), inverse_mass=start)
+    assert seen["dense_mass"] == []
+    np.testing.assert_array_equal(seen["inverse_mass_matrix"][block], [2.0, 3.0])
+    np.testing.assert_array_equal(seen["inverse_mass_matrix"][("mu", "tau_re", "sigma_t")], np.ones(3))
+    assert sampling.diagonal_outside(start, [block])[block] is start[block]
+
+
 def test_unregularised_dense_mass_needs_float64():
     from bayesfoot.errors import BayesfootError
 

@@ -217,6 +217,45 @@ def test_posture_deviation_inverse_mass_is_the_inverse_hessian_of_the_subject_de
     assert any("omega_re" in k for k in out)  # ω joins the population block
 
 
+def test_posture_deviation_inverse_mass_gives_the_offsets_their_variance_given_the_subjects():
+    """A varying parameter's δ_p starts at its variance given every subject's values, μ free: the inverse of the
+    Hessian of −Σ_s log MVN(θ_s; μ + (0, δ), τ²J + ω²I) over (μ, δ), here 2ω²/S. A pooled one's at twice μ's."""
+    import jax
+    import jax.numpy as jnp
+    from jax.scipy.stats import multivariate_normal
+
+    from bayesfoot.inference.priors import population_prior
+    from bayesfoot.inference.sampling import POPULATION_BLOCK
+
+    n_post, n_sub, n_par = 3, 5, 16
+    varying = np.array([0, 3, 5])
+    fisher = np.broadcast_to(np.eye(n_par), (n_post, n_sub, n_par, n_par))
+    init = {"tau_re": np.array([0.3, 0.1, 0.2]), "omega_re": np.array([0.05, 0.02, 0.1]),
+            "sigma_t": np.full((n_post, 5), 0.02), "delta": np.zeros((n_post - 1, n_par))}
+    prior = population_prior("fas8", "neutral", 10.0, 0.5)
+    out = posture_deviation_inverse_mass(fisher, init, varying, prior, n_obs=100)
+    key = next(k for k in out if "delta" in k)
+    sizes = {"mu": n_par} | {k: np.size(init[k]) for k in key if k in init}
+    start = sum(sizes[k] for k in key[:key.index("delta")])
+    var_delta = np.asarray(out[key])[start:start + sizes["delta"]].reshape(n_post - 1, n_par)
+    for v, (tau, omega) in enumerate(zip(init["tau_re"], init["omega_re"])):
+        cov = tau**2 + omega**2 * jnp.eye(n_post)
+        theta = jnp.zeros((n_sub, n_post))  # the Hessian of a Gaussian does not depend on where it is taken
+
+        def neg_log_density(x, cov=cov, theta=theta):  # x = (μ, δ_1, δ_2)
+            mean = x[0] + jnp.concatenate([jnp.zeros(1), x[1:]])
+            return -multivariate_normal.logpdf(theta, mean, cov).sum()
+
+        expected = np.diag(np.linalg.inv(np.asarray(jax.hessian(neg_log_density)(jnp.zeros(n_post)))))[1:]
+        np.testing.assert_allclose(var_delta[:, varying[v]], expected, rtol=1e-9)
+        np.testing.assert_allclose(expected, 2 * omega**2 / n_sub, rtol=1e-9)
+    pooled = np.setdiff1d(np.arange(n_par), varying)
+    expected_pooled = 2.0 / (n_sub * n_post + prior.scale[pooled] ** -2)  # twice 1 / (Σ F_jj + prior precision)
+    np.testing.assert_allclose(var_delta[:, pooled], np.broadcast_to(expected_pooled, (n_post - 1, len(pooled))),
+                               rtol=1e-12)
+    assert key[:3] == POPULATION_BLOCK
+
+
 def test_new_subject_spread_adds_the_posture_deviation():
     tau, omega = np.array([[0.3, 0.0]]), np.array([[0.4, 0.0]])
     np.testing.assert_allclose(new_subject_spread(tau, omega), [[0.5, 0.0]])

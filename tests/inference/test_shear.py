@@ -4,6 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import scipy.linalg
 from numpyro.infer.util import log_density
 
 from bayesfoot.inference import RunConfig
@@ -22,6 +23,7 @@ from bayesfoot.inference.priors import population_prior
 from bayesfoot.inference.run import prepare_sampler
 from bayesfoot.inference.sampling import latent_sites
 from bayesfoot.inference.shear import (
+    UNIT_VARIANCE,
     Shear,
     apply_shear,
     posture_deviation_slopes,
@@ -347,15 +349,17 @@ def test_posture_sheared_model_is_the_same_density(dataset_factory):
 
 
 def test_scaled_inverse_mass_is_the_covariance_in_the_sites_units():
-    """Subject s's block (values, then toe logs) is divided by d_s d_sᵀ; other blocks and no-unit shears keep it."""
+    """Subject s's values block is divided by d_s d_sᵀ, and its toe logs start at their variance at the mode in
+    these units, UNIT_VARIANCE; other blocks and no-unit shears keep theirs."""
     rng = np.random.default_rng(3)
-    units = np.exp(rng.normal(size=(2, 3)))
-    blocks = {(subject_site(s), toe_subject_site(s)): np.cov(rng.normal(size=(3, 20))) for s in range(2)}
+    units = np.exp(rng.normal(size=(2, 4)))  # 2 values (the slopes' rows), then 2 toe logs
+    blocks = {(subject_site(s), toe_subject_site(s)): np.cov(rng.normal(size=(4, 20))) for s in range(2)}
     inv_mass = blocks | {("mu",): np.ones(4)}
     shear = Shear(np.zeros((2, 2, 1)), np.zeros(1), np.array([0]), np.zeros(0), 0.0, 0, True, 0.0, scale=units)
     out = scaled_inverse_mass(inv_mass, shear, 2)
     for s, key in enumerate(blocks):
-        np.testing.assert_allclose(out[key], np.diag(1 / units[s]) @ blocks[key] @ np.diag(1 / units[s]))
+        values = np.diag(1 / units[s, :2]) @ blocks[key][:2, :2] @ np.diag(1 / units[s, :2])
+        np.testing.assert_allclose(out[key], scipy.linalg.block_diag(values, UNIT_VARIANCE * np.eye(2)))
     np.testing.assert_array_equal(out[("mu",)], np.ones(4))
     assert scaled_inverse_mass(inv_mass, shear._replace(scale=None), 2) is inv_mass
 
@@ -363,7 +367,7 @@ def test_scaled_inverse_mass_is_the_covariance_in_the_sites_units():
 def test_posture_slopes_are_the_conditional_slopes_at_the_mode(dataset_factory):
     """Posture deviations with each subject's toe site: the slopes are the value rows of −H_bb⁻¹ H_bφ from the
     full autodiff Hessian, b = the subject's values and toe site, φ = every posture's pooled μ_p; the sites'
-    units are sqrt diag(H_bb⁻¹)."""
+    units are sqrt(diag(H_bb⁻¹) / UNIT_VARIANCE)."""
     ds, _ = dataset_factory(n_subjects=2, noise=0.02, postures=["neutral", "backward"])
     setup, _ = _posture_deviation_setup(ds, use_apparent_mass=False, toe_resonance=True)
     pooled = np.setdiff1d(np.arange(16), setup.varying)
@@ -377,8 +381,8 @@ def test_posture_slopes_are_the_conditional_slopes_at_the_mode(dataset_factory):
         block = np.r_[values, np.ravel(index[toe_subject_site(s)])]
         want = -np.linalg.solve(hess[np.ix_(block, block)], h_phi[block])[:len(values)]
         np.testing.assert_allclose(shear.slopes[s], want, atol=1e-5 * max(1.0, np.abs(want).max()))
-        np.testing.assert_allclose(shear.scale[s], np.sqrt(np.diag(np.linalg.inv(hess[np.ix_(block, block)]))),
-                                   rtol=1e-4)
+        cov = np.linalg.inv(hess[np.ix_(block, block)])
+        np.testing.assert_allclose(shear.scale[s], np.sqrt(np.diag(cov) / UNIT_VARIANCE), rtol=1e-4)
     mu_p = shear.mode[index["mu"]] + np.vstack([np.zeros(16), shear.mode[index["delta"]]])
     np.testing.assert_allclose(shear.reference, mu_p[:, pooled].ravel())
     assert np.abs(shear.slopes).max() > 1e-4
