@@ -109,7 +109,7 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                    help="sample the subjects' parameters in coordinates that follow their trade-off with the pooled "
                         "ones (with --random-effects all: with their own uninformed ones; slopes from the posterior "
                         "mode's Hessian; the same model; with --posture all each subject's values in every posture "
-                        "follow every posture's pooled ones, in units of their sd at the mode). Default on, for "
+                        "follow every posture's pooled ones, in units scaled to their sd at the mode). Default on, for "
                         "--posture all with its posture deviations (not with --no-posture-deviation): without it a "
                         "pooled parameter can mix slowly or diverge, and the joint model with the toe factor hit the "
                         "maximum tree depth at every draw")

@@ -115,8 +115,8 @@ class RunConfig:
     without the toe factor and the apparent-mass discrepancy (BENCHMARKS.md §2).
     The joint model (posture "all") has the toe factor (each subject's own) and the shear by default when it has
     its posture deviations (the default), and no apparent-mass discrepancy. There the shear moves each subject's
-    values in every posture with every posture's pooled μ_p and samples them in units of their sd at the mode,
-    above the floor of NumPyro's mass regularisation (inference.shear). With the toe factor but without the
+    values in every posture with every posture's pooled μ_p and samples them in units scaled to their sd at the
+    mode, above the floor of NumPyro's mass regularisation (inference.shear). With the toe factor but without the
     shear every draw hit the maximum tree depth (R-hat 1.02; BENCHMARKS.md §2b, run E); with both it passed
     every check in 18 minutes on the SYNTHETIC cohort and recovered its truth as E did (run G). Without the
     posture deviations all three stay off: with them on it did not converge at full size (R-hat 1.07, 98 % of

@@ -44,11 +44,14 @@ holds its values in every posture, and each posture's pooled μ_p trades off aga
 them: on the SYNTHETIC cohort the pooled μ_p[c_f] correlated 0.85–0.94 with every
 subject's values (BENCHMARKS.md §2b, run E). :func:`posture_deviation_slopes` takes
 their slopes on all n_post·Q pooled μ_p at the mode. Those values are also sampled in
-units of their sd at the mode (and so are the subject's toe logs): their sds go down
-to 10⁻⁴, and NumPyro's mass regularisation adds about 2.4·10⁻⁵ to every variance
+units scaled to their sd at the mode (and so are the subject's toe logs): their sds go
+down to 10⁻⁴, and NumPyro's mass regularisation adds about 2.4·10⁻⁵ to every variance
 (an sd of 0.005), so in plain units the adapted mass was far too wide along them and
 the step stayed near 0.015. Sheared and in those units, the run took 63 leapfrog
-steps per draw instead of 255 and passed every check (run G).
+steps per draw instead of 255 and passed every check (run G). The units give each
+coordinate a variance of :data:`UNIT_VARIANCE` = 10⁻³ at the mode, the regularisation's
+own target, so that the warm-up's first, singular estimates of a subject's block keep
+about the right scale (runs J–M).
 """
 
 from __future__ import annotations
@@ -211,7 +214,7 @@ def posture_deviation_slopes(model_fn, init: dict, varying: np.ndarray, n_par: i
     moves = posture_directions(index, pooled, x.size)
     h_sq = np.stack([hessian_vector_product(value_and_grad, x, v, step)[sites] for v in moves], axis=-1)
     slopes = _conditional_slopes(h_ss, h_sq)[:, :n_values]
-    scale = _conditional_sds(h_ss) / np.sqrt(UNIT_VARIANCE)
+    scale = _conditional_sds(h_ss, UNIT_VARIANCE)
     mu_posture = np.asarray(x[index["mu"]] + posture_offsets(x[index["delta"]]))
     reference = mu_posture[:, pooled].reshape(-1)
     gain = float(value_and_grad(jnp.asarray(x0))[0]) - float(sol.fun)
@@ -219,12 +222,12 @@ def posture_deviation_slopes(model_fn, init: dict, varying: np.ndarray, n_par: i
                  scale=scale)
 
 
-def _conditional_sds(h_ss: np.ndarray) -> np.ndarray:
-    """sqrt diag(H_ss⁻¹) per subject (S, V): each coordinate's sd given the population at the mode (1 where the
-    block is not positive definite)."""
+def _conditional_sds(h_ss: np.ndarray, variance: float = 1.0) -> np.ndarray:
+    """sqrt(diag(H_ss⁻¹) / ``variance``) per subject (S, V): each coordinate's sd given the population at the mode,
+    in units of sqrt(``variance``) (1, the plain units, where the block is not positive definite)."""
     out = np.ones(h_ss.shape[:2])
     for s, block in _positive_definite_blocks(h_ss):
-        out[s] = np.sqrt(np.diag(np.linalg.inv(block)))
+        out[s] = np.sqrt(np.diag(np.linalg.inv(block)) / variance)
     return out
 
 

@@ -32,35 +32,20 @@ def test_mass_regularization_reaches_the_kernel(monkeypatch, flag, expected):
 
     import numpyro.infer
 
-    import bayesfoot.inference.sampling as sampling
     from bayesfoot.cli import build_parser
     from bayesfoot.cli.sample_cmd import run_config_from_args
 
     cfg = run_config_from_args(build_parser().parse_args(["sample", *flag]), "backward", (10.0, 100.0))
-    seen = {}
-
-    class Built(Exception):
-        pass
-
-    def kernel(model_fn, **kwargs):
-        seen.update(kwargs)
-        raise Built
-
-    monkeypatch.setattr(sampling, "NUTS", kernel)
-    with pytest.raises(Built):
-        run_nuts(lambda: None, cfg)
+    seen = _kernel_arguments(monkeypatch, cfg)
     assert cfg.regularize_mass is expected and seen["regularize_mass_matrix"] is expected
     assert "regularize_mass_matrix" in inspect.signature(numpyro.infer.NUTS).parameters
     assert RunConfig.from_json(cfg.to_json()) == cfg
 
 
-def test_a_diagonal_mass_starts_at_the_start_blocks_diagonals(monkeypatch):
-    """With a diagonal mass (the joint default), a start by blocks reaches NUTS as each block's diagonal, with a
-    list of dense blocks (empty) so that NumPyro reads it by blocks; with dense blocks they stay whole."""
+def _kernel_arguments(monkeypatch, cfg: RunConfig, **run_options) -> dict:
+    """The keyword arguments ``run_nuts`` gives NumPyro's NUTS (which is stopped there)."""
     import bayesfoot.inference.sampling as sampling
 
-    block = ("theta_tilde_0", "toe_log_subject_0")
-    start = {block: np.array([[2.0, 0.5], [0.5, 3.0]]), ("mu", "tau_re", "sigma_t"): np.ones(3)}
     seen = {}
 
     class Built(Exception):
@@ -72,7 +57,18 @@ def test_a_diagonal_mass_starts_at_the_start_blocks_diagonals(monkeypatch):
 
     monkeypatch.setattr(sampling, "NUTS", kernel)
     with pytest.raises(Built):
-        run_nuts(lambda: None, RunConfig(posture="all", dense_mass=False), inverse_mass=start)
+        run_nuts(lambda: None, cfg, **run_options)
+    return seen
+
+
+def test_a_diagonal_mass_starts_at_the_start_blocks_diagonals(monkeypatch):
+    """With a diagonal mass (``--dense-mass diagonal``), a start by blocks reaches NUTS as each block's diagonal,
+    with a list of dense blocks (empty) so that NumPyro reads it by blocks; with dense blocks they stay whole."""
+    import bayesfoot.inference.sampling as sampling
+
+    block = ("theta_tilde_0", "toe_log_subject_0")
+    start = {block: np.array([[2.0, 0.5], [0.5, 3.0]]), ("mu", "tau_re", "sigma_t"): np.ones(3)}
+    seen = _kernel_arguments(monkeypatch, RunConfig(posture="all", dense_mass=False), inverse_mass=start)
     assert seen["dense_mass"] == []
     np.testing.assert_array_equal(seen["inverse_mass_matrix"][block], [2.0, 3.0])
     np.testing.assert_array_equal(seen["inverse_mass_matrix"][("mu", "tau_re", "sigma_t")], np.ones(3))
