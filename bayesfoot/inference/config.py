@@ -166,7 +166,7 @@ class RunConfig:
     model: str = "fas8"
     posture: str = "backward"
     band_hz: tuple[float, float] = (10.0, 100.0)
-    frequency_stride: int | None = None  # None: 2 for one posture, 1 for "all"
+    frequency_stride: int | None = None  # None: 2 (every second bin), for one posture and for "all"
     frf_correction: bool = True
     noise_scale: str = "absolute"
     prior_n: float = 10.0
@@ -189,7 +189,7 @@ class RunConfig:
     regularize_mass: bool | None = None  # NumPyro's shrinkage of the adapted covariance towards 1e-3 I (see above)
     predictive_draws: int = 200
     init: str = "lsq"
-    lsq_weighting: str | None = None  # None: "noise" for one posture, "equal" (the earlier start) for "all"
+    lsq_weighting: str | None = None  # None: "noise", for one posture and for "all"
     random_effects: str = "informed"
     informed_threshold: float = INFORMED_THRESHOLD
     pool_threshold: float | None = None  # with random_effects "all": pool the parameters at or above it

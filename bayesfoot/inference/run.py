@@ -44,7 +44,7 @@ from bayesfoot.inference.observations import (
 )
 from bayesfoot.inference.priors import PopulationPrior, population_prior, toe_resonance_prior, toe_spread_prior
 from bayesfoot.inference.sampling import OPTIONAL_POPULATION_SITES, POPULATION_BLOCK, run_nuts, subject_block
-from bayesfoot.inference.shear import apply_shear, sheared_inputs
+from bayesfoot.inference.shear import apply_shear, sheared_inputs, with_toe_start
 from bayesfoot.models import get_model
 from bayesfoot.models.soft_tissue import with_soft_tissue
 
@@ -447,6 +447,7 @@ def prepare_sampler(
             init = with_subject_toe_start(init, len(obs.subjects), lsq_toe_values(lsq))
         if inputs.am_subject_basis is not None:
             init = with_am_subject_start(init, lsq, obs, cfg, np.asarray(inputs.am_subject_basis))
+    shear = None
     if cfg.shear:
         model_fn, init, shear = apply_shear(
             model_fn, lambda sh: make_numpyro_model(m.response_function(cfg.posture), prior,
@@ -458,6 +459,7 @@ def prepare_sampler(
         n_obs = 2 * obs.t.shape[0] * obs.t.shape[1]
         fisher = np.array([f.fisher for f in lsq.subjects])
         inv_mass = initial_inverse_mass(fisher, init, varying, centred, prior, n_obs=n_obs)
+        inv_mass = with_toe_start(inv_mass, None if shear is None else shear.toe_variance)  # the mode's
     return SamplerSetup(obs, prior, model_fn, init, inv_mass, lsq, informed, varying, use_am, lsq_seconds, area_mask,
                         population_informed(lsq, prior.scale), inputs)
 

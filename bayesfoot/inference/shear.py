@@ -101,6 +101,9 @@ class Shear(NamedTuple):
     seconds: float
     own: np.ndarray | None = None  # (Q,) indices into the varying parameters: the non-centred ones it follows
     scale: np.ndarray | None = None  # (S, block) posture deviations: the units of each subject's values, toe logs
+    #: (S, T) one posture: each subject's toe logs' variance given the population at the mode, diag(H_bb⁻¹) over its
+    #: values and toe logs (NaN where that block is not positive definite); None without the subjects' toe sites
+    toe_variance: np.ndarray | None = None
 
 
 def own_coordinates(centred: np.ndarray | None, n_pooled: int) -> np.ndarray | None:
@@ -128,6 +131,10 @@ def shear_slopes(model_fn, init: dict, varying: np.ndarray, n_par: int, n_sub: i
     and so are the other scales of a hierarchy (:data:`HIERARCHY_SCALES`).
     Hessian–vector products are central differences of the gradient (``step`` in
     unconstrained units), which reuse the optimiser's compiled gradient.
+
+    Where each subject has its own toe logs, the block over its values and toe logs also gives the toe logs'
+    variance at the mode (``toe_variance``, for the sampler's start: :func:`with_toe_start`); the slopes are the
+    values' own, with the toe logs held.
     """
     t0 = time.perf_counter()
     pooled = np.setdiff1d(np.arange(n_par), varying)
@@ -135,10 +142,12 @@ def shear_slopes(model_fn, init: dict, varying: np.ndarray, n_par: int, n_sub: i
     hvp_ones = _hvp_ones(value_and_grad, x, step)
     sites = np.stack([index[subject_site(s)] for s in range(n_sub)])  # (S, V)
     n_v = len(varying)
-    h_ss = np.empty((n_sub, n_v, n_v))
+    if toe_subject_site(0) in index:
+        sites = np.concatenate([sites, np.stack([np.ravel(index[toe_subject_site(s)]) for s in range(n_sub)])], 1)
+    h_bb = np.stack([hvp_ones(sites[:, j])[sites] for j in range(sites.shape[1])], axis=-1)  # column j at once
+    toe_variance = None if sites.shape[1] == n_v else _conditional_sds(h_bb, 1.0, np.nan)[:, n_v:] ** 2
+    sites, h_ss = sites[:, :n_v], h_bb[:, :n_v, :n_v]
     h_sq = np.empty((n_sub, n_v, len(pooled)))
-    for j in range(n_v):  # column j of every subject's block at once
-        h_ss[:, :, j] = hvp_ones(sites[:, j])[sites]
     for k, q in enumerate(pooled):
         h_sq[:, :, k] = hvp_ones(index["mu"][q])[sites]
     own = own_coordinates(centred, len(pooled))
@@ -152,7 +161,7 @@ def shear_slopes(model_fn, init: dict, varying: np.ndarray, n_par: int, n_sub: i
         reference = x[index["mu"][varying[own]]] + tau[own] * x[sites][:, own]
     gain = float(value_and_grad(jnp.asarray(x0))[0]) - float(sol.fun)
     return Shear(slopes, reference, pooled, x, gain, int(sol.nit), bool(sol.success), time.perf_counter() - t0,
-                 own)
+                 own, toe_variance=toe_variance)
 
 
 def _mode_given_scales(model_fn, init: dict, max_iter: int) -> tuple:
@@ -222,10 +231,11 @@ def posture_deviation_slopes(model_fn, init: dict, varying: np.ndarray, n_par: i
                  scale=scale)
 
 
-def _conditional_sds(h_ss: np.ndarray, variance: float = 1.0) -> np.ndarray:
+def _conditional_sds(h_ss: np.ndarray, variance: float = 1.0, fallback: float = 1.0) -> np.ndarray:
     """sqrt(diag(H_ss⁻¹) / ``variance``) per subject (S, V): each coordinate's sd given the population at the mode,
-    in units of sqrt(``variance``) (1, the plain units, where the block is not positive definite)."""
-    out = np.ones(h_ss.shape[:2])
+    in units of sqrt(``variance``) (``fallback``, by default 1, the plain units, where the block is not positive
+    definite)."""
+    out = np.full(h_ss.shape[:2], fallback)
     for s, block in _positive_definite_blocks(h_ss):
         out[s] = np.sqrt(np.diag(np.linalg.inv(block)) / variance)
     return out
@@ -243,14 +253,35 @@ def scaled_inverse_mass(inverse_mass: dict | None, shear: Shear | None, n_sub: i
     if inverse_mass is None or shear is None or shear.scale is None:
         return inverse_mass
     out, subject_of = dict(inverse_mass), {subject_site(s): s for s in range(n_sub)}
-    n_values = shear.slopes.shape[1]
     for key, block in inverse_mass.items():
         if key[0] in subject_of:
             unit = shear.scale[subject_of[key[0]]]
-            scaled = np.asarray(block) / np.outer(unit, unit)
-            scaled[n_values:, :] = scaled[:, n_values:] = 0.0
-            scaled[n_values:, n_values:] = UNIT_VARIANCE * np.eye(len(unit) - n_values)
-            out[key] = scaled
+            out[key] = np.asarray(block) / np.outer(unit, unit)
+    n_toe = shear.scale.shape[1] - shear.slopes.shape[1]
+    return with_toe_start(out, np.full((n_sub, n_toe), UNIT_VARIANCE))
+
+
+def with_toe_start(inverse_mass: dict | None, toe_variance: np.ndarray | None) -> dict | None:
+    """A starting inverse mass whose subjects' toe logs (the last T coordinates of subject s's dense block, as
+    ``sampling.subject_block`` orders it) start at ``toe_variance[s]`` (S, T), uncorrelated with the values.
+
+    The variances are the mode's (:attr:`Shear.toe_variance`; in a posture-deviation shear's units,
+    :data:`UNIT_VARIANCE` by definition). The start's own guess, ``run.TOE_START_VARIANCE`` (an sd of 0.1), is up
+    to 10⁵ times that, and held the warm-up's first 100–150 iterations at a step of 0.001–0.005 (BENCHMARKS.md §2
+    and §2b, "early warm-up"). A subject whose entry is not finite (its block at the mode was not positive
+    definite) keeps its start. Unchanged without either.
+    """
+    if inverse_mass is None or toe_variance is None or toe_variance.shape[1] == 0:
+        return inverse_mass
+    out, subject_of = dict(inverse_mass), {subject_site(s): s for s in range(len(toe_variance))}
+    n_toe = toe_variance.shape[1]
+    for key, block in inverse_mass.items():
+        var = toe_variance[subject_of[key[0]]] if key[0] in subject_of else None
+        if var is not None and np.all(np.isfinite(var)):
+            start = np.array(block, dtype=float)
+            start[-n_toe:, :] = start[:, -n_toe:] = 0.0
+            start[-n_toe:, -n_toe:] = np.diag(var)
+            out[key] = start
     return out
 
 

@@ -8,6 +8,7 @@ import scipy.linalg
 from numpyro.infer.util import log_density
 
 from bayesfoot.inference import RunConfig
+from bayesfoot.inference import run as run_module
 from bayesfoot.inference.hierarchical import (
     make_joint_model,
     make_numpyro_model,
@@ -32,6 +33,7 @@ from bayesfoot.inference.shear import (
     shear_slopes,
     sheared_init,
     sheared_inputs,
+    with_toe_start,
 )
 from bayesfoot.models import get_model
 
@@ -362,6 +364,53 @@ def test_scaled_inverse_mass_is_the_covariance_in_the_sites_units():
         np.testing.assert_allclose(out[key], scipy.linalg.block_diag(values, UNIT_VARIANCE * np.eye(2)))
     np.testing.assert_array_equal(out[("mu",)], np.ones(4))
     assert scaled_inverse_mass(inv_mass, shear._replace(scale=None), 2) is inv_mass
+
+
+def test_with_toe_start_sets_the_toe_logs_only():
+    """Each subject's toe logs (its block's last coordinates) start at the given variances, uncorrelated with
+    the values, which keep theirs; a subject without finite variances, other blocks, and no variances keep theirs."""
+    rng = np.random.default_rng(4)
+    blocks = {(subject_site(s), toe_subject_site(s)): np.cov(rng.normal(size=(5, 30))) for s in range(2)}
+    inv_mass = blocks | {("mu",): np.ones(4)}
+    var = np.array([[2e-8, 3e-7], [np.nan, 1e-6]])
+    out = with_toe_start(inv_mass, var)
+    key0, key1 = blocks
+    np.testing.assert_array_equal(out[key0], scipy.linalg.block_diag(blocks[key0][:3, :3], np.diag(var[0])))
+    np.testing.assert_array_equal(out[key1], blocks[key1])
+    np.testing.assert_array_equal(out[("mu",)], np.ones(4))
+    assert with_toe_start(inv_mass, None) is inv_mass and with_toe_start(None, var) is None
+
+
+def test_one_posture_toe_variance_is_the_modes(dataset_factory, monkeypatch):
+    """One posture with each subject's toe factor: the slopes are still the values' own (toe logs held), the toe
+    logs' variance is diag(H_bb⁻¹) over the subject's values and toe logs from the full autodiff Hessian at the
+    mode, and the prepared sampler's dense start puts it on the toe logs' diagonal."""
+    ds, _ = dataset_factory(n_subjects=2, noise=0.02)
+    seen = {}
+
+    def capture(model_fn, rebuild, init, varying, *args, **kwargs):
+        out = apply_shear(model_fn, rebuild, init, varying, *args, **kwargs)
+        seen.update(model=model_fn, init=init, varying=varying, shear=out[2])
+        return out
+
+    monkeypatch.setattr(run_module, "apply_shear", capture)
+    cfg = RunConfig(use_apparent_mass=False, toe_resonance=True, shear=True, dense_mass=True)
+    setup = prepare_sampler(ds, cfg, log=lambda m: None)
+    shear, pooled = seen["shear"], np.setdiff1d(np.arange(16), seen["varying"])
+    assert len(pooled) and toe_subject_site(0) in seen["init"]
+    potential, _, index = flat_potential(seen["model"], seen["init"])
+    hess = np.asarray(jax.jit(jax.hessian(potential))(jnp.asarray(shear.mode)))
+    phi, n_toe = index["mu"][pooled], shear.toe_variance.shape[1]
+    for s in range(2):
+        values, toes = index[subject_site(s)], np.ravel(index[toe_subject_site(s)])
+        want = -np.linalg.solve(hess[np.ix_(values, values)], hess[np.ix_(values, phi)])
+        np.testing.assert_allclose(shear.slopes[s], want, atol=1e-5 * max(1.0, np.abs(want).max()))
+        block = np.r_[values, toes]
+        cov = np.linalg.inv(hess[np.ix_(block, block)])
+        np.testing.assert_allclose(shear.toe_variance[s], np.diag(cov)[len(values):], rtol=1e-4)
+        start = setup.inverse_mass[(subject_site(s), toe_subject_site(s))]
+        np.testing.assert_allclose(np.diag(start)[-n_toe:], shear.toe_variance[s], rtol=1e-12)
+        assert np.all(start[:-n_toe, -n_toe:] == 0.0)
 
 
 def test_posture_slopes_are_the_conditional_slopes_at_the_mode(dataset_factory):
