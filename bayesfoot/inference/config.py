@@ -82,13 +82,16 @@ class RunConfig:
     for the cohort the toes' misfit pulled the pooled k_g,
     which missed its truth on four SYNTHETIC cohorts of four; with each subject's own it did not, and with the
     H1 estimator modelled (``frf_correction``) neither did c_f (BENCHMARKS.md §2, "The H1 estimator's bias").
-    ``am_discrepancy`` (default: on for one posture when the apparent mass is fitted): the apparent mass
-    is the model's times 1 + δ(f), δ a smooth complex function (``am_discrepancy_basis`` cubic B-splines, weights ~
-    Normal(0, ``am_discrepancy_sd``)) shared by the subjects of a posture
-    (inference.am_discrepancy). The least-squares start is fitted without it. Both are on by
+    ``am_discrepancy`` (default: on when the apparent mass is fitted, for one posture and for "all" with its posture
+    deviations): the apparent mass is the model's times 1 + δ(f), δ a smooth complex function
+    (``am_discrepancy_basis`` cubic B-splines, weights ~ Normal(0, ``am_discrepancy_sd``)) shared by the subjects of
+    a posture (inference.am_discrepancy). The least-squares start is fitted without it. Both are on by
     default for one posture because the thesis's likelihood without them is biased: over four SYNTHETIC
     cohorts its random-effect parameters' 90 % intervals held the population median 58 %
-    of the time, against 78 % with them (BENCHMARKS.md §2); both False is the thesis's.
+    of the time, against 78 % with them (BENCHMARKS.md §2); both False is the thesis's. In the joint model
+    (posture "all", each posture its own δ; seed 0) 12, 13 and 13 of the 14 informed population medians lay
+    inside their 90 % intervals with it, against 10, 13 and 12 without it, and the pooled k_g and c_f moved onto
+    their truths in every posture (BENCHMARKS.md §2b, "P and Q").
     ``am_discrepancy_subject`` (off by default; one posture, with ``am_discrepancy``, the normal likelihood and no
     AR(1) discrepancy; it applies where the data hold each subject's apparent mass): each subject's curve also has
     a smooth factor 1 + δ_s(f) of its own (``am_discrepancy_subject_basis`` splines, weights ~ Normal(0, τ_δ),
@@ -113,8 +116,8 @@ class RunConfig:
     of that time (the thesis's likelihood) failed a convergence check on three of
     four SYNTHETIC cohorts, at the pooled μ[k_g]; with it every one passed, with and
     without the toe factor and the apparent-mass discrepancy (BENCHMARKS.md §2).
-    The joint model (posture "all") has the toe factor (each subject's own) and the shear by default when it has
-    its posture deviations (the default), and no apparent-mass discrepancy. There the shear moves each subject's
+    The joint model (posture "all") has the toe factor (each subject's own), the shear and the apparent-mass
+    discrepancy by default when it has its posture deviations (the default). There the shear moves each subject's
     values in every posture with every posture's pooled μ_p and samples them in units scaled to their sd at the
     mode, above the floor of NumPyro's mass regularisation (inference.shear). With the toe factor but without the
     shear every draw hit the maximum tree depth (R-hat 1.02; BENCHMARKS.md §2b, run E); with both it passed
@@ -123,7 +126,9 @@ class RunConfig:
     draws at the maximum tree depth, BENCHMARKS.md §2b).
     Mass matrix (``dense_mass``; default in float64: a dense block per subject, the population
     sites diagonal, ``dense_population`` False; in float32 diagonal), started from the least-squares
-    Gauss–Newton information and adapted in warm-up. ``dense_population`` True adds a dense block over the
+    Gauss–Newton information, each subject's toe logs at their variance at the shear's mode (shear.with_toe_start;
+    at 0.01 the warm-up's first 150 iterations took 69 % of one posture's leapfrog steps, BENCHMARKS.md §2), and
+    adapted in warm-up. ``dense_population`` True adds a dense block over the
     population sites (the default when ``dense_mass`` is set without it). With NumPyro's regularisation the
     diagonal one gave 1.6–1.7× the ESS per second of the dense blocks (BENCHMARKS.md §5); without it the
     subjects' dense blocks took 15 steps per draw where the diagonal took 63.
@@ -199,7 +204,7 @@ class RunConfig:
     exclude_areas: tuple[str, ...] = ()
     toe_resonance: bool | None = None  # None: on unless the toes are excluded, or "all" without posture deviations
     toe_resonance_per_subject: bool | None = None  # None: on with the toe resonance
-    am_discrepancy: bool | None = None  # None: on when the apparent mass is fitted, unless posture is "all"
+    am_discrepancy: bool | None = None  # None: on when the apparent mass is fitted ("all": with posture deviations)
     am_discrepancy_subject: bool = False
     am_discrepancy_basis: int = 10
     am_discrepancy_subject_basis: int = 10
@@ -224,7 +229,7 @@ class RunConfig:
         # the joint model's toe factor and shear need its posture deviations (docstring)
         for name, value in (("precision", "float64"),
                             ("toe_resonance", (single or self.posture_deviation) and "toes" not in self.exclude_areas),
-                            ("am_discrepancy", single and self.use_apparent_mass),
+                            ("am_discrepancy", (single or self.posture_deviation) and self.use_apparent_mass),
                             ("lsq_weighting", "noise"), ("frequency_stride", 2)):
             use_default(name, value)
         use_default("shear", single or self.posture_deviation)

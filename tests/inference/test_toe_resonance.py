@@ -64,14 +64,15 @@ def test_on_by_default_unless_the_toes_are_excluded():
 
 
 def test_the_joint_model_defaults():
-    """Posture "all": the posture deviations on, and with them each subject's toe factor and the shear; the
-    apparent-mass discrepancy off; without the deviations no toe factor or shear unless asked for; the start,
-    stride and dense blocks as for one posture, the blocks regularised, target 0.85, 1000 draws (BENCHMARKS.md §2b,
-    runs G and I)."""
+    """Posture "all": the posture deviations on, and with them each subject's toe factor, the shear and the
+    apparent-mass discrepancy (off without the apparent mass); without the deviations none of the three unless
+    asked for; the start, stride and dense blocks as for one posture, the blocks regularised, target 0.85, 1000
+    draws (BENCHMARKS.md §2b, runs G, I and P)."""
     from bayesfoot.inference.batch import FitJob
 
     joint = RunConfig(posture="all")
-    assert joint.toe_resonance and joint.toe_resonance_per_subject and joint.shear and not joint.am_discrepancy
+    assert joint.toe_resonance and joint.toe_resonance_per_subject and joint.shear and joint.am_discrepancy
+    assert not RunConfig(posture="all", use_apparent_mass=False).am_discrepancy
     assert joint.posture_deviation and not RunConfig().posture_deviation
     shared = RunConfig(posture="all", posture_deviation=False)
     assert not (shared.toe_resonance or shared.shear or shared.am_discrepancy)
@@ -86,7 +87,7 @@ def test_the_joint_model_defaults():
     job = FitJob("data.nc", "0" * 64, "all", (10.0, 100.0))
     assert job.run_config(RunConfig()) == joint  # a batch resolves a joint fit's unset options as posture "all"
     chosen = job.run_config(RunConfig(toe_resonance=True, shear=False))  # the user's own choices are kept
-    assert chosen.toe_resonance and not chosen.shear and not chosen.am_discrepancy
+    assert chosen.toe_resonance and not chosen.shear and chosen.am_discrepancy
     back = FitJob("data.nc", "0" * 64, "backward", (10.0, 100.0)).run_config(joint)
     assert back == RunConfig() and back.toe_resonance and back.shear  # and back again
 
@@ -105,12 +106,12 @@ def test_joint_model_has_a_resonance_per_posture(dataset_factory):
 def test_joint_model_has_each_subjects_resonance_per_posture(dataset_factory):
     """``--posture all --toe-resonance`` (each subject's own by default): subject s's site holds its (n_post, 2)
     logs, started at each posture's least-squares values; its dense block holds them after its θ values; the
-    log-likelihood uses each subject's factor in each posture."""
+    log-likelihood uses each subject's factor, and the apparent-mass discrepancy, in each posture."""
     from bayesfoot.inference.joint import prepare_joint_sampler
 
     ds, _ = dataset_factory(n_subjects=2, postures=["neutral", "backward"])
     cfg = RunConfig(posture="all", toe_resonance=True, shear=False)  # plain units (the shear's: test_shear.py)
-    assert cfg.toe_resonance_per_subject
+    assert cfg.toe_resonance_per_subject and cfg.am_discrepancy
     setup, postures, obs = prepare_joint_sampler(ds, cfg, source="test", log=lambda s: None)
     values = {k: np.asarray(v) for k, v in setup.init.items()}
     trace = handlers.trace(handlers.substitute(handlers.seed(setup.model_fn, 0), data=values)).get_trace()
@@ -133,7 +134,7 @@ def test_joint_model_has_each_subjects_resonance_per_posture(dataset_factory):
     for p, (name, o) in enumerate(zip(postures, obs)):
         inputs = model_inputs(o, cfg, np.ones(16), setup.varying)
         batched = jax.vmap(get_model("fas8").response_function(name), in_axes=(0, 0, None))
-        noise = {k: np.asarray(trace[k]["value"])[p] for k in ("sigma_t", "sigma_am")}
+        noise = {k: np.asarray(trace[k]["value"])[p] for k in ("sigma_t", "sigma_am", "am_delta")}
         _, tot = posture_loglik(batched, theta[p], inputs, cfg,
                                 noise | {"toe_fr_hz": fr[p][:, None], "toe_zeta": zeta[p][:, None]})
         total += float(tot)
