@@ -95,8 +95,9 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                         "the cohort the toes' misfit biased the pooled k_g; BENCHMARKS.md section 2)")
     p.add_argument("--am-discrepancy", action=argparse.BooleanOptionalAction, default=None,
                    help="multiply the model's apparent mass by a smooth complex factor 1 + delta(f) shared by the "
-                        "subjects (cubic splines, prior sd 0.25), for a body model that cannot fit the measured "
-                        "apparent mass. Default on, unless --no-apparent-mass or --posture all. --no-toe-resonance "
+                        "subjects of a posture (cubic splines, prior sd 0.25), for a body model that cannot fit the "
+                        "measured apparent mass. Default on, unless --no-apparent-mass, or --posture all with "
+                        "--no-posture-deviation. --no-toe-resonance "
                         "--no-am-discrepancy is the thesis's likelihood")
     p.add_argument("--am-discrepancy-subject", action="store_true",
                    help="give each subject's apparent mass a smooth discrepancy of its own too (10 splines, "

@@ -89,7 +89,7 @@ class RunConfig:
     default for one posture because the thesis's likelihood without them is biased: over four SYNTHETIC
     cohorts its random-effect parameters' 90 % intervals held the population median 58 %
     of the time, against 78 % with them (BENCHMARKS.md §2); both False is the thesis's. In the joint model
-    (posture "all", each posture its own δ; seed 0) 12, 13 and 13 of the 14 informed population medians lay
+    (posture "all", each posture its own δ; seeds 0 and 1) 12, 13 and 13 of the 14 informed population medians lay
     inside their 90 % intervals with it, against 10, 13 and 12 without it, and the pooled k_g and c_f moved onto
     their truths in every posture (BENCHMARKS.md §2b, "P and Q").
     ``am_discrepancy_subject`` (off by default; one posture, with ``am_discrepancy``, the normal likelihood and no
@@ -209,7 +209,7 @@ class RunConfig:
     am_discrepancy_basis: int = 10
     am_discrepancy_subject_basis: int = 10
     am_discrepancy_sd: float = 0.25
-    shear: bool | None = None  # None: on unless posture is "all"
+    shear: bool | None = None  # None: on ("all": with posture deviations)
     precision: str | None = None  # None: "float64" (float32 only when asked for, and for one posture)
     extra: dict = field(default_factory=dict)
     #: the options above that were left unset (None) and resolved for this posture; :meth:`for_job` redoes them
