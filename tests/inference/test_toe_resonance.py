@@ -67,7 +67,7 @@ def test_the_joint_model_defaults():
     """Posture "all": the posture deviations on, and with them each subject's toe factor, the shear and the
     apparent-mass discrepancy (off without the apparent mass); without the deviations none of the three unless
     asked for; the start, stride and dense blocks as for one posture, the blocks regularised, target 0.85, 1000
-    draws (BENCHMARKS.md §2b, runs G, I and P)."""
+    draws (BENCHMARKS.md §2b, runs G, I, P and Q)."""
     from bayesfoot.inference.batch import FitJob
 
     joint = RunConfig(posture="all")
