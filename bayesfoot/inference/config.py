@@ -226,13 +226,13 @@ class RunConfig:
 
         use_default("posture_deviation", not single)
         use_default("draws", 500 if single else 1000)
-        # the joint model's toe factor and shear need its posture deviations (docstring)
+        # the joint model's toe factor, shear and apparent-mass discrepancy need its posture deviations (docstring)
+        extras = single or self.posture_deviation
         for name, value in (("precision", "float64"),
-                            ("toe_resonance", (single or self.posture_deviation) and "toes" not in self.exclude_areas),
-                            ("am_discrepancy", (single or self.posture_deviation) and self.use_apparent_mass),
+                            ("toe_resonance", extras and "toes" not in self.exclude_areas),
+                            ("am_discrepancy", extras and self.use_apparent_mass), ("shear", extras),
                             ("lsq_weighting", "noise"), ("frequency_stride", 2)):
             use_default(name, value)
-        use_default("shear", single or self.posture_deviation)
         use_default("toe_resonance_per_subject", self.toe_resonance)
         if self.dense_mass is None:  # the default's dense blocks are the subjects' own; float32 keeps the diagonal
             use_default("dense_mass", self.precision == "float64")
