@@ -6,11 +6,14 @@ Everything that reads a file validates it here, once; errors are
 variable and the fault.
 """
 
+import bayesfoot._jax  # noqa: F401  (float64 in JAX before any array is made)
 from bayesfoot.data.areas import area_average, select_band
+from bayesfoot.data.channel_map import read_channel_map
 from bayesfoot.data.frf import FRFEstimate, h1_frf
 from bayesfoot.data.importers import import_csv, read_subjects_csv
 from bayesfoot.data.info import describe
 from bayesfoot.data.io import load_measurements, save_measurements
+from bayesfoot.data.lab_import import detect_format, import_lab_files
 from bayesfoot.data.schema import (
     AREA_MARKERS,
     AREAS,
@@ -52,12 +55,15 @@ __all__ = [
     "cohort_truth",
     "default_cohort_path",
     "describe",
+    "detect_format",
     "frf_measurements",
     "h1_frf",
     "import_csv",
+    "import_lab_files",
     "is_synthetic",
     "load_default_cohort",
     "load_measurements",
+    "read_channel_map",
     "read_recording",
     "read_subjects_csv",
     "read_truth",
