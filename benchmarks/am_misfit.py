@@ -17,7 +17,7 @@ import sys
 import jax
 import numpy as np
 
-import bayesfoot  # noqa: F401  (float64)
+import bayesfoot._jax  # noqa: F401  (float64 in JAX)
 from bayesfoot.data import apparent_mass, default_cohort_path, load_measurements, read_truth
 from bayesfoot.models import get_model
 

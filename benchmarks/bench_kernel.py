@@ -46,7 +46,7 @@ from jax.flatten_util import ravel_pytree
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_response import dense_response  # noqa: E402
 
-import bayesfoot  # noqa: E402, F401  (enables float64)
+import bayesfoot._jax  # noqa: E402, F401  (float64 in JAX)
 from bayesfoot.data import load_default_cohort  # noqa: E402
 from bayesfoot.data.schema import is_synthetic  # noqa: E402
 from bayesfoot.inference.config import RunConfig  # noqa: E402

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-import bayesfoot  # noqa: F401  (enables float64)
+import bayesfoot._jax  # noqa: F401  (float64 in JAX)
 from bayesfoot.models import get_model
 
 

@@ -20,7 +20,7 @@ import sys
 import arviz as az
 import numpy as np
 
-import bayesfoot  # noqa: F401
+import bayesfoot._jax  # noqa: F401  (float64 in JAX)
 from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.run import read_run
 from bayesfoot.inference.sampling import diagnose, population_summary

@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-import bayesfoot  # noqa: F401
+import bayesfoot._jax  # noqa: F401  (float64 in JAX)
 from bayesfoot.data import default_cohort_path, load_measurements, read_truth
 from bayesfoot.inference.lsq import fit_lsq
 from bayesfoot.inference.observations import observations_from_dataset

@@ -33,7 +33,7 @@ import numpy as np
 import xarray as xr
 from profile_shift import rms_part, true_area_response
 
-import bayesfoot  # noqa: F401
+import bayesfoot._jax  # noqa: F401  (float64 in JAX)
 from bayesfoot.data import area_average, default_cohort_path, load_measurements, transmissibility, true_transmissibility
 from bayesfoot.inference import RunConfig
 from bayesfoot.inference.hierarchical import estimator_nodes, through_estimator

@@ -29,7 +29,7 @@ import jax
 import numpy as np
 from scipy.optimize import least_squares
 
-import bayesfoot  # noqa: F401
+import bayesfoot._jax  # noqa: F401  (float64 in JAX)
 from bayesfoot.data import default_cohort_path, load_measurements, read_truth
 from bayesfoot.data.synthetic import true_transmissibility
 from bayesfoot.inference.lsq import _residual_builder, toe_factor_bounds

@@ -40,7 +40,7 @@ import numpy as np
 import xarray as xr
 from scipy.stats import binomtest
 
-import bayesfoot  # noqa: F401
+import bayesfoot._jax  # noqa: F401  (float64 in JAX)
 from bayesfoot.data import default_cohort_path, load_measurements, read_truth
 from bayesfoot.reports.tables import Z90
 

@@ -41,7 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 from recovery_replicates import run_data_path
 
-import bayesfoot  # noqa: F401
+import bayesfoot._jax  # noqa: F401  (float64 in JAX)
 from bayesfoot.data import load_measurements
 from bayesfoot.inference import RunConfig
 from bayesfoot.inference.hierarchical import shear_shift, subject_site, toe_subject_site

@@ -79,7 +79,7 @@ def options_run_file() -> Path:
 
 @pytest.fixture(scope="session")
 def cli_run_file() -> Path:
-    """``bayesfoot sample`` (float32 default, ``--strict --discrepancy gain --exclude-areas toes``) on the same 3
+    """``bayesfoot sample`` (``--precision float32 --discrepancy gain --exclude-areas toes``) on the same 3
     SYNTHETIC subjects; ``shared_runs.cli_output``: its exit code and console output."""
     return shared_run("cli_run")
 

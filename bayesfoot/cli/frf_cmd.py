@@ -5,13 +5,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
-
-from bayesfoot.data.frf import DEFAULT_OVERLAP
+from bayesfoot.cli.defaults import WELCH_OVERLAP
 from bayesfoot.errors import BayesfootError
 
 
 def _run(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from bayesfoot.data import save_measurements
     from bayesfoot.data.importers import read_csv, read_subjects_csv
     from bayesfoot.data.timeseries import frf_measurements, read_recording
@@ -59,21 +59,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "Time-series files: CSV with time, plate_velocity or plate_acceleration and one column "
         "per marker; or NPZ/NetCDF with the same names.")
     p.add_argument("files", nargs="*", metavar="FILE", help="one time-series file")
-    p.add_argument("--manifest", help="CSV with columns file, subject, posture (one row per "
-                   "recording; paths relative to the manifest)")
-    p.add_argument("--subject", help="subject id (single FILE)")
-    p.add_argument("--posture", help="posture: neutral, forward or backward (single FILE)")
-    p.add_argument("--subjects", help="subjects CSV: subject, body_mass_kg, ...")
-    p.add_argument("--body-mass", type=float, help="body mass [kg] (single FILE, no --subjects)")
-    p.add_argument("--fs", type=float, help="sampling rate [Hz] when the file has no time column")
-    p.add_argument("--fmin", type=float, default=10.0, help="grid start [Hz] (default 10)")
-    p.add_argument("--fmax", type=float, default=160.0, help="grid end [Hz] (default 160)")
-    p.add_argument("--df", type=float, default=1.0, help="grid step [Hz] (default 1)")
+    p.add_argument("--manifest", metavar="CSV",
+                   help="table file, subject, posture: one row per recording, paths relative to it (default: none)")
+    p.add_argument("--subject", help="subject id, with a single FILE (default: none)")
+    p.add_argument("--posture", help="posture of a single FILE: neutral, forward or backward (default: none)")
+    p.add_argument("--subjects", metavar="CSV", help="subjects table: subject, body_mass_kg, ... (default: none)")
+    p.add_argument("--body-mass", type=float, metavar="KG",
+                   help="body mass [kg] of a single FILE without --subjects (default: none)")
+    p.add_argument("--fs", type=float, metavar="HZ",
+                   help="sampling rate [Hz] (default: from the file's time column)")
+    p.add_argument("--fmin", type=float, default=10.0, help="frequency grid start [Hz]")
+    p.add_argument("--fmax", type=float, default=160.0, help="frequency grid end [Hz]")
+    p.add_argument("--df", type=float, default=1.0, help="frequency grid step [Hz]")
     p.add_argument("--resolution", type=float, default=1.0,
-                   help="Welch resolution [Hz]: segments of fs/resolution samples (default 1)")
-    p.add_argument("--overlap", type=float, default=DEFAULT_OVERLAP,
-                   help=f"segment overlap fraction (default {DEFAULT_OVERLAP}; see docs/data.md)")
-    p.add_argument("--window", default="hann", help="Welch window (default hann)")
-    p.add_argument("--title", default="", help="title attribute")
-    p.add_argument("--out", "-o", required=True, help="output NetCDF file")
+                   help="Welch resolution [Hz]: segments of fs/resolution samples")
+    p.add_argument("--overlap", type=float, default=WELCH_OVERLAP,
+                   help="Welch segment overlap, a fraction of a segment (docs/data.md)")
+    p.add_argument("--window", default="hann", help="Welch window (scipy.signal name)")
+    p.add_argument("--title", default="", help="title attribute (default: empty)")
+    p.add_argument("--out", "-o", required=True, metavar="FILE", help="output NetCDF file (required)")
     p.set_defaults(func=_run)

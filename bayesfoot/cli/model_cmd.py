@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-import numpy as np
-
-from bayesfoot.models import POSTURES, get_model, list_models, response
+from bayesfoot.cli.defaults import COHORT_MASS_KG, DEFAULT_MODEL, MODELS, POSTURES
 
 
 def register(subparsers) -> None:
@@ -14,13 +12,16 @@ def register(subparsers) -> None:
     sub = p.add_subparsers(dest="model_command", metavar="SUBCOMMAND", required=True)
 
     r = sub.add_parser("response", help="transmissibilities and apparent mass for the default parameters")
-    r.add_argument("--model", default="fas8", help="registered model (default: fas8)")
-    r.add_argument("--posture", default="neutral", help=f"one of {', '.join(POSTURES)} (default: neutral)")
-    r.add_argument("--body-mass", type=float, default=70.1, help="body mass M [kg] (default: cohort mean 70.1)")
+    r.add_argument("--model", default=DEFAULT_MODEL, metavar="NAME",
+                   help=f"registered model: {' or '.join(sorted(MODELS, reverse=True))}")
+    r.add_argument("--posture", default="neutral", choices=POSTURES, help="posture of the default parameters")
+    r.add_argument("--body-mass", type=float, default=COHORT_MASS_KG, metavar="KG",
+                   help=f"body mass M [kg] (default: {COHORT_MASS_KG:g}, the thesis cohort's mean)")
     r.add_argument("--fmin", type=float, default=10.0, help="lowest frequency [Hz]")
     r.add_argument("--fmax", type=float, default=160.0, help="highest frequency [Hz]")
     r.add_argument("--step", type=float, default=10.0, help="frequency step of the printed table [Hz]")
-    r.add_argument("--plot", metavar="PNG", help="also write a figure of |T|, phase and apparent mass")
+    r.add_argument("--plot", metavar="PNG",
+                   help="also write a figure of |T|, phase and apparent mass here (default: none)")
     r.set_defaults(func=run_response)
 
     ls = sub.add_parser("list", help="registered models and their parameters")
@@ -28,6 +29,10 @@ def register(subparsers) -> None:
 
 
 def run_list(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from bayesfoot.models import get_model, list_models
+
     for name in list_models():
         m = get_model(name)
         print(f"{name}: {m.spec.description}")
@@ -38,7 +43,10 @@ def run_list(args: argparse.Namespace) -> int:
 
 
 def run_response(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from bayesfoot.errors import BayesfootError
+    from bayesfoot.models import get_model, response
 
     if not (0 < args.fmin < args.fmax) or args.step <= 0:
         raise BayesfootError(f"need 0 < --fmin < --fmax and --step > 0, got {args.fmin}, {args.fmax}, {args.step}")

@@ -1,5 +1,6 @@
 """Inference: priors, the hierarchical NumPyro model, NUTS, the least-squares baseline."""
 
+import bayesfoot._jax  # noqa: F401  (float64 in JAX before any array is made)
 from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.lsq import fit_lsq, thesis_epsilon
 from bayesfoot.inference.run import calibrate, write_run

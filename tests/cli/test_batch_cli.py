@@ -28,8 +28,10 @@ def test_batch_end_to_end_and_resume(cohort_file, tmp_path, capsys):
     out = tmp_path / "runs"
     args = ["batch", "--data", str(cohort_file), "--posture", "backward", "--band", "10", "100", "--out", str(out),
             "--workers", "1", *TINY]
-    assert main(args) == 0
-    text = capsys.readouterr().out
+    assert main(args) == 3  # 20 draws fail the ESS check: exit 3
+    captured = capsys.readouterr()
+    text = captured.out
+    assert "1 of 1 fits failed their convergence checks: cohort2_backward_10-100Hz.nc (exit 3)" in captured.err
     assert "SYNTHETIC DATA" in text and "batch: 1 fits, 0 already done" in text and "Dask: 1 workers" in text
     assert "[batch] 1/1 done: cohort2_backward_10-100Hz.nc ok, R-hat" in text
     header = next(line for line in text.splitlines() if line.startswith("fit "))
@@ -40,10 +42,10 @@ def test_batch_end_to_end_and_resume(cohort_file, tmp_path, capsys):
     assert [(e["fit"], e["status"]) for e in manifest["fits"]] == [("cohort2_backward_10-100Hz.nc", "ok")]
     assert manifest["synthetic"] == 1
     assert (out / "cohort2_backward_10-100Hz.nc").is_file()
-    assert main(args + ["--strict"]) == 3  # resumed, not refitted; --strict reports the failed checks
+    assert main(args) == 3  # resumed, not refitted; the failed checks still count
     captured = capsys.readouterr()
     assert "1 already done" in captured.out and "[batch]" not in captured.out and "not refitted" in captured.out
-    assert "convergence checks failed (--strict): cohort2_backward_10-100Hz.nc" in captured.err
+    assert "failed their convergence checks: cohort2_backward_10-100Hz.nc" in captured.err
     assert main(args[:-len(TINY)] + ["--draws", "30"]) == 1  # another configuration, no --overwrite
     err = capsys.readouterr().err.strip()
     assert "cohort2_backward_10-100Hz.nc: exists from another configuration" in err and "\n" not in err

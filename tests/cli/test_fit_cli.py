@@ -30,7 +30,7 @@ def test_fit_prints_the_thesis_table_and_the_noise_weighted_fit_fits_the_transmi
     equal = capsys.readouterr().out
     assert "SYNTHETIC" in equal and "every residual weighted alike (the thesis)" in equal
     assert sum(line.split()[0] in ("k_a", "c_h") for line in equal.splitlines() if line.strip()) == 2
-    assert main([*args, "--weighting", "noise"]) == 0
+    assert main([*args, "--residual-weighting", "noise"]) == 0
     noise = capsys.readouterr().out
     assert "weighted by its estimated noise" in noise
     eps_equal, eps_noise = _epsilon(equal), _epsilon(noise)

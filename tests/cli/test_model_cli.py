@@ -1,3 +1,5 @@
+import pytest
+
 from bayesfoot.cli import main
 
 
@@ -12,8 +14,10 @@ def test_model_response_prints_table_and_writes_png(tmp_path, capsys):
 
 
 def test_model_response_clear_errors(tmp_path, capsys):
-    assert main(["model", "response", "--posture", "sideways"]) == 1
-    assert "unknown posture 'sideways'" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:  # a usage error: one line, exit 2
+        main(["model", "response", "--posture", "sideways"])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and "invalid choice: 'sideways'" in err and len(err.strip().splitlines()) == 1
     assert main(["model", "response", "--model", "fas9"]) == 1
     assert "unknown model 'fas9'" in capsys.readouterr().err
     assert main(["model", "response", "--plot", str(tmp_path / "missing" / "x.png")]) == 1

@@ -11,8 +11,8 @@ FAST = ["--draws", "16", "--eval-draws", "64"]
 
 def test_design_cli_writes_outputs_and_prints_reduction(run_file, tmp_path, capsys):
     out = tmp_path / "design"
-    rc = main(["insole", "design", str(run_file), "--target", "toes", "--band", "30", "40", "--weighting", "Wh",
-               "--tradeoff", "1", "--out", str(out), *FAST])
+    rc = main(["insole", "design", str(run_file), "--target", "toes", "--band", "30", "40",
+               "--frequency-weighting", "Wh", "--tradeoff", "1", "--out", str(out), *FAST])
     text = capsys.readouterr().out
     assert rc == 0
     assert "SYNTHETIC" in text and "P(helps)" in text and "toes" in text
@@ -25,7 +25,8 @@ def test_design_cli_writes_outputs_and_prints_reduction(run_file, tmp_path, caps
 @pytest.mark.parametrize("args, message", [
     (["--band", "5", "40"], "outside the model's calibrated range 10-100 Hz"),
     (["--thickness", "0", "10"], "thickness must be positive"),
-    (["--modulus", "-1", "2"], "storage modulus"),
+    (["--modulus", "-1", "2"], "--modulus must be positive and finite [MPa], got -1 2"),
+    (["--modulus", "5", "2"], "--modulus must satisfy MIN <= MAX [MPa], got 5 > 2"),
     (["--model", "fas7"], "expected 'fas7'"),
 ])
 def test_design_cli_bad_inputs_one_line(run_file, tmp_path, capsys, args, message):

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-import bayesfoot  # noqa: F401
+import bayesfoot._jax  # noqa: F401  (float64 in JAX)
 from bayesfoot.inference.hierarchical import gain_marginal_loglik
 
 

@@ -4,7 +4,7 @@ import numpy as np
 import numpy_reference as R
 import pytest
 
-import bayesfoot  # noqa: F401  (enables float64 in JAX)
+import bayesfoot._jax  # noqa: F401  (float64 in JAX)
 from bayesfoot.models import Insole, get_model, response
 
 NF = 40

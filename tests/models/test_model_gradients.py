@@ -7,7 +7,7 @@ import numpy as np
 import numpy_reference as R
 import pytest
 
-import bayesfoot  # noqa: F401  (enables float64 in JAX)
+import bayesfoot._jax  # noqa: F401  (float64 in JAX)
 from bayesfoot.models import get_model, response
 
 NF = 24

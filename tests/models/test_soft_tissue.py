@@ -2,7 +2,7 @@
 
 import numpy as np
 
-import bayesfoot  # noqa: F401
+import bayesfoot._jax  # noqa: F401  (float64 in JAX)
 from bayesfoot.data.synthetic import _sdof
 from bayesfoot.models.soft_tissue import soft_tissue_factor, with_soft_tissue
 
