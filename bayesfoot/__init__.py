@@ -2,11 +2,12 @@
 
 Physics lives in :mod:`bayesfoot.models` (pure JAX), data in :mod:`bayesfoot.data`,
 inference in :mod:`bayesfoot.inference`, figures in :mod:`bayesfoot.reports`.
+Importing this package loads no JAX; each of those subpackages enables float64 in JAX
+when it is first imported (:mod:`bayesfoot._jax`).
 """
 
-import jax
+from bayesfoot._compile_cache import quiet_xla_log_on_command_line
 
-# The physics is written for float64 (see MODEL.md and the developers' brief).
-jax.config.update("jax_enable_x64", True)
+quiet_xla_log_on_command_line()  # before anything loads JAX: XLA reads its log level then
 
 __version__ = "0.1.0"

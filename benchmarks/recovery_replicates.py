@@ -21,7 +21,6 @@ Usage: python benchmarks/recovery_replicates.py RUN.nc [RUN.nc ...]
 from __future__ import annotations
 
 import argparse
-import ast
 import dataclasses
 import sys
 from dataclasses import dataclass, field
@@ -32,9 +31,10 @@ import numpy as np
 from recovery import subject_inside
 from scipy.stats import binomtest
 
-import bayesfoot  # noqa: F401
+import bayesfoot._jax  # noqa: F401  (float64 in JAX)
 from bayesfoot.data import load_measurements, read_truth
 from bayesfoot.inference import RunConfig
+from bayesfoot.inference.verdict import diagnostics_dict, stored_diagnostics
 
 
 @dataclass
@@ -88,7 +88,7 @@ def run_rows(path: str) -> tuple[str, list[tuple[str, bool, bool, bool, bool]], 
     random_effect = idata.constant_data["random_effect"].values.astype(bool)
     const = idata.constant_data
     mu_informed = const["mu_informed"].values.astype(bool) if "mu_informed" in const else None
-    diag = ast.literal_eval(post.attrs.get("diagnostics", "{}"))
+    diag = diagnostics_dict(stored_diagnostics(idata, str(path)))
     seed = ds.attrs.get("seed", "?")
     header = (f"{path}: seed {seed}, max R-hat {diag.get('max_rhat', float('nan')):.3f}, "
               f"min bulk ESS {diag.get('min_ess_bulk', float('nan')):.0f}, "

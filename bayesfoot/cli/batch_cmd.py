@@ -6,33 +6,31 @@ import argparse
 import sys
 from typing import TYPE_CHECKING
 
-from bayesfoot.cli.sample_cmd import add_model_args, add_sampler_args, run_config_from_args
+from bayesfoot.cli.defaults import BATCH_POSTURES, POSTURES
+from bayesfoot.cli.sample_cmd import EXIT_UNCONVERGED, add_model_args, add_sampler_args, run_config_from_args
 
 if TYPE_CHECKING:
     from bayesfoot.inference.config import RunConfig
 
 
 def register(subparsers) -> None:
-    from bayesfoot.inference.batch import BATCH_POSTURES
-
     p = subparsers.add_parser("batch", help="many fits at once (files x postures x bands) on Dask")
     p.add_argument("--data", nargs="+", metavar="FILE",
                    help="measurement NetCDF files (default: the bundled SYNTHETIC cohort)")
     p.add_argument("--posture", nargs="+", choices=BATCH_POSTURES, default=None, metavar="P",
-                   help="postures: neutral forward backward, all = the joint model "
-                        "(default: neutral forward backward, each alone)")
+                   help="postures, each fitted alone; all = the joint model (default: neutral forward backward)")
     p.add_argument("--band", nargs=2, type=float, action="append", metavar=("LOW", "HIGH"),
                    help="transmissibility band [Hz]; repeat for several (default: 10 100)")
     p.add_argument("--out", required=True, metavar="DIR",
-                   help="output folder: one run file per fit, <data-stem>_<posture>_<lo>-<hi>Hz.nc, and batch.json")
-    p.add_argument("--workers", type=int, default=1, help="embedded LocalCluster worker processes (default 1)")
-    p.add_argument("--scheduler", metavar="ADDRESS", help="use an existing Dask scheduler instead (tcp://host:port)")
+                   help="output folder: <data-stem>_<posture>_<lo>-<hi>Hz.nc per fit, and batch.json (required)")
+    p.add_argument("--workers", type=int, default=1, help="embedded LocalCluster worker processes (default: 1)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="use an existing Dask scheduler instead, tcp://host:port (default: an embedded cluster)")
     p.add_argument("--overwrite", action="store_true",
-                   help="refit outputs that exist from another configuration (default: error)")
-    p.add_argument("--retries", type=int, default=2, help="retries of a fit whose worker or task failed")
+                   help="refit outputs that exist from another configuration (default: an error)")
+    p.add_argument("--retries", type=int, default=2, metavar="N", help="retries of a fit whose worker or task failed")
     add_model_args(p)
     add_sampler_args(p)
-    p.add_argument("--strict", action="store_true", help="exit 3 when a fit's convergence checks fail")
     p.set_defaults(func=run_batch_cmd)
 
 
@@ -64,9 +62,11 @@ def batch_base_config(args: argparse.Namespace, postures: list[str]) -> RunConfi
 
 
 def run_batch_cmd(args: argparse.Namespace) -> int:
+    from bayesfoot._compile_cache import enable_compile_cache
     from bayesfoot.data import default_cohort_path
     from bayesfoot.inference.batch import MANIFEST_NAME, plan_batch, run_batch
-    from bayesfoot.models import POSTURES
+
+    enable_compile_cache()  # before the first compilation; workers started here inherit it
 
     postures = args.posture or list(POSTURES)
     base = batch_base_config(args, postures)
@@ -91,7 +91,8 @@ def run_batch_cmd(args: argparse.Namespace) -> int:
               f"(messages in {plan.out / MANIFEST_NAME})", file=sys.stderr)
         return 1
     unconverged = [e["fit"] for e in entries if not e["diagnostics"]["ok"]]
-    if args.strict and unconverged:
-        print(f"bayesfoot: convergence checks failed (--strict): {', '.join(unconverged)}", file=sys.stderr)
-        return 3
+    if unconverged:
+        print(f"bayesfoot: {len(unconverged)} of {len(entries)} fits failed their convergence checks: "
+              f"{', '.join(unconverged)} (exit {EXIT_UNCONVERGED})", file=sys.stderr)
+        return EXIT_UNCONVERGED
     return 0

@@ -5,38 +5,48 @@ from __future__ import annotations
 import argparse
 import sys
 
-from bayesfoot.models import POSTURES
+from bayesfoot.cli.defaults import DEFAULT_MODEL, MODELS, POSTURES
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("sbc", help="simulation-based calibration on Dask (synthetic replications)")
-    p.add_argument("--replications", type=int, required=True, help="number of replications N")
-    p.add_argument("--workers", type=int, default=1, help="embedded LocalCluster worker processes (default 1)")
-    p.add_argument("--scheduler", metavar="ADDRESS", help="use an existing Dask scheduler instead (tcp://host:port)")
+    p.add_argument("--replications", type=int, required=True, metavar="N", help="number of replications (required)")
+    p.add_argument("--workers", type=int, default=1, metavar="N", help="embedded LocalCluster worker processes")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="use an existing Dask scheduler instead, tcp://host:port (default: an embedded cluster)")
     p.add_argument("--out", default="sbc_out", metavar="DIR",
-                   help="output folder: replications/ checkpoints, summary, figures (default: sbc_out)")
-    p.add_argument("--model", default="fas8")
-    p.add_argument("--posture", default="backward", choices=POSTURES)
-    p.add_argument("--subjects", type=int, default=3, help="simulated subjects per replication (default 3)")
-    p.add_argument("--warmup", type=int, default=150)
-    p.add_argument("--draws", type=int, default=200)
-    p.add_argument("--rank-draws", type=int, default=49, help="L: thinned draws the truth is ranked among")
-    p.add_argument("--max-tree-depth", type=int, default=8)
-    p.add_argument("--dense-mass", action="store_true", help="dense mass blocks per subject, as `sample --dense-mass`")
-    p.add_argument("--prior-n", type=float, default=2.0,
-                   help="prior bound factor used to draw the truth AND to fit (default 2; `sample` uses 10)")
-    p.add_argument("--tau-scale", type=float, default=0.2, help="HalfNormal scale of tau, generator and fit")
-    p.add_argument("--sigma-scale", type=float, default=0.05, help="HalfNormal scale of the noise sds")
-    p.add_argument("--seed", type=int, default=0)
+                   help="output folder: replications/ checkpoints, summary, figures")
+    p.add_argument("--model", default=DEFAULT_MODEL, metavar="NAME",
+                   help=f"registered model: {' or '.join(sorted(MODELS, reverse=True))}")
+    p.add_argument("--posture", default="backward", choices=POSTURES, help="posture of the simulated data")
+    p.add_argument("--subjects", type=int, default=3, metavar="N", help="simulated subjects per replication")
+    p.add_argument("--warmup", type=int, default=150, metavar="N", help="NUTS warm-up steps per replication")
+    p.add_argument("--draws", type=int, default=200, metavar="N", help="NUTS draws per replication")
+    p.add_argument("--rank-draws", type=int, default=49, metavar="L", help="thinned draws the truth is ranked among")
+    p.add_argument("--max-tree-depth", type=int, default=8, metavar="D",
+                   help="NUTS maximum tree depth: at most 2^D leapfrog steps per draw")
+    p.add_argument("--dense-mass", action="store_true", help="dense mass blocks per subject, as sample --dense-mass")
+    p.add_argument("--prior-n", type=float, default=2.0, metavar="N",
+                   help="prior bound factor n, both to draw the truth and to fit (sample's default is 10)")
+    p.add_argument("--tau-scale", type=float, default=0.2, metavar="S",
+                   help="HalfNormal scale of tau [log units], generator and fit")
+    p.add_argument("--sigma-scale", type=float, default=0.05, metavar="S",
+                   help="HalfNormal scale of the noise sds, generator and fit")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the replications")
     p.add_argument("--alpha", type=float, default=0.05, help="test level of the uniformity verdicts")
     p.add_argument("--fit", choices=("model", "toy"), default="model",
-                   help="model: the hierarchical fit (default); toy: conjugate normal (checks the machinery)")
-    p.add_argument("--retries", type=int, default=2, help="retries of a replication whose worker or task failed")
+                   help="model: the hierarchical fit; toy: a conjugate normal model (checks the machinery)")
+    p.add_argument("--retries", type=int, default=2, metavar="N",
+                   help="retries of a replication whose worker or task failed")
     p.set_defaults(func=run_sbc_cmd)
 
 
 def run_sbc_cmd(args: argparse.Namespace) -> int:
     from pathlib import Path
+
+    from bayesfoot._compile_cache import enable_compile_cache
+
+    enable_compile_cache()  # before the first compilation; workers started here inherit it
 
     from bayesfoot.inference.sbc import SbcConfig, rank_table, run_sbc, summarise, write_summary
     from bayesfoot.reports.sbc_figure import plot_ecdf_differences, plot_rank_histograms

@@ -216,6 +216,8 @@ def identify_insole(
         "foot_mode": mode, "n_foot_draws": n_j, "data_source": str(source),
         "synthetic": int(is_synthetic(ds) or run.synthetic), "config": str(cfg._asdict()),
         "chain_is_foot_draw": 1,
+        "barefoot_convergence": run.convergence_note,
+        "barefoot_failed_checks": int(run.failed_checks),
         "insole_layer": "viscous z = k + i*omega*c per region, in series with sole pads e, f, g (MODEL.md 6)",
     }
     for g in idata.groups():

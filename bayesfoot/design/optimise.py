@@ -247,10 +247,14 @@ def _summaries(outputs, m_bare, m_ins) -> tuple[tuple[AreaSummary, ...], np.ndar
 
 def design_insole(
     run_path: str | os.PathLike | RunPosterior, cfg: DesignConfig, posture: str | None = None,
-    expect_model: str | None = None, log: Callable[[str], None] = print,
+    expect_model: str | None = None, log: Callable[[str], None] = print, accept_failed_run: bool = False,
 ) -> DesignResult:
-    """Choose the insole that minimises the posterior expected band metric at ``cfg.target``."""
-    run = run_path if isinstance(run_path, RunPosterior) else load_run_posterior(run_path, posture, expect_model)
+    """Choose the insole that minimises the posterior expected band metric at ``cfg.target``.
+
+    A run file that failed its convergence checks is refused unless ``accept_failed_run``.
+    """
+    run = (run_path if isinstance(run_path, RunPosterior)
+           else load_run_posterior(run_path, posture, expect_model, accept_failed_run))
     m = get_model(run.model)
     check_config(cfg, m.outputs)
     freqs = band_grid(cfg.band_hz, run.band_hz, cfg.step_hz)

@@ -23,9 +23,13 @@ def design_record(result: DesignResult, tradeoff: list[dict] | None = None) -> d
     """JSON-ready description of the design and its posterior benefit."""
     cfg, run = result.config, result.run
     mat = design_material(cfg) if cfg.material in CATALOGUE else None
+    notes = (["SYNTHETIC: the run file was fitted to synthetic data"] if run.synthetic else []) + (
+        [f"{run.convergence_note}; designed from it with --accept-failed-run: do not rely on it"]
+        if run.failed_checks else [])
     return {
         "synthetic": run.synthetic,
-        "note": ("SYNTHETIC: the run file was fitted to synthetic data" if run.synthetic else ""),
+        "note": "; ".join(notes),
+        "convergence": convergence_record(run),
         "run_file": run.path, "model": run.model, "posture": run.posture, "model_band_hz": list(run.band_hz),
         "target": cfg.target, "band_hz": list(cfg.band_hz), "weighting": cfg.weighting,
         "metric": "weighted r.m.s. |T| over the band (flat input spectrum); w = 1 when weighting is none",
@@ -54,6 +58,21 @@ def design_record(result: DesignResult, tradeoff: list[dict] | None = None) -> d
         "tradeoff": tradeoff,
         "bayesfoot_version": __version__,
     }
+
+
+def convergence_record(run) -> dict:
+    """The run file's convergence verdict for design.json: ``checked``, ``ok``, ``failures``,
+    ``accepted_failed_run`` (a failed run designed from anyway) and the stored ``diagnostics``."""
+    d = run.diagnostics
+    return {"checked": d is not None, "ok": None if d is None else bool(d["ok"]),
+            "failures": [] if d is None else list(d["failures"]), "accepted_failed_run": run.failed_checks,
+            "diagnostics": d}
+
+
+def title_tag(run) -> str:
+    """Prefix of a figure title: what the run file is not (synthetic data, failed convergence checks)."""
+    return ("SYNTHETIC run file; " if run.synthetic else "") + (
+        "run FAILED its convergence checks; " if run.failed_checks else "")
 
 
 def _csv_text(rows: list[dict]) -> str:
@@ -89,7 +108,7 @@ def write_design(result: DesignResult, out_dir: str | os.PathLike, tradeoff: lis
     if figures:
         from bayesfoot.design.figures import plot_bands, plot_tradeoff
 
-        tag = "SYNTHETIC run file; " if result.run.synthetic else ""
+        tag = title_tag(result.run)
         areas = get_model(result.run.model).outputs
         cfg = result.config
         title = (f"{tag}{result.run.model} {result.run.posture}: {cfg.material} insole for {cfg.target} "

@@ -50,6 +50,9 @@ class RunPosterior(NamedTuple):
     body_mass_kg: np.ndarray
     synthetic: bool
     toe_resonance: bool = False
+    #: the run's convergence diagnostics (:func:`bayesfoot.inference.verdict.diagnostics_dict`); None where the
+    #: file has none (not made by the sampler). A failed run is loaded only with ``accept_failed_run``.
+    diagnostics: dict | None = None
 
     @property
     def n_draws(self) -> int:
@@ -58,6 +61,20 @@ class RunPosterior(NamedTuple):
     @property
     def mean_body_mass_kg(self) -> float:
         return float(self.body_mass_kg.mean())
+
+    @property
+    def failed_checks(self) -> bool:
+        """True when the run failed its convergence checks (loaded with ``accept_failed_run``)."""
+        return self.diagnostics is not None and not self.diagnostics["ok"]
+
+    @property
+    def convergence_note(self) -> str:
+        """``run.nc FAILED its convergence checks: …`` (or passed them, or has none)."""
+        if self.diagnostics is None:
+            return f"{self.path} has no convergence diagnostics (not checked)"
+        if self.diagnostics["ok"]:
+            return f"{self.path} passed its convergence checks"
+        return f"{self.path} FAILED its convergence checks: {'; '.join(self.diagnostics['failures'])}"
 
 
 def _flat(da, posture: str | None) -> np.ndarray:
@@ -82,10 +99,13 @@ def _choose_posture(attr_posture: str, requested: str | None, path: str, availab
 
 
 def load_run_posterior(
-    path: str | os.PathLike, posture: str | None = None, expect_model: str | None = None
+    path: str | os.PathLike, posture: str | None = None, expect_model: str | None = None,
+    accept_failed_run: bool = False,
 ) -> RunPosterior:
-    """Load and check a run file; raise a one-line :class:`BayesfootError` for a bad one."""
+    """Load and check a run file; raise a one-line :class:`BayesfootError` for a bad one, and for one that
+    failed its convergence checks (its stored diagnostics) unless ``accept_failed_run``."""
     from bayesfoot.inference.run import read_run
+    from bayesfoot.inference.verdict import checked_diagnostics, diagnostics_dict
 
     p = Path(path)
     idata = read_run(p)
@@ -113,6 +133,7 @@ def load_run_posterior(
     chosen = _choose_posture(str(attrs.get("posture", "")), posture, str(p), available)
     if chosen not in POSTURES:
         raise BayesfootError(f"{p}: unknown posture {chosen!r} in the run file")
+    diag = checked_diagnostics(idata, str(p), accept_failed_run)
     try:
         band = tuple(float(x) for x in json.loads(attrs["band_hz"]))
     except (KeyError, ValueError, TypeError):
@@ -138,6 +159,7 @@ def load_run_posterior(
         path=str(p), model=model_name, posture=chosen, band_hz=(band[0], band[1]), param_names=names,
         subjects=tuple(str(s) for s in post["subject"].values), mu=mu, tau=tau, theta=theta,
         body_mass_kg=mass, synthetic=bool(int(attrs.get("synthetic", 0))), toe_resonance=toe,
+        diagnostics=None if diag is None else diagnostics_dict(diag),
     )
 
 

@@ -1,10 +1,10 @@
 """Batches of fits on Dask (``bayesfoot batch``): data files × postures × bands, one shared configuration.
 
 One fit = one Dask task (:func:`run_fit_task`): the worker loads the data file,
-runs :func:`bayesfoot.inference.run.calibrate` and
-:func:`bayesfoot.inference.sampling.diagnose`, stores the diagnostics in the
-attributes as ``bayesfoot sample`` does and writes ``OUT/<data-stem>_<posture>_<lo>-<hi>Hz.nc``
-atomically. The client keeps ``OUT/batch.json`` (atomic, rewritten as each fit
+runs :func:`bayesfoot.inference.run.calibrate` (which stores the convergence
+diagnostics in the run's attributes, :mod:`bayesfoot.inference.verdict`) and
+writes ``OUT/<data-stem>_<posture>_<lo>-<hi>Hz.nc`` atomically. The client keeps
+``OUT/batch.json`` (atomic, rewritten as each fit
 finishes): per fit the data file and its sha256, posture, band, status, error,
 diagnostics, seconds, worker pid and output path.
 
@@ -25,7 +25,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import math
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -208,21 +207,15 @@ def plan_batch(
 # --------------------------------------------------------------------------- one fit (a Dask task)
 
 
-def diagnostics_dict(diag) -> dict:
-    """JSON-ready :class:`~bayesfoot.inference.sampling.Diagnostics` (NaN → None) with ``ok``."""
-    d = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in diag._asdict().items()}
-    return d | {"failures": list(diag.failures), "ok": diag.ok}
-
-
 def _quiet(_msg: str) -> None:
     pass
 
 
 def fit_job(job: FitJob, cfg: RunConfig, output: str | os.PathLike) -> dict:
-    """Load, calibrate, diagnose and write one run file (as ``bayesfoot sample``); returns its diagnostics."""
+    """Load, calibrate and write one run file (as ``bayesfoot sample``); returns its stored diagnostics."""
     from bayesfoot.data import load_measurements
     from bayesfoot.inference.run import calibrate, file_sha256, write_run
-    from bayesfoot.inference.sampling import diagnose
+    from bayesfoot.inference.verdict import diagnostics_dict, stored_diagnostics
 
     if not Path(job.data).is_file():
         raise BayesfootError(f"{job.data}: data file not found (removed since the batch was planned?)")
@@ -230,11 +223,8 @@ def fit_job(job: FitJob, cfg: RunConfig, output: str | os.PathLike) -> dict:
         raise BayesfootError(f"{job.data}: file changed since the batch was planned (sha256 differs)")
     ds = load_measurements(job.data)
     idata = calibrate(ds, cfg, source=job.data, data_sha256=job.data_sha256, progress=False, log=_quiet)
-    diag = diagnose(idata, cfg)
-    for group in idata.groups():
-        idata[group].attrs["diagnostics"] = str(diag._asdict())
     write_run(idata, output)
-    return diagnostics_dict(diag)
+    return diagnostics_dict(stored_diagnostics(idata, job.name))
 
 
 def run_fit_task(job_json: str, cfg_json: str, output: str) -> dict:
@@ -266,12 +256,12 @@ def manifest_entry(job: FitJob, plan: BatchPlan) -> dict:
 
 
 def resumed_entry(job: FitJob, plan: BatchPlan) -> dict:
-    """Row of a fit done earlier: diagnostics recomputed from its run file."""
+    """Row of a fit done earlier: the diagnostics its run file stores (recomputed for an older file)."""
     from bayesfoot.inference.run import read_run
-    from bayesfoot.inference.sampling import diagnose
+    from bayesfoot.inference.verdict import diagnostics_dict, stored_diagnostics
 
     idata = read_run(plan.out / job.name)
-    diag = diagnose(idata, plan.config(job))
+    diag = stored_diagnostics(idata, job.name)
     seconds = idata.posterior.attrs.get("total_seconds")
     return manifest_entry(job, plan) | {"status": "ok", "diagnostics": diagnostics_dict(diag), "resumed": True,
                                         "seconds": None if seconds is None else float(seconds)}

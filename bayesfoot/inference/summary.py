@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import arviz as az
 import numpy as np
 import xarray as xr
 
 from bayesfoot.inference import am_discrepancy
 from bayesfoot.inference.config import RunConfig
+from bayesfoot.inference.labels import readable_text
 from bayesfoot.inference.sampling import Diagnostics
 from bayesfoot.models import get_model
 
@@ -194,11 +197,36 @@ def diagnostics_line(diag: Diagnostics) -> str:
             f"tree-depth saturation {100 * diag.tree_depth_saturation:.1f}%, min E-BFMI {diag.min_ebfmi:.2f}")
 
 
+@lru_cache(maxsize=1)
+def bundled_cohort_sha256() -> str | None:
+    """sha256 of the cohort file the package ships (None where it ships none; nothing is generated here)."""
+    from bayesfoot.data.synthetic import shipped_cohort_path
+    from bayesfoot.inference.run import file_sha256
+
+    path = shipped_cohort_path()
+    return file_sha256(path) if path.is_file() else None
+
+
+def synthetic_banner(attrs: dict, bundled_sha256: str | None) -> str | None:
+    """The console's first line for a run of synthetic data (attrs ``synthetic``), naming what the data are: the
+    bundled cohort (same sha256 as ``bundled_sha256``) or a file marked synthetic, with its title; else None."""
+    if not int(attrs.get("synthetic", 0)):
+        return None
+    sha = str(attrs.get("data_sha256", ""))
+    if bundled_sha256 is not None and sha == bundled_sha256:
+        what = "the bundled synthetic cohort"
+    else:
+        source = str(attrs.get("data_source", "")) or "the data file"
+        title = str(attrs.get("data_title", "")).strip()
+        what = f"a file marked synthetic, {source}" + (f" ('{title}')" if title else "")
+    return f"*** SYNTHETIC DATA: results describe {what}, not real subjects ***"
+
+
 def format_summary(idata: az.InferenceData, diag: Diagnostics) -> str:
     post = idata.posterior
     lines = []
     if int(post.attrs.get("synthetic", 0)):
-        lines.append("*** SYNTHETIC DATA: results describe the bundled synthetic cohort, not real subjects ***")
+        lines.append(synthetic_banner(post.attrs, bundled_cohort_sha256()))
     lines.append(f"model {post.attrs['model']}, posture {post.attrs['posture']}, band {post.attrs['band_hz']} Hz")
     postures = [str(p) for p in post["posture"].values] if "posture" in post["mu"].dims else [None]
     for p in postures:
@@ -211,10 +239,10 @@ def format_summary(idata: az.InferenceData, diag: Diagnostics) -> str:
         for r in changes:
             lines.append(f"  {r['contrast']:9s} {r['parameter']:6s} {r['median_pct']:+8.1f} "
                          f"[{r['q05_pct']:+8.1f}, {r['q95_pct']:+8.1f}]  P(>0) {r['p_increase']:.2f}")
-    lines.append(diagnostics_line(diag))
+    lines.append(readable_text(diagnostics_line(diag), idata))  # frequencies rounded to the data's grid
     if diag.ok:
         lines.append("convergence checks passed (R-hat <= 1.01, bulk ESS >= 400, no divergences)")
     else:
-        lines.append("!!! CONVERGENCE CHECKS FAILED: " + "; ".join(diag.failures))
+        lines.append("!!! CONVERGENCE CHECKS FAILED: " + "; ".join(readable_text(f, idata) for f in diag.failures))
         lines.append("!!! do not use these results before rerunning with more --warmup/--draws or checking the model")
     return "\n".join(lines)

@@ -3,7 +3,9 @@
 The run files store the log-likelihood per subject (summed over that subject's
 points), so LOO here leaves out one whole subject at a time: it measures how
 well each model predicts a new participant. Pareto k above the threshold flags
-subjects for which the importance-sampling estimate is unreliable.
+subjects for which the importance-sampling estimate is unreliable. Each run's
+convergence verdict (its stored diagnostics) is shown beside it: an unconverged
+run's elpd is no basis for choosing a model.
 """
 
 from __future__ import annotations
@@ -34,6 +36,19 @@ class Comparison(NamedTuple):
     pareto_k: pd.DataFrame  # subject × run
     k_threshold: float
     warnings: list[str]
+    verdicts: dict[str, str] | None = None  # run → its convergence verdict (verdict.verdict_line)
+
+
+def run_verdicts(runs: dict[str, az.InferenceData]) -> dict[str, str]:
+    """Each run's convergence verdict from its stored diagnostics (recomputed for an older file)."""
+    from bayesfoot.inference.verdict import stored_diagnostics, verdict_line
+
+    return {name: verdict_line(stored_diagnostics(idata, name, missing_ok=True)) for name, idata in runs.items()}
+
+
+def failed_runs(verdicts: dict[str, str]) -> list[str]:
+    """The runs whose verdict is a failure (or missing): their elpd compares unconverged posteriors."""
+    return [n for n, v in verdicts.items() if not v.startswith("passed")]
 
 
 def _label(paths: list[Path]) -> list[str]:
@@ -93,7 +108,10 @@ def compare_runs_data(runs: dict[str, az.InferenceData]) -> Comparison:
                          "PSIS-LOO is unreliable there (leaving one subject out changes the posterior too much); "
                          "treat the elpd difference as indicative, or refit leaving those subjects out")
     table = table.reset_index().rename(columns={"index": "run"})
-    return Comparison(table, pk, threshold, notes)
+    verdicts = run_verdicts(runs)
+    table["convergence"] = ["pass" if verdicts[r].startswith("passed") else
+                            "FAILED" if verdicts[r].startswith("FAILED") else "unknown" for r in table["run"]]
+    return Comparison(table, pk, threshold, notes, verdicts)
 
 
 def compare_figure(cmp: Comparison) -> plt.Figure:
@@ -154,6 +172,9 @@ def compare_runs(paths: list[str | os.PathLike], out_dir: str | os.PathLike | No
         s.p("Leave-one-subject-out expected log predictive density (higher is better); elpd_diff and dse: "
             "difference to the best run and its standard error. A difference smaller than about 2 dse is "
             "not decisive.")
+        for n in failed_runs(cmp.verdicts):
+            s.p(f"WARNING {n} {cmp.verdicts[n]}: its elpd is that of an unconverged posterior; do not choose "
+                "between models on it", "fail")
         for n in cmp.warnings:
             s.p("WARNING " + n, "fail")
         if not cmp.warnings:
@@ -163,7 +184,8 @@ def compare_runs(paths: list[str | os.PathLike], out_dir: str | os.PathLike | No
                  "subject left out.", "fig_compare.png")
         s.table(cmp.pareto_k.reset_index(), "Pareto k per subject and run.", "table_pareto_k.csv")
         files = pd.DataFrame({"run": list(runs), "file": [str(p) for p in paths],
-                              "model": [run_attrs(r)["model"] for r in runs.values()]})
+                              "model": [run_attrs(r)["model"] for r in runs.values()],
+                              "convergence": [cmp.verdicts[n] for n in runs]})
         s.table(files, "Run files compared.")
         banner = "SYNTHETIC DATA: these runs were fitted to simulated data, not measurements." if synthetic else None
         (tmp / COMPARE_HTML).write_text(render_page("bayesfoot model comparison", banner, [s]), encoding="utf-8")

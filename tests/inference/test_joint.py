@@ -139,7 +139,7 @@ def test_joint_postures_orders_reference_first(joint_data):
 
 def test_cli_sample_all_end_to_end(joint_cli_run_file):
     rc, text = cli_output(joint_cli_run_file)
-    assert rc == 0
+    assert rc == 3  # a run this short fails the convergence checks: exit 3
     assert "% change vs neutral" in text and "SYNTHETIC" in text
     assert az.from_netcdf(joint_cli_run_file).posterior.attrs["posture"] == "all"
 
@@ -294,6 +294,6 @@ def test_cli_sample_all_posture_deviation(joint_run, joint_cli_run_file):
     assert float(np.abs(dev.sel(posture="forward") - dev.sel(posture="neutral")).max()) > 0
     assert "omega" in format_summary(idata, diagnose(idata, cfg))
     # an insole design's new subject in one posture spreads by both: √(τ² + ω²)
-    run = load_run_posterior(out, posture="forward")
+    run = load_run_posterior(out, posture="forward", accept_failed_run=True)  # a tiny run: not converged
     expected = np.sqrt(post["tau"] ** 2 + post["omega"] ** 2).stack(s=("chain", "draw")).transpose("s", ...)
     np.testing.assert_allclose(run.tau[:, : post.sizes["parameter"]], expected.values)  # then the toe factor's

@@ -229,6 +229,6 @@ def test_run_with_per_subject_resonance_stores_and_predicts_with_it(options_run_
     assert "toe_zeta" in rows.index
     assert {"toe_fr_hz", "toe_fr_sd"} <= set(diagnostics_table(idata)["quantity"])
     # the insole design reads each subject's own values and their spread as two more log-parameters
-    run = load_run_posterior(write_run(idata, tmp_path / "run.nc"))
+    run = load_run_posterior(write_run(idata, tmp_path / "run.nc"), accept_failed_run=True)  # tiny: not converged
     np.testing.assert_allclose(run.theta[:, :, 16], np.log(post["toe_fr_subject_hz"].values.reshape(-1, n_sub)))
     np.testing.assert_allclose(run.tau[:, 17], post["toe_zeta_sd"].values.reshape(-1))
