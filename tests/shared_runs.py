@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-import bayesfoot  # noqa: F401
+import bayesfoot._jax  # noqa: F401  (float64 in JAX)
 from bayesfoot.data.schema import AREAS, build_dataset
 from bayesfoot.models import POSTURES, get_model
 
@@ -35,9 +35,9 @@ TINY = dict(chains=2, warmup=25, draws=25, predictive_draws=20, max_tree_depth=5
 JOINT_ARGS = ["--chains", "1", "--warmup", "10", "--draws", "8", "--predictive-draws", "4", "--max-tree-depth", "4",
               "--toe-resonance", "--am-discrepancy"]
 #: the single-posture run through the command line: the float32 sampler process (with its diagonal mass),
-#: --strict, the gain discrepancy, and the toes left out of the likelihood
+#: the gain discrepancy, and the toes left out of the likelihood
 CLI_ARGS = ["--chains", "2", "--warmup", "15", "--draws", "10", "--predictive-draws", "4", "--max-tree-depth", "5",
-            "--strict", "--discrepancy", "gain", "--exclude-areas", "toes", "--precision", "float32"]
+            "--discrepancy", "gain", "--exclude-areas", "toes", "--precision", "float32"]
 #: a run of AR(1) residuals (off by default), with each subject's own toe resonance and no shear
 OPTIONS = dict(chains=1, warmup=15, draws=10, predictive_draws=4, max_tree_depth=5, precision="float64",
                toe_resonance_per_subject=True, shear=False, discrepancy="ar1")
@@ -100,7 +100,7 @@ def _cli_sample(path: Path, ds, args: list[str]) -> None:
     data = save_measurements(ds, path.with_name(f"{path.stem}_data.nc"))
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
-        rc = main(["sample", "--data", str(data), *args, "--no-progress", "--out", str(path)])
+        rc = main(["sample", "--data", str(data), *args, "--out", str(path)])  # progress as lines: not a terminal
     path.with_suffix(".out").write_text(f"{rc}\n{out.getvalue()}")
 
 

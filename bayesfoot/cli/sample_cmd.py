@@ -3,133 +3,111 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+from pathlib import Path
 
-from bayesfoot.inference.config import INFORMED_THRESHOLD, PRECISIONS
-from bayesfoot.models import POSTURES
+from bayesfoot.cli import FORCED_EXIT_CLEANUPS
+from bayesfoot.cli.defaults import DEFAULT_MODEL, INFORMED_THRESHOLD, LSQ_WEIGHTINGS, MODELS, POSTURES, PRECISIONS
+
+#: exit code of a run that failed its convergence checks (README.md, "Exit codes")
+EXIT_UNCONVERGED = 3
 
 
 def _add_data_args(p: argparse.ArgumentParser, postures: tuple[str, ...] = POSTURES, help_all: str = "") -> None:
     p.add_argument("--data", metavar="FILE", help="measurement NetCDF (default: the bundled SYNTHETIC cohort)")
-    p.add_argument("--posture", default="backward", choices=postures,
-                   help="posture to fit (default: backward)" + (help_all if "all" in postures else ""))
+    p.add_argument("--posture", default="backward", choices=postures, help="posture to fit" + help_all)
     p.add_argument("--band", nargs=2, type=float, default=(10.0, 100.0), metavar=("LOW", "HIGH"),
-                   help="transmissibility band [Hz] (default: 10 100, as in the thesis)")
+                   help="transmissibility band [Hz]")
     add_model_args(p)
 
 
 def add_model_args(p: argparse.ArgumentParser) -> None:
     """--model, --prior-n, --no-apparent-mass (``sample``, ``fit``, ``batch``)."""
-    p.add_argument("--model", default="fas8", help="registered model (default: fas8)")
-    p.add_argument("--prior-n", type=float, default=10.0,
-                   help="bound factor n: the prior's central 95%% interval is [V0/n, n*V0] (default: 10)")
-    p.add_argument("--no-apparent-mass", action="store_true", help="fit the transmissibility only")
+    p.add_argument("--model", default=DEFAULT_MODEL, metavar="NAME",
+                   help=f"registered model: {' or '.join(sorted(MODELS, reverse=True))}")
+    p.add_argument("--prior-n", type=float, default=10.0, metavar="N",
+                   help="bound factor n: the prior's central 95%% interval is [V0/n, n*V0]")
+    p.add_argument("--no-apparent-mass", action="store_true",
+                   help="fit the transmissibility only (default: the apparent mass too)")
 
 
 def add_sampler_args(p: argparse.ArgumentParser) -> None:
-    """Likelihood, random-effect and NUTS options of a posterior run (``sample`` and ``batch``)."""
-    p.add_argument("--posture-effect-scale", type=float, default=0.5,
-                   help="--posture all: prior sd of a posture's log-change vs neutral (default: 0.5)")
+    """Likelihood, random-effect and NUTS options of a posterior run (``sample`` and ``batch``).
+
+    Each help is one line; docs/guide.md ("Sampler options in detail") explains them.
+    """
+    p.add_argument("--posture-effect-scale", type=float, default=0.5, metavar="SD",
+                   help="--posture all: prior sd of a posture's log-change vs neutral [log units]")
     p.add_argument("--posture-deviation", action=argparse.BooleanOptionalAction, default=None,
-                   help="--posture all: let each subject's values deviate per posture from its shared effect "
-                        "(sd omega per parameter, learned); --no-posture-deviation makes every subject change "
-                        "exactly as the population does (default: on for --posture all; BENCHMARKS.md section 2b)")
-    p.add_argument("--chains", type=int, default=4)
-    p.add_argument("--warmup", type=int, default=500)
-    p.add_argument("--draws", type=int, default=None,
-                   help="draws per chain after the warm-up (default 500; 1000 for --posture all, whose slowest "
-                        "pooled parameter needs them for a bulk ESS of 400)")
-    p.add_argument("--seed", type=int, default=0)
+                   help="--posture all: each subject's values deviate per posture from its shared effect "
+                        "(default: on for --posture all)")
+    p.add_argument("--chains", type=int, default=4, metavar="N", help="NUTS chains, run in parallel")
+    p.add_argument("--warmup", type=int, default=500, metavar="N", help="warm-up (adaptation) steps per chain")
+    p.add_argument("--draws", type=int, default=None, metavar="N",
+                   help="draws per chain after the warm-up (default: 500; 1000 for --posture all)")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the chains' starts and NUTS")
     p.add_argument("--frequency-stride", type=int, default=None, metavar="N",
-                   help="fit every N-th transmissibility frequency of the band (default 2: a Hann-window Welch "
-                        "estimate's errors at neighbouring bins are correlated, 0.45 on the synthetic cohort). The "
-                        "summary prints the residuals' correlation between neighbouring fitted frequencies")
+                   help="fit every N-th transmissibility frequency of the band (default: 2)")
     p.add_argument("--no-frf-correction", action="store_true",
-                   help="compare the data with the model's FRF itself, not with what the H1 estimator measures of "
-                        "it (the default where the data give the estimator's kernel moments: the synthetic "
-                        "cohort, or frf_moment variables)")
+                   help="compare the data with the model's FRF, not with its H1 estimate "
+                        "(default: the H1 estimate where the data give its kernel moments)")
     p.add_argument("--noise-scale", choices=("absolute", "relative"), default="absolute",
-                   help="the transmissibility noise's sd per area: one value for the whole band (absolute, the "
-                        "default) or a fraction of each datum's gain |T| (relative: an H1 estimate's error grows "
-                        "with the response; on the synthetic cohort it follows |T| while |T| falls fourfold, yet "
-                        "the posterior was the same within a few percent: BENCHMARKS.md section 2)")
+                   help="transmissibility noise sd per area: one value for the band, or a fraction of |T|")
     p.add_argument("--likelihood", choices=("normal", "student"), default="normal",
-                   help="residual distribution (student: Student-t with 4 d.o.f., robust to outliers)")
-    p.add_argument("--coherence-weighting", action="store_true", help="weight residuals by gamma^2/(1-gamma^2)")
-    p.add_argument("--mass-covariate", action="store_true", help="add a body-mass effect on every log-parameter")
-    p.add_argument("--target-accept", type=float, default=None,
-                   help="NUTS target acceptance probability (default for one posture 0.7 in float32, 0.75 in "
-                        "float64; 0.85 for --posture all)")
-    p.add_argument("--max-tree-depth", type=int, default=8)
+                   help="residual distribution (student: Student-t, 4 d.o.f., robust to outliers)")
+    p.add_argument("--coherence-weighting", action="store_true",
+                   help="weight residuals by gamma^2/(1-gamma^2) (default: unweighted)")
+    p.add_argument("--mass-covariate", action="store_true",
+                   help="add a body-mass effect on every log-parameter (default: none)")
+    p.add_argument("--target-accept", type=float, default=None, metavar="P",
+                   help="NUTS target acceptance probability (default: 0.75; 0.7 in float32; 0.85 for --posture all)")
+    p.add_argument("--max-tree-depth", type=int, default=8, metavar="D",
+                   help="NUTS maximum tree depth: at most 2^D leapfrog steps per draw")
     p.add_argument("--mass-regularization", dest="regularize_mass", action=argparse.BooleanOptionalAction,
                    default=None,
-                   help="shrink the warm-up's covariance estimate towards 1e-3 I, as NumPyro and Stan do. Default "
-                        "off for one posture's default dense subject blocks in float64 with --warmup 300 or more, "
-                        "else on. Without it, on the bundled synthetic cohort, the leapfrog step grew threefold and "
-                        "the steps per draw halved, with the same posterior (with --dense-mass it needs --precision "
-                        "float64; BENCHMARKS.md section 5)")
+                   help="shrink the warm-up's mass-matrix estimate towards 1e-3 I "
+                        "(default: off for dense subject blocks in float64 with --warmup >= 300, else on)")
     p.add_argument("--random-effects", choices=("informed", "all"), default="informed",
-                   help="subject random effects on the parameters the data inform (default) or on all")
-    p.add_argument("--informed-threshold", type=float, default=INFORMED_THRESHOLD,
-                   help="a parameter gets subject random effects when the median least-squares Laplace sd of a "
-                        f"subject's log-value is below this (default: {INFORMED_THRESHOLD:g})")
-    p.add_argument("--pool-threshold", type=float, default=None,
-                   help="with --random-effects all: pool the parameters whose median least-squares Laplace sd is "
-                        "at or above this (those no subject's data resolve; default: none pooled)")
-    p.add_argument("--tau-scale-uninformed", type=float, default=None,
-                   help="with --random-effects all: HalfNormal scale of tau for the parameters the data do not "
-                        "inform (default: the same 0.5 as the others)")
+                   help="subject random effects on the parameters the data inform, or on all")
+    p.add_argument("--informed-threshold", type=float, default=INFORMED_THRESHOLD, metavar="SD",
+                   help="random effects where the median least-squares Laplace sd of log-values is below SD "
+                        "[log units]")
+    p.add_argument("--pool-threshold", type=float, default=None, metavar="SD",
+                   help="with --random-effects all: pool parameters whose median Laplace sd is >= SD "
+                        "(default: none pooled)")
+    p.add_argument("--tau-scale-uninformed", type=float, default=None, metavar="S",
+                   help="with --random-effects all: HalfNormal scale of tau of uninformed parameters (default: 0.5)")
     p.add_argument("--discrepancy", choices=("none", "gain", "ar1"), default="none",
-                   help="gain: integrate out a complex gain/phase error and its drift per subject and area; "
-                        "ar1: residuals correlated over frequency (lag-one correlation per area)")
+                   help="residual model: gain = complex gain/phase error per subject and area; ar1 = AR(1) over "
+                        "frequency")
     p.add_argument("--exclude-areas", nargs="+", default=(), metavar="AREA",
-                   help="areas left out of the likelihood but still predicted (e.g. toes: their soft-tissue "
-                        "resonance is not in fas8)")
+                   help="areas left out of the likelihood but still predicted, e.g. toes (default: none)")
     p.add_argument("--toe-resonance", action=argparse.BooleanOptionalAction, default=None,
-                   help="multiply the toes' response by a soft-tissue resonance (population f_r and damping, "
-                        "prior from the thesis's 93-147 Hz toe peaks). Default on, unless --exclude-areas toes or "
-                        "--posture all --no-posture-deviation")
+                   help="multiply the toes' response by a soft-tissue resonance "
+                        "(default: on, unless --exclude-areas toes or --no-posture-deviation)")
     p.add_argument("--toe-resonance-per-subject", action=argparse.BooleanOptionalAction, default=None,
-                   help="give each subject its own toe f_r and damping (in each posture, for --posture all), "
-                        "log-normal about the population's (default on with the toe resonance: with one factor for "
-                        "the cohort the toes' misfit biased the pooled k_g; BENCHMARKS.md section 2)")
+                   help="each subject its own toe resonance f_r and damping (default: on with the toe resonance)")
     p.add_argument("--am-discrepancy", action=argparse.BooleanOptionalAction, default=None,
-                   help="multiply the model's apparent mass by a smooth complex factor 1 + delta(f) shared by the "
-                        "subjects of a posture (cubic splines, prior sd 0.25), for a body model that cannot fit the "
-                        "measured apparent mass. Default on, unless --no-apparent-mass, or --posture all with "
-                        "--no-posture-deviation. --no-toe-resonance "
-                        "--no-am-discrepancy is the thesis's likelihood")
+                   help="smooth complex factor 1 + delta(f) on the model's apparent mass, per posture "
+                        "(default: on, unless --no-apparent-mass or --no-posture-deviation)")
     p.add_argument("--am-discrepancy-subject", action="store_true",
-                   help="give each subject's apparent mass a smooth discrepancy of its own too (10 splines, "
-                        "integrated out, its spread learned), where the data have each subject's apparent mass; "
-                        "one posture, with --am-discrepancy. On the synthetic cohort the subjects' apparent masses "
-                        "come from body parameters of their own and pull the body chain's (a, h) off their truth; "
-                        "this experimental option removed part of that pull at 1.7 times the wall time, and on a "
-                        "second cohort did not converge (BENCHMARKS.md section 2)")
+                   help="experimental: each subject's apparent mass its own smooth discrepancy too (default: off)")
     p.add_argument("--shear", action=argparse.BooleanOptionalAction, default=None,
-                   help="sample the subjects' parameters in coordinates that follow their trade-off with the pooled "
-                        "ones (with --random-effects all: with their own uninformed ones; slopes from the posterior "
-                        "mode's Hessian; the same model; with --posture all each subject's values in every posture "
-                        "follow every posture's pooled ones, in units scaled to their sd at the mode). Default on, for "
-                        "--posture all with its posture deviations (not with --no-posture-deviation): without it a "
-                        "pooled parameter can mix slowly or diverge, and the joint model with the toe factor hit the "
-                        "maximum tree depth at every draw")
+                   help="sample subjects in coordinates sheared along the pooled parameters "
+                        "(default: on, unless --no-posture-deviation)")
     p.add_argument("--dense-mass", nargs="?", const="all", choices=("all", "subjects", "diagonal"), default=None,
-                   help="dense mass blocks per subject and (all, the value without one) over the population sites, "
-                        "or (subjects) per subject only, the population sites diagonal, or (diagonal) none; started "
-                        "from the least-squares information (default: subjects in float64, diagonal in float32)")
+                   help="dense mass blocks: all (subjects and population; the flag alone), subjects, or diagonal "
+                        "(default: subjects in float64, diagonal in float32)")
     p.add_argument("--precision", choices=PRECISIONS, default=None,
-                   help="arithmetic of the NUTS run (default float64). float32 (with a diagonal mass matrix: dense "
-                        "blocks diverge in it) samples in a process of its own, about twice as fast per "
-                        "gradient; the start, the derived quantities, the log-likelihood and the predictive stay "
-                        "float64, and the run fails its checks where float32 moved a draw's log-likelihood by over "
-                        "1 nat (BENCHMARKS.md section 5)")
+                   help="arithmetic of the NUTS run; float32 needs a diagonal mass matrix (default: float64)")
     p.add_argument("--init", choices=("lsq", "prior"), default="lsq",
-                   help="start chains from per-subject least squares (default) or the prior centre")
-    p.add_argument("--lsq-weighting", choices=("noise", "equal"), default=None,
-                   help="weighting of the least-squares start: each area and the apparent mass by its estimated "
-                        "noise, as the likelihood (default), or every residual alike, as the thesis")
-    p.add_argument("--predictive-draws", type=int, default=200, help="thinned draws kept for predictions")
+                   help="start chains from per-subject least squares or from the prior centre")
+    p.add_argument("--lsq-weighting", choices=LSQ_WEIGHTINGS, default=None,
+                   help="residual weighting of the least-squares start: by estimated noise, or equal "
+                        "(default: noise)")
+    p.add_argument("--predictive-draws", type=int, default=200, metavar="N",
+                   help="thinned posterior draws kept for the predictive curves")
 
 
 def run_config_from_args(args: argparse.Namespace, posture: str, band_hz: tuple[float, float]):
@@ -162,18 +140,21 @@ def run_config_from_args(args: argparse.Namespace, posture: str, band_hz: tuple[
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("sample", help="hierarchical Bayesian calibration (NUTS)")
-    _add_data_args(p, POSTURES + ("all",), "; all: one joint model of every posture with posture effects on mu")
+    _add_data_args(p, POSTURES + ("all",), "; all: one joint model of every posture, with posture effects")
     p.add_argument("--out", metavar="FILE", help="run file to write (default: run_<posture>.nc)")
     add_sampler_args(p)
-    p.add_argument("--strict", action="store_true", help="exit 3 when convergence checks fail")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=run_sample)
+    p.add_argument("--no-progress", action="store_true",
+                   help="no chain progress, only the stages (default: a bar per chain on a terminal, else a line "
+                        "per tenth of warm-up and sampling)")
+    p.add_argument("--no-compile-cache", action="store_true",
+                   help="compile every program afresh, no persistent cache (default: cached in "
+                        "${XDG_CACHE_HOME:-~/.cache}/bayesfoot/jax; also BAYESFOOT_NO_COMPILE_CACHE=1)")
+    p.set_defaults(func=run_sample, watch_interrupts=True)
 
     f = subparsers.add_parser("fit", help="the thesis's bounded least-squares fit (baseline)")
     _add_data_args(f)
-    f.add_argument("--weighting", choices=("equal", "noise"), default="equal",
-                   help="every residual alike, as the thesis (default), or each area and the apparent mass by its "
-                        "estimated noise, as the start of 'bayesfoot sample'")
+    f.add_argument("--residual-weighting", choices=("equal", "noise"), default="equal",
+                   help="every residual alike (the thesis), or each area and the apparent mass by its estimated noise")
     f.set_defaults(func=run_fit)
 
 
@@ -186,14 +167,21 @@ def _load(args):
     return ds, str(path), file_sha256(path)
 
 
+def remove_partial_writes(out: Path) -> None:
+    """Delete this process's half-written temporary files of ``out`` (``bayesfoot.data.io.atomic_write`` names)."""
+    for tmp in out.resolve().parent.glob(f".{out.name}.{os.getpid()}.*.tmp"):
+        tmp.unlink(missing_ok=True)
+
+
 def run_sample(args: argparse.Namespace) -> int:
+    from bayesfoot._compile_cache import enable_compile_cache
     from bayesfoot.inference.sampling import configure_host_devices
 
     configure_host_devices(args.chains)  # must precede any JAX computation
-    from pathlib import Path
-
-    from bayesfoot.inference import calibrate, diagnose, write_run
+    enable_compile_cache(args.no_compile_cache)
+    from bayesfoot.inference import calibrate, write_run
     from bayesfoot.inference.summary import format_summary
+    from bayesfoot.inference.verdict import stored_diagnostics
 
     cfg = run_config_from_args(args, args.posture, args.band)
     out = Path(args.out or f"run_{args.posture}.nc")
@@ -201,17 +189,18 @@ def run_sample(args: argparse.Namespace) -> int:
         from bayesfoot.errors import BayesfootError
 
         raise BayesfootError(f"--out {out}: directory {out.resolve().parent} does not exist")
+    FORCED_EXIT_CLEANUPS.append(lambda: remove_partial_writes(out))
     ds, source, sha = _load(args)
     idata = calibrate(ds, cfg, source=source, data_sha256=sha, progress=not args.no_progress)
-    diag = diagnose(idata, cfg)
-    for group in idata.groups():
-        idata[group].attrs["diagnostics"] = str(diag._asdict())
+    diag = stored_diagnostics(idata)
+    print(f"stage: writing {out}", flush=True)
     write_run(idata, out)
     print(format_summary(idata, diag))
     print(f"wrote {out}")
-    if args.strict and not diag.ok:
-        print("bayesfoot: convergence checks failed (--strict)", file=sys.stderr)
-        return 3
+    if not diag.ok:
+        print(f"bayesfoot: convergence checks failed: {'; '.join(diag.failures)} (exit {EXIT_UNCONVERGED})",
+              file=sys.stderr)
+        return EXIT_UNCONVERGED
     return 0
 
 
@@ -231,13 +220,13 @@ def run_fit(args: argparse.Namespace) -> int:
         print("*** SYNTHETIC DATA ***")
     res = fit_lsq(obs, args.model, args.posture, bound_factor=args.prior_n,
                   use_apparent_mass=not args.no_apparent_mass,
-                  noise_passes=LSQ_NOISE_PASSES if args.weighting == "noise" else 0,
+                  noise_passes=LSQ_NOISE_PASSES if args.residual_weighting == "noise" else 0,
                   progress=lambda i, n, s: print(f"\rsubject {i}/{n} ({s})", end="", file=sys.stderr))
     print(file=sys.stderr)
     subj = np.array([f.theta for f in res.subjects])
     print(f"bounded least squares, bounds [V0/{args.prior_n:g}, {args.prior_n:g}*V0], model {m.name}, "
           f"posture {args.posture}, band {args.band[0]:g}-{args.band[1]:g} Hz, "
-          + ("every residual weighted alike (the thesis)" if args.weighting == "equal" else
+          + ("every residual weighted alike (the thesis)" if args.residual_weighting == "equal" else
              "each area and the apparent mass weighted by its estimated noise"))
     print(f"{'param':6s} {'V0':>11s} {'average fit':>12s} {'subj. mean':>12s} {'subj. SD':>11s}")
     v0 = np.exp(m.default_log_params(args.posture))

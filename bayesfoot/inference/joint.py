@@ -40,6 +40,7 @@ from bayesfoot.inference.observations import (
     observations_from_dataset,
 )
 from bayesfoot.inference.priors import PopulationPrior, population_prior
+from bayesfoot.inference.progress import say, stage
 from bayesfoot.inference.run import (
     POSTERIOR_DIMS,
     SamplerSetup,
@@ -64,8 +65,9 @@ from bayesfoot.inference.run import (
     with_toe_block,
     with_uninformed_tau_scale,
 )
-from bayesfoot.inference.sampling import subject_block
+from bayesfoot.inference.sampling import diagnose, subject_block
 from bayesfoot.inference.shear import apply_shear, scaled_inverse_mass, sheared_inputs
+from bayesfoot.inference.verdict import stamp_diagnostics
 from bayesfoot.models import POSTURES, get_model
 
 #: posterior variables that carry a posture dimension (after chain, draw) in a joint run
@@ -110,7 +112,7 @@ def prepare_joint_sampler(
     lsq = []
     if cfg.init == "lsq":
         for p, o in zip(postures, obs):
-            log(f"least-squares start, {p}: {len(o.subjects)} subjects ...")
+            stage(log, f"least-squares start, {p} ({len(o.subjects)} subjects)")
             lsq.append(fit_lsq(o, cfg.model, p, bound_factor=cfg.prior_n, use_apparent_mass=use_am,
                                area_mask=area_mask, toe_factor=cfg.toe_resonance,
                                noise_passes=lsq_noise_passes(cfg), relative_noise=cfg.noise_scale == "relative"))
@@ -225,9 +227,12 @@ def _stack(datasets: list[xr.Dataset], postures: tuple[str, ...]) -> xr.Dataset:
 
 def calibrate_joint(
     ds: xr.Dataset, cfg: RunConfig, source: str = "data", data_sha256: str = "", progress: bool = True,
-    log: Callable[[str], None] = print,
+    log: Callable[[str], None] = say,
 ) -> az.InferenceData:
-    """Fit every posture of ``ds`` jointly; the run file gains a ``posture`` dimension (see module doc)."""
+    """Fit every posture of ``ds`` jointly; the run file gains a ``posture`` dimension (see module doc).
+
+    The convergence verdict is stored as in :func:`bayesfoot.inference.run.calibrate`.
+    """
     m = get_model(cfg.model)
     t0 = time.perf_counter()
     setup, postures, obs = prepare_joint_sampler(ds, cfg, source=source, log=log)
@@ -235,7 +240,7 @@ def calibrate_joint(
     log(f"postures: {', '.join(postures)} (reference {postures[0]})")
     if (note := frf_note(cfg.frf_correction, obs[0], cfg.band_hz, ds["frequency"].values)) is not None:
         log(note)
-    samples, stats, t_sample = sample_posterior(setup, cfg, progress)
+    samples, stats, t_sample = sample_posterior(setup, cfg, progress, log)
     names = list(m.param_names)
     post = {k: samples[k] for k in POSTERIOR_DIMS if k in samples and k != "mu"}
     post["mu"] = samples["mu_posture"]
@@ -260,7 +265,7 @@ def calibrate_joint(
     constant["prior_change_log_scale"] = cfg.posture_effect_scale
     if setup.mu_informed is not None:
         constant["mu_informed"] = xr.DataArray(setup.mu_informed.astype(int), dims=["posture", "parameter"], coords=pp)
-    log(f"posterior predictive from {cfg.predictive_draws} thinned draws per posture ...")
+    stage(log, f"predictive ({cfg.predictive_draws} thinned draws per posture)")
     freqs_full = ds["frequency"].values.astype(float)
     spread = new_subject_spread(samples["tau"], samples.get("omega"))
     predictive = _stack([
@@ -271,6 +276,8 @@ def calibrate_joint(
     observed = _stack([observed_group(o, setup.use_am) for o in obs], postures)
     timings = {"lsq_seconds": setup.lsq_seconds, "sampling_seconds": t_sample,
                "total_seconds": time.perf_counter() - t0}
-    return assemble(post, dims, stats, samples["log_lik_subject"], coords,
-                    {"observed_data": observed, "constant_data": constant, "posterior_predictive": predictive},
-                    run_attributes(cfg, ds, source, data_sha256, timings))
+    idata = assemble(post, dims, stats, samples["log_lik_subject"], coords,
+                     {"observed_data": observed, "constant_data": constant, "posterior_predictive": predictive},
+                     run_attributes(cfg, ds, source, data_sha256, timings))
+    stamp_diagnostics(idata, diagnose(idata, cfg))
+    return idata

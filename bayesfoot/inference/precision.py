@@ -22,6 +22,7 @@ calibrates needs an ``if __name__ == "__main__"`` guard.
 from __future__ import annotations
 
 import multiprocessing
+import threading
 import warnings
 from concurrent.futures import ProcessPoolExecutor
 
@@ -30,6 +31,7 @@ import numpy as np
 from numpyro.infer import Predictive
 
 from bayesfoot.inference.config import RunConfig
+from bayesfoot.inference.progress import Report
 from bayesfoot.inference.sampling import LOGLIK_ERROR, latent_sites
 
 
@@ -38,16 +40,29 @@ def host_arrays(tree):
     return jax.tree_util.tree_map(lambda x: np.asarray(x) if isinstance(x, jax.Array) else x, tree)
 
 
-def sample_in_float32(setup, cfg: RunConfig, progress: bool) -> tuple[dict, dict, float]:
+def sample_in_float32(setup, cfg: RunConfig, progress: Report | None = None) -> tuple[dict, dict, float]:
     """(samples by chain, sampler statistics, sampling seconds) of NUTS run in float32; derived sites in float64.
 
     ``setup``: the run's :class:`~bayesfoot.inference.run.SamplerSetup` (one posture: it needs ``inputs``).
+    ``progress``: called here with the chains' reports (:data:`~bayesfoot.inference.progress.Report`), which the
+    sampler process sends through a queue.
     """
     if setup.inputs is None:
         raise ValueError("a float32 sampler needs the model's inputs (one posture)")
     payload = host_arrays((cfg, setup.prior, setup.inputs, setup.init, setup.inverse_mass))
-    with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
-        samples, stats, seconds, dtype = pool.submit(float32_child, payload, progress).result()
+    ctx = multiprocessing.get_context("spawn")
+    queue = ctx.Queue() if progress is not None else None
+    relay = threading.Thread(target=relay_reports, args=(queue, progress), daemon=True) if queue else None
+    try:
+        if relay is not None:
+            relay.start()
+        with ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=set_report_queue,
+                                 initargs=(queue,)) as pool:
+            samples, stats, seconds, dtype = pool.submit(float32_child, payload).result()
+    finally:  # the sampler process has exited: every report it sent is in the queue, before this end mark
+        if relay is not None:
+            queue.put(None)
+            relay.join(timeout=30)
     if dtype != "float32":
         raise RuntimeError(f"the float32 sampler process drew {dtype} samples")
     exact = with_float64_derived(setup.model_fn, samples)
@@ -56,7 +71,23 @@ def sample_in_float32(setup, cfg: RunConfig, progress: bool) -> tuple[dict, dict
     return exact, stats, seconds
 
 
-def float32_child(payload: tuple, progress: bool) -> tuple[dict, dict, float, str]:
+#: in the sampler process: where its chains' reports go (None: not reported)
+_REPORT_QUEUE = None
+
+
+def set_report_queue(queue) -> None:
+    """The sampler process's initializer: keep the queue its reports go to."""
+    global _REPORT_QUEUE
+    _REPORT_QUEUE = queue
+
+
+def relay_reports(queue, report: Report) -> None:
+    """Pass each report from ``queue`` to ``report`` until the end mark (None)."""
+    while (item := queue.get()) is not None:
+        report(*item)
+
+
+def float32_child(payload: tuple) -> tuple[dict, dict, float, str]:
     """In the spawned process: x64 off before anything is traced, the model rebuilt, NUTS run."""
     jax.config.update("jax_enable_x64", False)
     warnings.filterwarnings("ignore", message="Explicitly requested dtype")  # float64 host arrays become float32
@@ -66,7 +97,9 @@ def float32_child(payload: tuple, progress: bool) -> tuple[dict, dict, float, st
 
     cfg, prior, inputs, init, inverse_mass = payload
     model_fn = make_numpyro_model(get_model(cfg.model).response_function(cfg.posture), prior, inputs, cfg)
-    samples, stats, seconds = sample_model(model_fn, cfg, init, inverse_mass, progress)
+    queue = _REPORT_QUEUE
+    report = None if queue is None else (lambda *item: queue.put(item))
+    samples, stats, seconds = sample_model(model_fn, cfg, init, inverse_mass, report)
     return samples, stats, seconds, str(samples["mu"].dtype)
 
 

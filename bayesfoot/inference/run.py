@@ -43,8 +43,16 @@ from bayesfoot.inference.observations import (
     observations_from_dataset,
 )
 from bayesfoot.inference.priors import PopulationPrior, population_prior, toe_resonance_prior, toe_spread_prior
-from bayesfoot.inference.sampling import OPTIONAL_POPULATION_SITES, POPULATION_BLOCK, run_nuts, subject_block
+from bayesfoot.inference.progress import ChainMonitor, Report, progress_mode, say, stage
+from bayesfoot.inference.sampling import (
+    OPTIONAL_POPULATION_SITES,
+    POPULATION_BLOCK,
+    diagnose,
+    run_nuts,
+    subject_block,
+)
 from bayesfoot.inference.shear import apply_shear, sheared_inputs, with_toe_start
+from bayesfoot.inference.verdict import stamp_diagnostics
 from bayesfoot.models import get_model
 from bayesfoot.models.soft_tissue import with_soft_tissue
 
@@ -426,7 +434,7 @@ def prepare_sampler(
     t0 = time.perf_counter()
     lsq = None
     if cfg.init == "lsq":
-        log(f"least-squares start: {len(obs.subjects)} subjects ...")
+        stage(log, f"least-squares start ({len(obs.subjects)} subjects)")
         lsq = fit_lsq(obs, cfg.model, cfg.posture, bound_factor=cfg.prior_n, use_apparent_mass=use_am,
                       area_mask=area_mask, toe_factor=cfg.toe_resonance, noise_passes=lsq_noise_passes(cfg),
                       relative_noise=cfg.noise_scale == "relative")
@@ -552,22 +560,33 @@ def log_layout(m, setup: SamplerSetup, cfg: RunConfig, n_subjects: int, log: Cal
         f"posture {cfg.posture}, band {cfg.band_hz[0]:g}-{cfg.band_hz[1]:g} Hz, {n_subjects} subjects")
 
 
-def sample_posterior(setup: SamplerSetup, cfg: RunConfig, progress: bool) -> tuple[dict, dict, float]:
+def sample_posterior(setup: SamplerSetup, cfg: RunConfig, progress: bool, log: Callable[[str], None] = say
+                     ) -> tuple[dict, dict, float]:
     """Run NUTS; (samples by chain as numpy, sampler statistics, sampling seconds).
 
     ``cfg.precision`` "float32": in a float32 process of its own, the derived quantities then
-    recomputed in float64 here (:mod:`bayesfoot.inference.precision`).
+    recomputed in float64 here (:mod:`bayesfoot.inference.precision`). The stage goes to ``log``;
+    with ``progress`` each chain's progress too (:func:`~bayesfoot.inference.progress.progress_mode`: bars on a
+    terminal, else lines through ``log``).
     """
-    if cfg.precision == "float32":
-        from bayesfoot.inference.precision import sample_in_float32
+    monitor = ChainMonitor(cfg.chains, cfg.warmup, cfg.draws, progress_mode(progress), log)
+    stage(log, f"compiling the sampler (NUTS, {cfg.chains} chain{'s' if cfg.chains > 1 else ''}, {cfg.precision})"
+          + ("" if progress else "; then warm-up and sampling, progress not shown (--no-progress)"))
+    try:
+        if cfg.precision == "float32":
+            from bayesfoot.inference.precision import sample_in_float32
 
-        return sample_in_float32(setup, cfg, progress)
-    return sample_model(setup.model_fn, cfg, setup.init, setup.inverse_mass, progress)
+            return sample_in_float32(setup, cfg, monitor if progress else None)
+        return sample_model(setup.model_fn, cfg, setup.init, setup.inverse_mass, monitor if progress else None)
+    finally:
+        monitor.close()
 
 
-def sample_model(model_fn, cfg: RunConfig, init: dict | None, inverse_mass: dict | None, progress: bool
-                 ) -> tuple[dict, dict, float]:
-    """NUTS on ``model_fn`` in this process's precision: (samples by chain, sampler statistics, seconds)."""
+def sample_model(model_fn, cfg: RunConfig, init: dict | None, inverse_mass: dict | None,
+                 progress: Report | bool | None) -> tuple[dict, dict, float]:
+    """NUTS on ``model_fn`` in this process's precision: (samples by chain, sampler statistics, seconds).
+
+    ``progress``: as :func:`~bayesfoot.inference.sampling.run_nuts`'s."""
     t1 = time.perf_counter()
     mcmc = run_nuts(model_fn, cfg, init_values=init, inverse_mass=inverse_mass, progress=progress)
     samples = jax.block_until_ready(mcmc.get_samples(group_by_chain=True))  # JAX dispatches asynchronously
@@ -593,9 +612,16 @@ def assemble(posterior: dict, dims: dict, stats: dict, log_lik: np.ndarray, coor
 
 def calibrate(
     ds: xr.Dataset, cfg: RunConfig, source: str = "data", data_sha256: str = "", progress: bool = True,
-    log: Callable[[str], None] = print,
+    log: Callable[[str], None] = say,
 ) -> az.InferenceData:
-    """Fit the hierarchical model of one posture (or all, ``posture="all"``) and return the InferenceData."""
+    """Fit the hierarchical model of one posture (or all, ``posture="all"``) and return the InferenceData.
+
+    ``log`` gets each stage (``stage: ...``) and the run's notes; ``progress``: the chains' progress too
+    (:func:`sample_posterior`).
+
+    Every group's ``diagnostics`` attribute holds the run's convergence verdict
+    (:func:`bayesfoot.inference.verdict.stored_diagnostics` reads it).
+    """
     if cfg.posture == ALL_POSTURES:
         from bayesfoot.inference.joint import calibrate_joint
 
@@ -607,7 +633,7 @@ def calibrate(
     log_layout(m, setup, cfg, len(obs.subjects), log)
     if (note := frf_note(cfg.frf_correction, obs, cfg.band_hz, ds["frequency"].values)) is not None:
         log(note)
-    samples, stats, t_sample = sample_posterior(setup, cfg, progress)
+    samples, stats, t_sample = sample_posterior(setup, cfg, progress, log)
     names = list(m.param_names)
     coords = {"parameter": names, "subject": list(obs.subjects), "area": list(obs.areas)}
     coords |= am_discrepancy_coords(obs, cfg)
@@ -619,17 +645,19 @@ def calibrate(
         constant["lsq_average_theta"] = xr.DataArray(setup.lsq.average.theta, dims=["parameter"])
         constant["lsq_laplace_sd"] = xr.DataArray(subject_laplace_sds(setup.lsq), dims=["subject", "parameter"])
         constant["mu_informed"] = xr.DataArray(setup.mu_informed.astype(int), dims=["parameter"])
-    log(f"posterior predictive from {cfg.predictive_draws} thinned draws ...")
+    stage(log, f"predictive ({cfg.predictive_draws} thinned draws)")
     predictive = posterior_predictive(cfg.model, cfg.posture, samples, obs, ds["frequency"].values.astype(float),
                                       cfg.predictive_draws, cfg.seed, setup.use_am,
                                       transmissibility_noise_scale(obs, cfg), estimator_nodes(obs, cfg))
     timings = {"lsq_seconds": setup.lsq_seconds, "sampling_seconds": t_sample,
                "total_seconds": time.perf_counter() - t0}
-    return assemble(
+    idata = assemble(
         {k: samples[k] for k in POSTERIOR_DIMS if k in samples}, POSTERIOR_DIMS, stats, samples["log_lik_subject"],
         coords, {"observed_data": observed_group(obs, setup.use_am), "constant_data": constant,
                  "posterior_predictive": predictive},
         run_attributes(cfg, ds, source, data_sha256, timings))
+    stamp_diagnostics(idata, diagnose(idata, cfg))
+    return idata
 
 
 def read_run(path: str | os.PathLike) -> az.InferenceData:

@@ -9,11 +9,13 @@ from typing import NamedTuple
 import arviz as az
 import jax
 import numpy as np
-from numpyro.infer import MCMC, NUTS, init_to_median, init_to_value
+from numpyro.infer import NUTS, init_to_median, init_to_value
 
 from bayesfoot.errors import BayesfootError
+from bayesfoot.inference.chunked import ChunkedRun, run_chunked
 from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.hierarchical import SUBJECT_SITE_PREFIX, subject_site, toe_subject_site
+from bayesfoot.inference.progress import ChainMonitor, Report, progress_mode
 
 POPULATION_SITES = ("mu", "tau", "sigma_t", "sigma_am", "gain_sd", "gain_slope_sd", "rho_t", "rho_am", "toe_fr_hz",
                     "toe_zeta", "toe_fr_sd", "toe_zeta_sd", "am_delta", "am_subject_sd", "beta_mass", "omega")
@@ -101,11 +103,15 @@ def check_mass_windows(blocks: list[tuple[tuple[str, ...], int]], warmup: int) -
 
 def run_nuts(
     model_fn, cfg: RunConfig, init_values: dict | None = None, inverse_mass: dict | None = None,
-    progress: bool = True,
-) -> MCMC:
+    progress: Report | bool | None = None,
+) -> ChunkedRun:
     """Sample the posterior: diagonal mass, or (``cfg.dense_mass``) dense blocks per subject and population.
 
     ``inverse_mass``: a start by blocks of sites; a block the sampler keeps diagonal starts at its diagonal.
+    ``progress``: called on the host with each chain's progress between chunks of iterations
+    (:mod:`~bayesfoot.inference.chunked`); True: shown by a :class:`~bayesfoot.inference.progress.ChainMonitor`
+    (bars on a terminal); None or False: not reported. The draws do not depend on it, and are those of
+    ``numpyro.infer.MCMC`` for the seed.
     """
     trace = model_trace(model_fn) if cfg.dense_mass else None  # one trace for the blocks and their sizes
     dense = mass_blocks(model_fn, cfg, trace)
@@ -116,27 +122,18 @@ def run_nuts(
         sizes = {k: int(np.size(v["value"])) for k, v in trace.items()}
         check_mass_windows([(b, sum(sizes[k] for k in b)) for b in dense], cfg.warmup)
     init = init_to_value(values=init_values) if init_values else init_to_median(num_samples=15)
-    kernel = NUTS(
-        model_fn,
-        inverse_mass_matrix=inverse_mass,
-        target_accept_prob=cfg.target_accept,
-        max_tree_depth=cfg.max_tree_depth,
-        dense_mass=dense,
-        regularize_mass_matrix=cfg.regularize_mass,
-        init_strategy=init,
-    )
+    options = dict(inverse_mass_matrix=inverse_mass, target_accept_prob=cfg.target_accept,
+                   max_tree_depth=cfg.max_tree_depth, dense_mass=dense, regularize_mass_matrix=cfg.regularize_mass,
+                   init_strategy=init)
+    kernel = NUTS(model_fn, **options)
     parallel = jax.local_device_count() >= cfg.chains
-    mcmc = MCMC(
-        kernel,
-        num_warmup=cfg.warmup,
-        num_samples=cfg.draws,
-        num_chains=cfg.chains,
-        chain_method="parallel" if parallel else "sequential",
-        progress_bar=progress,
-    )
-    mcmc.run(jax.random.PRNGKey(cfg.seed), extra_fields=("diverging", "num_steps", "energy", "accept_prob",
-                                                          "adapt_state.step_size"))
-    return mcmc
+    monitor = ChainMonitor(cfg.chains, cfg.warmup, cfg.draws, progress_mode(True)) if progress is True else None
+    report = monitor or progress or None
+    try:
+        return run_chunked(kernel, cfg.seed, cfg.chains, cfg.warmup, cfg.draws, parallel, report)
+    finally:
+        if monitor is not None:
+            monitor.close()
 
 
 class Diagnostics(NamedTuple):

@@ -124,9 +124,9 @@ def test_write_and_reload(tiny_run, tmp_path):
 
 
 def test_cli_sample_end_to_end(cli_run_file):
-    """The shared command-line run (tests/shared_runs.py): --precision float32, --strict, the gain discrepancy."""
+    """The shared command-line run (tests/shared_runs.py): --precision float32, the gain discrepancy."""
     rc, text = cli_output(cli_run_file)
-    assert rc == 3  # --strict: a run this short fails the convergence checks, and says so
+    assert rc == 3  # a run this short fails the convergence checks, says so, and exits 3
     assert "CONVERGENCE CHECKS FAILED" in text and "SYNTHETIC" in text
     assert "k_e" in text and "thesis" in text
     assert "residual correlation between neighbouring fitted frequencies per area: heel" in text
