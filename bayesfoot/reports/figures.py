@@ -6,8 +6,6 @@ saves it (:func:`bayesfoot.reports.model_figure.save_figure_atomic`) and closes 
 
 from __future__ import annotations
 
-import math
-
 import matplotlib
 
 matplotlib.use("Agg")
@@ -49,10 +47,22 @@ def phase_deg(z: np.ndarray, axis: int = -1) -> np.ndarray:
     return np.degrees(np.unwrap(np.angle(z), axis=axis))
 
 
-def _draw_bands(ax, f, q, colour, label, alpha=(0.18, 0.38)) -> None:
-    ax.fill_between(f, q[0], q[4], color=colour, alpha=alpha[0], lw=0, label=f"{label} 90%")
-    ax.fill_between(f, q[1], q[3], color=colour, alpha=alpha[1], lw=0, label=f"{label} 50%")
-    ax.plot(f, q[2], color=colour, lw=1.2)
+def _draw_bands(ax, f, q, colour, label, alpha=(0.18, 0.38), zorder: float = 1.0, outline: str | None = None
+                ) -> None:
+    """50/90 % bands and median of quantiles ``q`` (5, F); ``outline`` a line style for the 90 % band's edges."""
+    ax.fill_between(f, q[0], q[4], color=colour, alpha=alpha[0], lw=0, label=f"{label} 90%", zorder=zorder)
+    ax.fill_between(f, q[1], q[3], color=colour, alpha=alpha[1], lw=0, label=f"{label} 50%", zorder=zorder + 0.1)
+    if outline:
+        for k in (0, 4):
+            ax.plot(f, q[k], color=colour, lw=0.8, ls=outline, zorder=zorder + 0.2)
+    ax.plot(f, q[2], color=colour, lw=1.3, zorder=zorder + 0.3)
+
+
+def _draw_predictive(ax, f, new_q, cohort_q) -> None:
+    """A new subject's bands (light orange, dashed edges) under the cohort mean's (blue, solid edges), so the
+    narrower cohort band stays visible inside the wider one."""
+    _draw_bands(ax, f, new_q, NEW, "new subject", alpha=(0.16, 0.30), zorder=1.0, outline="--")
+    _draw_bands(ax, f, cohort_q, COHORT, "cohort mean", alpha=(0.45, 0.75), zorder=3.0, outline="-")
 
 
 def _mark_band(ax, f_full, band_hz) -> None:
@@ -69,77 +79,95 @@ def _subject_data(view: PostureView) -> tuple[np.ndarray, np.ndarray]:
 
 
 def area_bands_figure(view: PostureView, band_hz: tuple[float, float], title: str) -> plt.Figure:
-    """Per area: |T| and phase vs frequency, data mean ± SD (thesis view) and 50/90 % predictive bands
-    of the cohort-mean response and of a new subject."""
+    """A row per area, magnitude |T| and phase vs frequency: data mean ± SD (thesis view) and 50/90 % predictive
+    bands of the cohort-mean response drawn over those of a new subject."""
     pp = view.predictive
     f_full = pp["frequency_full"].values
     fd, t = _subject_data(view)
     areas = [str(a) for a in pp["area"].values]
     coh = draws(complex_var(pp, "t_cohort_mean").transpose(*SAMPLE_DIMS, "frequency_full", "area"))
     new = draws(complex_var(pp, "t_new_subject").transpose(*SAMPLE_DIMS, "frequency_full", "area"))
-    fig, axes = plt.subplots(2, len(areas), figsize=(3.1 * len(areas), 5.6), sharex=True, constrained_layout=True)
-    axes = np.atleast_2d(axes).reshape(2, len(areas))
+    n = len(areas)
+    fig, axes = plt.subplots(n, 2, figsize=(6.6, 1.32 * n + 1.1), sharex=True, constrained_layout=True,
+                             squeeze=False)
     for i, a in enumerate(areas):
-        for row, fn, ylabel in ((0, np.abs, "|T| [-]"), (1, lambda z: phase_deg(z, axis=1), "phase [deg]")):
-            ax = axes[row, i]
+        for col, fn, ylabel in ((0, np.abs, "|T| [-]"), (1, lambda z: phase_deg(z, axis=1), "phase [deg]")):
+            ax = axes[i, col]
             _mark_band(ax, f_full, band_hz)
-            _draw_bands(ax, f_full, bands(fn(new[:, :, i])), NEW, "new subject")
-            _draw_bands(ax, f_full, bands(fn(coh[:, :, i])), COHORT, "cohort mean", alpha=(0.35, 0.65))
-            per_subject = np.abs(t[:, :, i]) if row == 0 else phase_deg(t[:, :, i], axis=1)
+            _draw_predictive(ax, f_full, bands(fn(new[:, :, i])), bands(fn(coh[:, :, i])))
+            per_subject = np.abs(t[:, :, i]) if col == 0 else phase_deg(t[:, :, i], axis=1)
             m, s = per_subject.mean(axis=0), per_subject.std(axis=0, ddof=1) if len(t) > 1 else 0 * fd
             ax.fill_between(fd, m - s, m + s, facecolor="none", edgecolor=DATA, hatch="////", lw=0.0,
-                            alpha=0.6, label="data mean ± SD")
-            mean_curve = np.abs(t[:, :, i].mean(0)) if row == 0 else phase_deg(t[:, :, i].mean(0))
-            ax.plot(fd, mean_curve, color="k", lw=1.1, ls="--", label="data cohort mean")
-            ax.set_ylabel(ylabel, fontsize=9)
+                            alpha=0.5, label="data mean ± SD", zorder=2)
+            mean_curve = np.abs(t[:, :, i].mean(0)) if col == 0 else phase_deg(t[:, :, i].mean(0))
+            ax.plot(fd, mean_curve, color="k", lw=1.1, ls="--", label="data cohort mean", zorder=4)
             _style(ax)
-            if row == 0:
-                ax.set_title(a, fontsize=10)
-            else:
-                ax.set_xlabel("frequency [Hz]", fontsize=9)
+            ax.set_ylabel(f"{a}\n{ylabel}" if col == 0 else ylabel, fontsize=8)
+            if i == 0:
+                ax.set_title("magnitude" if col == 0 else "phase", fontsize=9)
+            if i == n - 1:
+                ax.set_xlabel("frequency [Hz]", fontsize=8)
     handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncol=6, fontsize=8, frameon=False)
-    fig.suptitle(title, fontsize=11)
+    fig.legend(handles, labels, loc="outside lower center", ncol=3, fontsize=7.5, frameon=False)
+    fig.suptitle(title, fontsize=10)
     return fig
 
 
-def subjects_figure(view: PostureView, quantity: str, title: str) -> plt.Figure:
-    """Small multiples, one panel per subject: data (dots), median and 50/90 % bands of the subject's model curve
-    (|T| when ``quantity`` is "magnitude", unwrapped phase when "phase"), one colour per area."""
-    pp = view.predictive
-    f_full = pp["frequency_full"].values
-    fd, t = _subject_data(view)
-    subjects = [str(s) for s in pp["subject"].values]
-    areas = [str(a) for a in pp["area"].values]
-    ts = draws(complex_var(pp, "t_subject").transpose(*SAMPLE_DIMS, "subject", "frequency_full", "area"))
+#: colour limit of the residual strips: |z| = 3 is three half-widths of the 90 % predictive interval
+Z_LIMIT = 3.0
+
+
+def standardised_residuals(view: PostureView, quantity: str) -> np.ndarray:
+    """(subject, frequency, area) z = (datum − predictive median) / half-width of the central 90 % posterior
+    predictive interval of the replicated observation, for |T| (``quantity`` "magnitude") or the phase [deg]
+    (each replicate's phase relative to the subject's median model curve, so no wrapping); |z| > 1 is outside
+    the 90 % interval."""
+    dims = ("subject", "frequency", "area")
+    obs = complex_var(view.observed, "transmissibility").transpose(*dims).values
+    rep = draws(complex_var(view.predictive, "transmissibility").transpose(*SAMPLE_DIMS, *dims))
     if quantity == "magnitude":
-        model, data, ylabel = np.abs(ts), np.abs(t), "|T| [-]"
+        x, r = np.abs(obs), np.abs(rep)
     else:
-        model, data, ylabel = phase_deg(ts, axis=2), phase_deg(t, axis=1), "phase [deg]"
-    ncol = min(6, len(subjects))
-    nrow = math.ceil(len(subjects) / ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(2.6 * ncol, 2.1 * nrow + 0.6), sharex=True, sharey=True,
+        ref = np.exp(1j * np.angle(np.median(rep.real, 0) + 1j * np.median(rep.imag, 0)))
+        x, r = np.degrees(np.angle(obs / ref)), np.degrees(np.angle(rep / ref[None]))
+    lo, med, hi = np.quantile(r, [0.05, 0.5, 0.95], axis=0)
+    half = np.where(x >= med, hi - med, med - lo)
+    return (x - med) / np.where(half > 0, half, np.inf)
+
+
+def subjects_figure(view: PostureView, quantity: str, title: str) -> plt.Figure:
+    """Residual strips, one panel per area: a row per subject, a column per fitted frequency, coloured by the
+    standardised residual of :func:`standardised_residuals` (|T| when ``quantity`` is "magnitude", phase when
+    "phase"); white is the predictive median, |z| > 1 (outlined colours) outside the 90 % interval. The share of
+    each subject's points inside is written at the right of its row."""
+    from matplotlib.colors import BoundaryNorm
+
+    z = standardised_residuals(view, quantity)
+    f = view.observed["frequency"].values
+    subjects = [str(s) for s in view.observed["subject"].values]
+    areas = [str(a) for a in view.observed["area"].values]
+    edges = np.concatenate([[f[0] - (f[1] - f[0]) / 2], (f[1:] + f[:-1]) / 2, [f[-1] + (f[-1] - f[-2]) / 2]]) \
+        if len(f) > 1 else np.array([f[0] - 0.5, f[0] + 0.5])
+    levels = np.array([-Z_LIMIT, -2, -1, -0.5, 0.5, 1, 2, Z_LIMIT])
+    norm = BoundaryNorm(levels, 256, extend="both")
+    height = max(2.6, 0.2 * len(subjects) + 1.4)
+    fig, axes = plt.subplots(1, len(areas), figsize=(2.9 * len(areas), height), sharey=True,
                              constrained_layout=True, squeeze=False)
-    for k, ax in enumerate(axes.flat):
-        if k >= len(subjects):
-            ax.set_visible(False)
-            continue
-        for i, a in enumerate(areas):
-            q = bands(model[:, k, :, i])
-            c = AREA_COLOURS[i % len(AREA_COLOURS)]
-            ax.fill_between(f_full, q[0], q[4], color=c, alpha=0.18, lw=0)
-            ax.fill_between(f_full, q[1], q[3], color=c, alpha=0.35, lw=0)
-            ax.plot(f_full, q[2], color=c, lw=0.9)
-            ax.plot(fd, data[k, :, i], ".", ms=1.6, color=c, alpha=0.55, label=a)
-        ax.set_title(subjects[k], fontsize=8, pad=2)
-        _style(ax)
-        if k % ncol == 0:
-            ax.set_ylabel(ylabel, fontsize=8)
-        if k >= len(subjects) - ncol:
-            ax.set_xlabel("frequency [Hz]", fontsize=8)
-    handles, labels = axes.flat[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncol=len(areas), fontsize=8, markerscale=5,
-               frameon=False)
+    for i, (ax, a) in enumerate(zip(axes[0], areas)):
+        mesh = ax.pcolormesh(edges, np.arange(len(subjects) + 1) - 0.5, z[:, :, i], cmap="RdBu_r", norm=norm)
+        inside = np.mean(np.abs(z[:, :, i]) <= 1, axis=1)
+        for k, share in enumerate(inside):
+            ax.text(1.01, k, f"{100 * share:.0f}%", transform=ax.get_yaxis_transform(), va="center", fontsize=6,
+                    color="k" if share >= 0.8 else "#b00020")
+        ax.set_title(f"{a}: {100 * np.mean(np.abs(z[:, :, i]) <= 1):.0f} % inside", fontsize=9)
+        ax.set_xlabel("frequency [Hz]", fontsize=8)
+        ax.set_yticks(range(len(subjects)), subjects, fontsize=7 if len(subjects) <= 12 else 6)
+        ax.tick_params(axis="x", labelsize=7)
+    axes[0, 0].invert_yaxis()
+    axes[0, 0].set_ylabel("subject", fontsize=8)
+    bar = fig.colorbar(mesh, ax=axes[0].tolist(), shrink=0.95, pad=0.01, ticks=levels, aspect=15)
+    bar.set_label("z: |z| > 1 outside 90 %", fontsize=8)
+    bar.ax.tick_params(labelsize=7)
     fig.suptitle(title, fontsize=11)
     return fig
 
@@ -157,17 +185,16 @@ def apparent_mass_figure(view: PostureView, title: str) -> plt.Figure | None:
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), constrained_layout=True)
     for ax, fn, ylabel in ((axes[0], np.abs, "|apparent mass| / (M/2) [-]"),
                            (axes[1], lambda z: phase_deg(z, axis=-1), "phase [deg]")):
-        _draw_bands(ax, f, bands(fn(new)), NEW, "new subject")
-        _draw_bands(ax, f, bands(fn(coh)), COHORT, "cohort mean", alpha=(0.35, 0.65))
+        _draw_predictive(ax, f, bands(fn(new)), bands(fn(coh)))
         if "subject" in am_obs.dims:
             z = am_obs.transpose("subject", "frequency_am").values
             per = fn(z)
             m, s = per.mean(0), per.std(0, ddof=1) if len(z) > 1 else 0 * f
-            ax.fill_between(f, m - s, m + s, facecolor="none", edgecolor=DATA, hatch="////", lw=0, alpha=0.6,
-                            label="data mean ± SD")
-            ax.plot(f, fn(z.mean(0)), "k--", lw=1.1, label="data cohort mean")
+            ax.fill_between(f, m - s, m + s, facecolor="none", edgecolor=DATA, hatch="////", lw=0, alpha=0.5,
+                            label="data mean ± SD", zorder=2)
+            ax.plot(f, fn(z.mean(0)), "k--", lw=1.1, label="data cohort mean", zorder=4)
         else:
-            ax.plot(f, fn(am_obs.values), "k--", lw=1.1, label="data (cohort mean curve)")
+            ax.plot(f, fn(am_obs.values), "k--", lw=1.1, label="data (cohort mean curve)", zorder=4)
         ax.set(xlabel="frequency [Hz]", ylabel=ylabel)
         _style(ax)
     axes[0].legend(fontsize=8)
@@ -289,8 +316,9 @@ def _coord_value(coord: xr.DataArray, key: str):
 
 
 def diagnostics_figure(posterior: xr.Dataset, sample_stats: xr.Dataset, labels: list[str],
-                       title: str) -> plt.Figure:
-    """Trace (divergent draws marked) and per-chain rank histograms of the given (worst) quantities."""
+                       title: str, names: dict[str, str] | None = None) -> plt.Figure:
+    """Trace (divergent draws marked) and per-chain rank histograms of the given (worst) quantities (ArviZ
+    labels; ``names`` the labels to show for them)."""
     div = sample_stats["diverging"].transpose(*SAMPLE_DIMS).values.astype(bool)
     fig, axes = plt.subplots(len(labels), 2, figsize=(11, 1.9 * len(labels) + 0.8), constrained_layout=True,
                              squeeze=False, gridspec_kw={"width_ratios": [2.2, 1]})
@@ -309,7 +337,7 @@ def diagnostics_figure(posterior: xr.Dataset, sample_stats: xr.Dataset, labels: 
             hist, _ = np.histogram(ranks[c], bins=bins)
             ar.stairs(hist, bins, color=colour, lw=1.2)
         ar.axhline(n_draw / (len(bins) - 1), color="k", ls=":", lw=0.8)
-        at.set_ylabel(label, fontsize=8)
+        at.set_ylabel((names or {}).get(label, label), fontsize=8)
         ar.set_ylabel("count", fontsize=8)
         at.set_xlabel("draw", fontsize=8)
         ar.set_xlabel("rank of draw among all chains", fontsize=8)

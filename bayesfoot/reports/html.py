@@ -19,19 +19,24 @@ from bayesfoot.errors import BayesfootError
 CSS = """
 body{font-family:-apple-system,Segoe UI,Helvetica,Arial,sans-serif;max-width:1180px;margin:1.5em auto;
  padding:0 1em;color:#222;line-height:1.45}
-h1{font-size:1.55em;margin-bottom:.2em}h2{border-bottom:2px solid #ddd;padding-bottom:.2em;margin-top:1.8em}
+h1{font-size:1.45em;margin:.2em 0}h2{border-bottom:2px solid #ddd;padding-bottom:.2em;margin-top:1.8em}
+section:first-of-type h2{margin:.4em 0 .5em 0}
 h3{margin-bottom:.3em}
-.banner{background:#b00020;color:#fff;font-weight:bold;padding:.7em 1em;font-size:1.15em;border-radius:4px;
+.banner{background:#b00020;color:#fff;font-weight:bold;padding:.45em 1em;font-size:1.05em;border-radius:4px;
  letter-spacing:.03em}
 .ok{background:#e6f4ea;border-left:5px solid #1e8e3e;padding:.5em .9em}
 .fail{background:#fdecea;border-left:5px solid #b00020;padding:.5em .9em}
-.note{color:#555;font-size:.92em}
-table{border-collapse:collapse;font-size:.82em;margin:.4em 0 1em 0}
+.note{color:#555;font-size:.92em;margin:.5em 0 .2em 0}
+table{border-collapse:collapse;font-size:.8em;margin:.3em 0 .9em 0;line-height:1.25}
 th,td{border:1px solid #ccc;padding:2px 7px;text-align:right}th{background:#f2f2f2}
 td:first-child,th:first-child,td.t{text-align:left}
 figure{margin:1em 0 1.6em 0}figure img{max-width:100%;height:auto;border:1px solid #eee}
 figcaption{font-size:.9em;color:#444;margin-top:.3em}
-nav a{margin-right:.9em}
+nav{font-size:.85em}nav a{margin-right:.9em}
+.cols{display:flex;gap:1.2em;align-items:flex-start}.cols>div{flex:0 1 auto;min-width:0}
+.cols>div:first-child{flex:0 0 auto;max-width:52%}.cols figure{margin-top:0}
+.scroll{overflow-x:auto;max-width:100%}
+.verdict{font-size:1.02em;font-weight:bold;margin:0 0 .4em 0}
 """
 
 
@@ -39,11 +44,12 @@ nav a{margin-right:.9em}
 class Block:
     """One piece of a section: a paragraph, a table or a figure."""
 
-    kind: str  # "p", "note", "ok", "fail", "table", "figure"
+    kind: str  # "p", "note", "ok", "fail", "table", "figure", "columns"
     text: str = ""
     table: pd.DataFrame | None = None
     png: bytes = b""
     file: str = ""  # name of the PNG/CSV written beside the HTML
+    columns: list[list[Block]] = field(default_factory=list)  # kind "columns": blocks side by side
 
 
 @dataclass
@@ -62,6 +68,11 @@ class Section:
 
     def figure(self, png: bytes, caption: str, file: str) -> Section:
         self.blocks.append(Block("figure", text=caption, png=png, file=file))
+        return self
+
+    def columns(self, *parts: Section) -> Section:
+        """The blocks of each of ``parts`` side by side (one column each; they wrap on a narrow page)."""
+        self.blocks.append(Block("columns", columns=[list(p.blocks) for p in parts]))
         return self
 
 
@@ -84,12 +95,15 @@ def table_html(df: pd.DataFrame) -> str:
 
 
 def _block_html(b: Block) -> str:
-    if b.kind in ("p", "note", "ok", "fail"):
+    if b.kind == "columns":
+        return ('<div class="cols">' + "".join("<div>" + "".join(_block_html(c) for c in col) + "</div>"
+                                               for col in b.columns) + "</div>")
+    if b.kind.split()[0] in ("p", "note", "ok", "fail"):  # "ok verdict": two CSS classes
         cls = "" if b.kind == "p" else f' class="{b.kind}"'
         return f"<p{cls}>{html.escape(b.text)}</p>"
     if b.kind == "table":
         link = f' <a href="{html.escape(b.file)}">CSV</a>' if b.file else ""
-        return f'<p class="note">{html.escape(b.text)}{link}</p>{table_html(b.table)}'
+        return f'<p class="note">{html.escape(b.text)}{link}</p><div class="scroll">{table_html(b.table)}</div>'
     if b.kind == "figure":
         data = base64.b64encode(b.png).decode("ascii")
         return (f'<figure><img alt="{html.escape(b.file)}" src="data:image/png;base64,{data}">'

@@ -8,14 +8,13 @@ import os
 import shutil
 from collections.abc import Callable
 from pathlib import Path
-from types import SimpleNamespace
 
 import matplotlib.pyplot as plt
 import pandas as pd
 
-from bayesfoot.inference.sampling import diagnose
+from bayesfoot.errors import BayesfootError
 from bayesfoot.models import get_model
-from bayesfoot.reports import figures, tables
+from bayesfoot.reports import figures, settings, tables, verdict
 from bayesfoot.reports.html import Section, check_output_dir, new_temp_dir, render_page, replace_directory
 from bayesfoot.reports.model_figure import save_figure_atomic
 from bayesfoot.reports.runfile import is_joint, load_run, posture_view, postures, run_attrs
@@ -26,6 +25,8 @@ SYNTHETIC_BANNER = ("SYNTHETIC DATA: this report was made from simulated data (t
                     "another generated file), not from measurements of people.")
 #: how many of the worst-mixing quantities get trace and rank plots
 N_WORST = 4
+#: how many of the worst-mixing quantities the diagnostics section lists (the CSV has them all)
+N_WORST_ROWS = 8
 
 
 def default_report_dir(run_path: str | os.PathLike) -> Path:
@@ -56,23 +57,16 @@ class _Writer:
         return name
 
 
-def _run_section(attrs: dict, joint: bool) -> Section:
-    cfg = attrs["run_config"]
-    rows = [
-        ("model", attrs["model"]), ("posture", attrs["posture"]),
-        ("band [Hz]", f"{attrs['band_hz'][0]:g}–{attrs['band_hz'][1]:g}"),
-        ("data", attrs.get("data_title", "")), ("data file", attrs.get("data_source", "")),
-        ("data sha256", attrs.get("data_sha256", "")), ("synthetic", "yes" if attrs["synthetic"] else "no"),
-        ("bayesfoot version", attrs.get("bayesfoot_version", "")),
-        ("chains × (warm-up + draws)", f"{cfg.get('chains')} × ({cfg.get('warmup')} + {cfg.get('draws')})"),
-        ("likelihood", cfg.get("likelihood", "")), ("random effects", cfg.get("random_effects", "")),
-        ("discrepancy", cfg.get("discrepancy", "")), ("prior bound factor n", cfg.get("prior_n", "")),
-        ("apparent mass fitted", cfg.get("use_apparent_mass", "")),
-        ("transmissibility noise scale", cfg.get("noise_scale", "absolute")),
-        ("sampling time [s]", attrs.get("sampling_seconds", "")), ("total time [s]", attrs.get("total_seconds", "")),
-    ]
-    s = Section("Run", "run")
-    s.table(pd.DataFrame(rows, columns=["setting", "value"]), "From the run file's attributes.")
+def _run_section(attrs: dict, joint: bool, w: _Writer) -> Section:
+    s = Section("Run settings", "run")
+    try:
+        table = settings.run_settings_table(attrs)
+        note = ("Generated from the run configuration stored in the run file (every option as resolved for this "
+                "run), the data's name and sha256, and the run's provenance.")
+    except BayesfootError as exc:
+        table = pd.DataFrame(settings.data_rows(attrs) + settings.provenance_rows(attrs), columns=settings.COLUMNS)
+        note = f"Data and provenance only: {exc}."
+    s.table(table, note, w.table(table, "table_run.csv"))
     if joint:
         s.p("Joint run over postures (--posture all): population medians per posture, subject spread τ shared.")
     return s
@@ -85,7 +79,12 @@ def _how_to_read() -> Section:
         "population (its parameters from μ and τ) — where one more person's curve would lie. Dark band 50 %, "
         "light band 90 %, line the median. Hatched grey: data mean ± SD over subjects, the thesis's view; dashed "
         "black: the data's complex cohort mean. Grey background: outside the band that was fitted "
-        "(extrapolation).")
+        "(extrapolation). The blue bands are drawn over the orange ones, with solid edges (orange: dashed), so "
+        "the narrower cohort band stays visible inside the new subject's.")
+    s.p("Residual strips (Subjects): one row per subject and one column per fitted frequency, per area, coloured "
+        "by the datum's distance from the posterior predictive median in units of the half-width of its 90 % "
+        "interval: pale within ±0.5, deeper colours beyond ±1 (outside the interval), red above, blue below. "
+        "Scattered colours are noise; a stretch of one colour along a row is that subject's systematic misfit.")
     s.p("Coverage: the share of observed points (real and imaginary parts) inside the 90 % posterior predictive "
         "interval of the replicated observations (model plus noise). Near 90 % is calibrated; much lower means "
         "the model or the noise model misses structure (the bands are too narrow); much higher means the noise "
@@ -103,17 +102,10 @@ def _how_to_read() -> Section:
 
 
 def _posture_sections(view, attrs: dict, w: _Writer, suffix: str, tag: str) -> tuple[list[Section], dict]:
-    model, band = attrs["model"], attrs["band_hz"]
+    model = attrs["model"]
     head = f"{model}, {view.posture}" + (" — SYNTHETIC DATA" if attrs["synthetic"] else "")
     out: list[Section] = []
     key: dict = {}
-
-    s = Section(f"Transmissibility per area{tag}", f"areas{suffix}")
-    png = w.figure(figures.area_bands_figure(view, band, f"Transmissibility per area: {head}"),
-                   f"fig_areas{suffix}.png")
-    s.figure(png, "Magnitude and phase per area: data mean ± SD and posterior predictive 50/90 % bands of the "
-             "cohort mean (blue) and of a new subject (orange).", f"fig_areas{suffix}.png")
-    out.append(s)
 
     s = Section(f"Error and coverage{tag}", f"errors{suffix}")
     cov = tables.coverage_table(view)
@@ -129,9 +121,13 @@ def _posture_sections(view, attrs: dict, w: _Writer, suffix: str, tag: str) -> t
     s = Section(f"Subjects{tag}", f"subjects{suffix}")
     for q in ("magnitude", "phase"):
         name = f"fig_subjects_{q}{suffix}.png"
-        png = w.figure(figures.subjects_figure(view, q, f"Per subject, {q}: {head}"), name)
-        s.figure(png, f"Per subject {q}: data (dots) and the 50/90 % posterior bands of the subject's "
-                 "noise-free model curve, one colour per area.", name)
+        png = w.figure(figures.subjects_figure(view, q, f"Each subject's fit, {q}: {head}"), name)
+        s.figure(png, f"Residual strips of the {q}: per area, a row per subject and a column per fitted "
+                 "frequency, coloured by (datum − posterior predictive median) / half-width of the 90 % posterior "
+                 "predictive interval of the replicated datum. White: on the median; |value| > 1 (the deeper "
+                 "colours): outside the 90 % interval; red above, blue below. Right of each row: the share of the "
+                 "subject's points inside the interval. A run of one colour along a row is a systematic misfit "
+                 "of that subject.", name)
     out.append(s)
 
     fig = figures.apparent_mass_figure(view, f"Apparent mass: {head}")
@@ -144,14 +140,18 @@ def _posture_sections(view, attrs: dict, w: _Writer, suffix: str, tag: str) -> t
 
     s = Section(f"Parameters{tag}", f"parameters{suffix}")
     pop = tables.population_table(view, model)
-    s.table(pop, "Population medians exp(μ) with 90 % intervals next to the thesis values (prior centre, thesis "
-            "Table 17) and the prior 90 % interval; subject spread τ (log units), and with --posture-deviation "
-            "the spread ω of a subject's deviation from posture to posture (log units); prior-to-posterior "
-            "contraction 1 − var_post/var_prior; whether the data inform μ (median subject least-squares sd "
-            "/ √subjects below half the prior sd).", w.table(pop, f"table_parameters{suffix}.csv"))
+    csv = w.table(pop, f"table_parameters{suffix}.csv")
+    medians, spread = tables.split_population_table(pop)
+    s.table(medians, "Population medians exp(μ) with 90 % intervals next to the thesis values (prior centre, "
+            "thesis Table 17) and the prior 90 % interval; prior-to-posterior contraction 1 − var_post/var_prior; "
+            "whether the data inform μ (median subject least-squares sd / √subjects below half the prior sd). "
+            "The CSV holds this table and the next in one.", csv)
+    s.table(spread, "Subject spread τ (log units; pooled: one value for every subject, τ ≡ 0) with its "
+            "contraction" + (", and the spread ω of a subject's deviation from posture to posture (log units, "
+                             "--posture-deviation)" if "omega median" in spread else "") + ".", csv)
     noise = tables.noise_table(view)
     s.table(noise, "Noise scales (sd of the real and imaginary residual parts; with the relative "
-            "transmissibility noise scale of the Run table, sigma_t is that sd over the datum's gain |T|).",
+            "transmissibility noise scale (Run settings), sigma_t is that sd over the datum's gain |T|).",
             w.table(noise, f"table_noise{suffix}.csv"))
     top = tables.strongest_correlations(view)
     s.table(top, "Strongest posterior correlations between population-level quantities.",
@@ -160,16 +160,46 @@ def _posture_sections(view, attrs: dict, w: _Writer, suffix: str, tag: str) -> t
     s.figure(w.figure(figures.correlation_figure(view, top, f"Posterior dependencies: {head}"), name),
              "Correlation matrix of μ and log τ, and the six strongest pairs.", name)
     key["contraction"] = pop[["parameter", "contraction mu", "data inform mu"]]
+    key["population"] = pop
     out.append(s)
     return out, key
+
+
+def _answer_section(idata, attrs: dict, views: list, pops: dict, w: _Writer, joint: bool) -> tuple[Section, object]:
+    """The first section: the verdict, the population values with 90 % intervals, and the per-area fit."""
+    max_depth = attrs["run_config"].get("max_tree_depth")
+    diag, source = verdict.run_diagnostics(idata)
+    s = Section("Verdict and population values", "answer")
+    left = Section("", "")
+    left.p(verdict.verdict_text(diag, idata), "ok verdict" if diag.ok else "fail verdict")
+    left.table(verdict.checks_table(diag, max_depth),
+               "Convergence checks (" + ("as stored in the run file" if source == "stored" else "from the draws")
+               + "; see Diagnostics).")
+    answer = tables.answer_table(pops)
+    left.table(answer, "Population median exp(μ), 90 % interval" + ("" if joint else ", thesis value V0")
+               + "; subject spread τ (log units). *: not informed by the data. More in Parameters.")
+    right = Section("", "")
+    model = attrs["model"]
+    for v in views:
+        suffix, tag = (f"_{v.posture}", f" ({v.posture})") if joint else ("", "")
+        head = f"{model}, {v.posture}" + (" — SYNTHETIC DATA" if attrs["synthetic"] else "")
+        name = f"fig_areas{suffix}.png"
+        png = w.figure(figures.area_bands_figure(v, attrs["band_hz"], f"Fit per area: {head}"), name)
+        right.figure(png, f"Fit per area{tag}: magnitude and phase; data mean ± SD (hatched) and the data's "
+                     "cohort mean (dashed); posterior predictive 50/90 % bands of the cohort mean (blue, solid "
+                     "edges) over those of a new subject from the population (orange, dashed edges). Grey: "
+                     "outside the fitted band.", name)
+    s.columns(left, right)
+    return s, diag
 
 
 def build_report(run_path: str | os.PathLike, out_dir: str | os.PathLike | None = None,
                  log: Callable[[str], None] = print) -> Path:
     """Write ``out_dir`` (default ``RUN_report`` beside the run) holding report.html, PNGs and CSVs.
 
-    The directory is assembled under a temporary name and renamed into place, so a failure never leaves a
-    half-written report; an existing earlier report at ``out_dir`` is replaced whole.
+    The page opens with the verdict, the population values and the per-area fit; the run settings come after
+    the results. The directory is assembled under a temporary name and renamed into place, so a failure never
+    leaves a half-written report; an existing earlier report at ``out_dir`` is replaced whole.
     """
     idata = load_run(run_path)
     out = Path(out_dir) if out_dir is not None else default_report_dir(run_path)
@@ -180,11 +210,14 @@ def build_report(run_path: str | os.PathLike, out_dir: str | os.PathLike | None 
     tmp = new_temp_dir(out)
     try:
         w = _Writer(tmp)
-        sections = [_run_section(attrs, joint)]
+        views = [posture_view(idata, p) for p in postures(idata)]
+        pops = {v.posture: tables.population_table(v, attrs["model"]) for v in views}
+        log("report: verdict, population values and the fit per area ...")
+        answer, diag = _answer_section(idata, attrs, views, pops, w, joint)
+        sections = [answer]
         summary = Section("Summary", "summary")
         sections.append(summary)
         keys = {}
-        views = [posture_view(idata, p) for p in postures(idata)]
         for v in views:
             log(f"report: figures and tables for posture {v.posture} ...")
             suffix, tag = (f"_{v.posture}", f" ({v.posture})") if joint else ("", "")
@@ -212,10 +245,10 @@ def build_report(run_path: str | os.PathLike, out_dir: str | os.PathLike | None 
             sections.append(s)
 
         log("report: diagnostics ...")
-        diag_sec, verdict = _diagnostics_section(idata, attrs, w)
-        sections.append(diag_sec)
+        sections.append(_diagnostics_section(idata, attrs, w, diag))
+        sections.append(_run_section(attrs, joint, w))
         sections.append(_how_to_read())
-        _fill_summary(summary, verdict, keys, attrs)
+        _fill_summary(summary, diag, keys, attrs)
 
         title = f"bayesfoot uncertainty report: {attrs['model']}, posture {attrs['posture']}"
         page = render_page(title, SYNTHETIC_BANNER if attrs["synthetic"] else None, sections)
@@ -229,37 +262,34 @@ def build_report(run_path: str | os.PathLike, out_dir: str | os.PathLike | None 
     return out
 
 
-def _diagnostics_section(idata, attrs: dict, w: _Writer) -> tuple[Section, object]:
+def _diagnostics_section(idata, attrs: dict, w: _Writer, diag) -> Section:
     max_depth = attrs["run_config"].get("max_tree_depth")
-    verdict = diagnose(idata, SimpleNamespace(max_tree_depth=max_depth or 10))
     s = Section("Diagnostics", "diagnostics")
-    if verdict.ok:
-        s.p("Convergence checks passed (R-hat ≤ 1.01, bulk ESS ≥ 400, no divergences, E-BFMI ≥ 0.3).", "ok")
-    else:
-        s.p("CONVERGENCE CHECKS FAILED: " + "; ".join(verdict.failures) + ". Do not interpret these results; "
-            "see 'How to read this report'.", "fail")
+    s.p(verdict.verdict_text(diag, idata), "ok" if diag.ok else "fail")
     dt = tables.diagnostics_table(idata)
-    s.table(dt, "R-hat, effective sample sizes and Monte Carlo standard errors of the population-level "
-            "quantities, worst R-hat first (pooled τ ≡ 0 omitted).", w.table(dt, "table_diagnostics.csv"))
+    csv = w.table(dt, "table_diagnostics.csv")
+    by_site = tables.diagnostics_by_site(dt)
+    s.table(by_site, "Per site (variable): worst R-hat and lowest bulk and tail ESS over its quantities "
+            "(pooled τ ≡ 0 omitted). The CSV lists every quantity.", csv)
+    worst = tables.worst_quantities(dt, N_WORST_ROWS)
+    s.table(worst, f"The {len(worst)} quantities with the highest R-hat, with their effective sample sizes and "
+            "Monte Carlo standard errors.", csv)
     st = tables.sampler_table(idata, max_depth)
     s.table(st, "Sampler statistics per chain.", w.table(st, "table_sampler.csv"))
     sub = tables.subject_diagnostics(idata)
     s.p(f"Subject-level values θ: worst R-hat {sub['max R-hat']:.3f}, lowest bulk ESS {sub['min ESS bulk']:.0f}.")
-    worst = list(dt["quantity"].head(N_WORST))
+    top = list(dt["quantity"].head(N_WORST))
     name = "fig_diagnostics.png"
-    s.figure(w.figure(figures.diagnostics_figure(idata.posterior, idata.sample_stats, worst,
-                                                 "Worst-mixing population quantities (highest R-hat)"), name),
+    s.figure(w.figure(figures.diagnostics_figure(idata.posterior, idata.sample_stats, top,
+                                                 "Worst-mixing population quantities (highest R-hat)",
+                                                 names=dict(zip(dt["quantity"], dt["label"]))), name),
              "Trace and rank histograms of the quantities with the highest R-hat.", name)
-    return s, verdict
+    return s
 
 
-def _fill_summary(summary: Section, verdict, keys: dict, attrs: dict) -> None:
+def _fill_summary(summary: Section, diag, keys: dict, attrs: dict) -> None:
     if attrs["synthetic"]:
         summary.p("Made from SYNTHETIC data: the numbers describe a simulated cohort.", "fail")
-    if verdict.ok:
-        summary.p("Convergence checks passed.", "ok")
-    else:
-        summary.p("Convergence checks FAILED: " + "; ".join(verdict.failures), "fail")
     for p, k in keys.items():
         decided = k["contraction"][k["contraction"]["contraction mu"] > 0.9]["parameter"].tolist()
         prior_only = k["contraction"][k["contraction"]["contraction mu"] < 0.2]["parameter"].tolist()
@@ -271,4 +301,4 @@ def _fill_summary(summary: Section, verdict, keys: dict, attrs: dict) -> None:
                   + (f" The subjects' least-squares fits leave {', '.join(free)} free, so the data do not inform "
                      "their population values: their intervals are the prior's, shaped by the model's misfit, "
                      "and are not measurements." if free else "")
-                  + ("" if verdict.ok else " The run failed its convergence checks: these numbers are not reliable."))
+                  + ("" if diag.ok else " The run failed its convergence checks: these numbers are not reliable."))

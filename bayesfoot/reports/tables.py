@@ -12,6 +12,7 @@ import arviz as az
 import numpy as np
 import pandas as pd
 
+from bayesfoot.inference.labels import readable_labels
 from bayesfoot.inference.lsq import thesis_epsilon
 from bayesfoot.inference.sampling import POPULATION_SITES as INFERENCE_POPULATION_SITES
 from bayesfoot.inference.sampling import population_summary
@@ -82,6 +83,59 @@ def population_table(view: PostureView, model: str) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+#: columns of :func:`population_table` in the page's table of population medians; the rest go to the spread table
+MEDIAN_COLUMNS = ["parameter", "alias", "units", "thesis V0", "prior 5%", "prior 95%", "median", "5%", "95%",
+                  "median / V0", "contraction mu", "data inform mu"]
+
+
+def split_population_table(pop: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(population medians, subject spread) halves of :func:`population_table`, each narrow enough for a page;
+    the spread half has τ, its contraction and (joint runs with posture deviations) ω."""
+    spread = ["parameter", "subject effect"] + [c for c in pop.columns if c.startswith(("tau", "contraction tau",
+                                                                                         "omega"))]
+    return pop[MEDIAN_COLUMNS], pop[spread]
+
+
+def readable_number(x: float, digits: int = 4) -> str:
+    """``x`` to ``digits`` significant figures without an exponent between 0.001 and 10⁷ (thousands separated by
+    thin spaces: 164 600), else in scientific notation."""
+    x = float(x)
+    if not np.isfinite(x):
+        return "–"
+    if x == 0 or not 1e-3 <= abs(x) < 1e7:
+        return f"{x:.{digits - 1}e}" if x else "0"
+    decimals = digits - 1 - int(np.floor(np.log10(abs(x))))
+    return f"{round(x, decimals):,.{max(0, decimals)}f}".replace(",", "\u2009")
+
+
+def _g(x: float) -> str:
+    return readable_number(x)
+
+
+def _interval(lo: float, hi: float) -> str:
+    return f"[{_g(lo)}, {_g(hi)}]"
+
+
+def answer_table(pops: dict[str, pd.DataFrame]) -> pd.DataFrame:
+    """The first screen's population table from :func:`population_table` of each posture: per parameter the
+    population median exp(μ) with its 90 % interval (one column per posture of a joint run), the thesis value,
+    and the subject spread τ (median and 90 % interval, or pooled)."""
+    first = next(iter(pops.values()))
+    out = pd.DataFrame({"parameter": first["parameter"], "units": first["units"]})
+    for p, pop in pops.items():
+        head = "" if len(pops) == 1 else f"{p}: "
+        out[f"{head}median"] = [_g(x) for x in pop["median"]]
+        out[f"{head}90 % interval"] = [_interval(lo, hi) for lo, hi in zip(pop["5%"], pop["95%"])]
+        if len(pops) == 1:
+            out["thesis V0"] = [_g(x) for x in pop["thesis V0"]]
+    out["subject spread τ"] = [f"{_g(m)} {_interval(lo, hi)}" if e == "random" else "pooled"
+                               for m, lo, hi, e in zip(first["tau median"], first["tau 5%"], first["tau 95%"],
+                                                       first["subject effect"])]
+    free = first["data inform mu"] == "no"
+    out["parameter"] = [f"{n} *" if f else n for n, f in zip(out["parameter"], free)]
+    return out
+
+
 def noise_table(view: PostureView) -> pd.DataFrame:
     """Noise scales (real/imaginary sd of a transmissibility residual) per area, and of the apparent mass."""
     post = view.posterior
@@ -129,13 +183,35 @@ def change_table(idata: az.InferenceData) -> pd.DataFrame | None:
 
 def diagnostics_table(idata: az.InferenceData) -> pd.DataFrame:
     """R-hat, bulk/tail ESS and MCSE of every population-level quantity (pooled τ ≡ 0 left out),
-    worst first (highest R-hat)."""
+    worst first (highest R-hat): ``quantity`` the ArviZ label, ``label`` as people read it
+    (:func:`bayesfoot.inference.labels.readable_labels`), ``site`` the variable."""
     summ = population_summary(idata, POPULATION_SITES, kind="diagnostics", round_to="none")
     summ = summ.rename(columns={"r_hat": "R-hat", "ess_bulk": "ESS bulk", "ess_tail": "ESS tail",
                                 "mcse_mean": "MCSE mean", "mcse_sd": "MCSE sd"})
     summ.index.name = "quantity"
     summ = summ[["R-hat", "ESS bulk", "ESS tail", "MCSE mean", "MCSE sd"]]
-    return summ.sort_values("R-hat", ascending=False, na_position="first").reset_index()
+    out = summ.sort_values("R-hat", ascending=False, na_position="first").reset_index()
+    out.insert(1, "label", readable_labels(out["quantity"], idata))
+    out.insert(2, "site", [q.partition("[")[0] for q in out["quantity"]])
+    return out
+
+
+def diagnostics_by_site(dt: pd.DataFrame) -> pd.DataFrame:
+    """Per site (variable) of :func:`diagnostics_table`: how many quantities, the worst R-hat and lowest bulk and
+    tail ESS with the quantity at which each occurs; worst R-hat first."""
+    rows = []
+    for site, g in dt.groupby("site", sort=False):  # dt is worst R-hat first, NaN first: a group's first row
+        low = g.sort_values("ESS bulk", na_position="first").iloc[0]
+        rows.append({"site": site, "quantities": len(g),
+                     "worst R-hat": g["R-hat"].iloc[0], "worst R-hat at": g["label"].iloc[0],
+                     "lowest ESS bulk": low["ESS bulk"], "lowest ESS bulk at": low["label"],
+                     "lowest ESS tail": g["ESS tail"].min()})
+    return pd.DataFrame(rows).sort_values("worst R-hat", ascending=False, na_position="first").reset_index(drop=True)
+
+
+def worst_quantities(dt: pd.DataFrame, n: int = 8) -> pd.DataFrame:
+    """The ``n`` quantities of :func:`diagnostics_table` with the highest R-hat, labelled as people read them."""
+    return dt.head(n).drop(columns=["quantity", "site"]).rename(columns={"label": "quantity"})
 
 
 def subject_diagnostics(idata: az.InferenceData) -> dict:

@@ -26,7 +26,9 @@ pytestmark = pytest.mark.timeout(900)  # stall guard; a loaded 2-core machine ne
 SINGLE_FIGURES = ["fig_areas.png", "fig_subjects_magnitude.png", "fig_subjects_phase.png", "fig_apparent_mass.png",
                   "fig_correlations.png", "fig_prior_posterior.png", "fig_diagnostics.png"]
 SINGLE_TABLES = ["table_coverage.csv", "table_epsilon.csv", "table_parameters.csv", "table_noise.csv",
-                 "table_correlations.csv", "table_diagnostics.csv", "table_sampler.csv"]
+                 "table_correlations.csv", "table_diagnostics.csv", "table_sampler.csv", "table_run.csv"]
+#: tables on the page: the checks and the population values first, the parameters, and the diagnostics in two each
+N_PAGE_TABLES = len(SINGLE_TABLES) + 4
 VOID = {"meta", "img", "br", "hr", "input", "link", "col", "area", "base", "wbr", "source"}
 
 
@@ -94,7 +96,7 @@ def test_html_well_formed_self_contained_with_banner(report_dir):
     assert sum(1 for t, a in p.tags if t == "div" and a.get("class") == "banner") == 1
     # every table is shown, with its CSV linked
     n_tables = sum(1 for t, _ in p.tags if t == "table")
-    assert n_tables == len(SINGLE_TABLES) + 1  # + the run settings table
+    assert n_tables == N_PAGE_TABLES
     linked = {a["href"] for t, a in p.tags if t == "a" and not a.get("href", "#").startswith("#")}
     assert linked == set(SINGLE_TABLES)
     assert "CONVERGENCE CHECKS FAILED" in text  # a 25-draw run cannot pass, and the report says so
