@@ -13,6 +13,7 @@ import matplotlib.pyplot as plt
 import pandas as pd
 
 from bayesfoot.errors import BayesfootError
+from bayesfoot.inference.summary import bundled_cohort_sha256, synthetic_banner
 from bayesfoot.models import get_model
 from bayesfoot.reports import figures, settings, tables, verdict
 from bayesfoot.reports.html import Section, check_output_dir, new_temp_dir, render_page, replace_directory
@@ -21,8 +22,6 @@ from bayesfoot.reports.runfile import is_joint, load_run, posture_view, postures
 
 REPORT_HTML = "report.html"
 DPI = 110
-SYNTHETIC_BANNER = ("SYNTHETIC DATA: this report was made from simulated data (the bundled synthetic cohort or "
-                    "another generated file), not from measurements of people.")
 #: how many of the worst-mixing quantities get trace and rank plots
 N_WORST = 4
 #: how many of the worst-mixing quantities the diagnostics section lists (the CSV has them all)
@@ -251,7 +250,7 @@ def build_report(run_path: str | os.PathLike, out_dir: str | os.PathLike | None 
         _fill_summary(summary, diag, keys, attrs)
 
         title = f"bayesfoot uncertainty report: {attrs['model']}, posture {attrs['posture']}"
-        page = render_page(title, SYNTHETIC_BANNER if attrs["synthetic"] else None, sections)
+        page = render_page(title, synthetic_banner_text(attrs), sections)
         (tmp / REPORT_HTML).write_text(page, encoding="utf-8")
         (tmp / "run.json").write_text(json.dumps({"run_file": str(Path(run_path).resolve()),
                                                   "files": sorted(w.files + [REPORT_HTML])}, indent=1))
@@ -260,6 +259,13 @@ def build_report(run_path: str | os.PathLike, out_dir: str | os.PathLike | None 
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return out
+
+
+def synthetic_banner_text(attrs: dict) -> str | None:
+    """The report's banner for a run of synthetic data, naming them (the bundled cohort, or a file marked synthetic
+    with its title, as the console summary does); None for a run of measured data."""
+    line = synthetic_banner(attrs, bundled_cohort_sha256())
+    return None if line is None else line.strip("* ")
 
 
 def _diagnostics_section(idata, attrs: dict, w: _Writer, diag) -> Section:

@@ -18,7 +18,7 @@ from bayesfoot.cli import main
 from bayesfoot.errors import BayesfootError
 from bayesfoot.models import get_model
 from bayesfoot.reports import figures, tables
-from bayesfoot.reports.report import REPORT_HTML, SYNTHETIC_BANNER, build_report
+from bayesfoot.reports.report import REPORT_HTML, build_report
 from bayesfoot.reports.runfile import posture_view
 
 pytestmark = pytest.mark.timeout(900)  # stall guard; a loaded 2-core machine needs minutes for the fixture run
@@ -92,7 +92,7 @@ def test_html_well_formed_self_contained_with_banner(report_dir):
     assert not any(t in ("script", "link", "iframe") for t, _ in p.tags)
     assert not any(v.startswith(("http:", "https:", "//")) for _, a in p.tags for v in a.values() if v)
     text = " ".join(p.text)
-    assert SYNTHETIC_BANNER in text
+    assert "SYNTHETIC DATA: results describe a file marked synthetic" in text  # the tests' own cohort, named
     assert sum(1 for t, a in p.tags if t == "div" and a.get("class") == "banner") == 1
     # every table is shown, with its CSV linked
     n_tables = sum(1 for t, _ in p.tags if t == "table")
@@ -200,8 +200,7 @@ def test_cli_report_and_replacement_without_banner(run_file, tmp_path, capsys):
     assert "SYNTHETIC" not in capsys.readouterr().out
     assert not (out / "stale.png").exists() and (out / REPORT_HTML).exists()
     html_text = (out / REPORT_HTML).read_text()
-    assert SYNTHETIC_BANNER not in html_text and 'class="banner"' not in html_text
-    assert "SYNTHETIC DATA" not in html_text
+    assert "SYNTHETIC DATA" not in html_text and 'class="banner"' not in html_text
 
 
 @pytest.mark.parametrize("make_bad, message", [
