@@ -180,6 +180,7 @@ def run_sample(args: argparse.Namespace) -> int:
     configure_host_devices(args.chains)  # must precede any JAX computation
     enable_compile_cache(args.no_compile_cache)
     from bayesfoot.inference import calibrate, write_run
+    from bayesfoot.inference.progress import say, stage
     from bayesfoot.inference.summary import format_summary
     from bayesfoot.inference.verdict import stored_diagnostics
 
@@ -193,7 +194,7 @@ def run_sample(args: argparse.Namespace) -> int:
     ds, source, sha = _load(args)
     idata = calibrate(ds, cfg, source=source, data_sha256=sha, progress=not args.no_progress)
     diag = stored_diagnostics(idata)
-    print(f"stage: writing {out}", flush=True)
+    stage(say, f"writing {out}")
     write_run(idata, out)
     print(format_summary(idata, diag))
     print(f"wrote {out}")

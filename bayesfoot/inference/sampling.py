@@ -167,7 +167,12 @@ def population_summary(idata: az.InferenceData, sites: tuple[str, ...] = POPULAT
     return summ[spread > 0]
 
 
-def diagnose(idata: az.InferenceData, cfg: RunConfig, rhat_max: float = 1.01, ess_min: float = 400.0) -> Diagnostics:
+#: the convergence checks' limits: worst R-hat, lowest bulk ESS, share of draws at the maximum tree depth, lowest E-BFMI
+RHAT_MAX, ESS_MIN, DEPTH_SHARE_MAX, EBFMI_MIN = 1.01, 400.0, 0.05, 0.3
+
+
+def diagnose(idata: az.InferenceData, cfg: RunConfig, rhat_max: float = RHAT_MAX, ess_min: float = ESS_MIN
+             ) -> Diagnostics:
     summ = population_summary(idata, kind="diagnostics")
     stats = idata.sample_stats
     div = int(stats["diverging"].sum())
@@ -184,10 +189,10 @@ def diagnose(idata: az.InferenceData, cfg: RunConfig, rhat_max: float = 1.01, es
         fails.append(f"bulk ESS {min_bulk:.0f} < {ess_min:.0f} ({summ['ess_bulk'].idxmin()})")
     if div:
         fails.append(f"{div} divergent transitions")
-    if sat > 0.05:
+    if sat > DEPTH_SHARE_MAX:
         fails.append(f"{100 * sat:.0f}% of draws hit the maximum tree depth {cfg.max_tree_depth}")
-    if np.min(bfmi) < 0.3:
-        fails.append(f"E-BFMI {np.min(bfmi):.2f} < 0.3")
+    if np.min(bfmi) < EBFMI_MIN:
+        fails.append(f"E-BFMI {np.min(bfmi):.2f} < {EBFMI_MIN}")
     if LOGLIK_ERROR in stats:
         err = stats[LOGLIK_ERROR].values
         if np.max(err) > LOGLIK_ERROR_MAX:

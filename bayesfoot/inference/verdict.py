@@ -17,13 +17,14 @@ import math
 import arviz as az
 
 from bayesfoot.errors import BayesfootError
+from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.sampling import Diagnostics, diagnose
 
 DIAGNOSTICS_ATTR = "diagnostics"
 #: the command-line flag that lets a command use a run that failed its convergence checks
 ACCEPT_FLAG = "--accept-failed-run"
 #: ``max_tree_depth`` when the run's configuration does not say (RunConfig's default)
-DEFAULT_MAX_TREE_DEPTH = 8
+DEFAULT_MAX_TREE_DEPTH = RunConfig.max_tree_depth
 
 
 def diagnostics_dict(diag: Diagnostics) -> dict:
@@ -40,7 +41,7 @@ def stamp_diagnostics(idata: az.InferenceData, diag: Diagnostics) -> Diagnostics
     return diag
 
 
-def _from_json(text: str) -> Diagnostics | None:
+def parse_stored_diagnostics(text: str) -> Diagnostics | None:
     """Diagnostics from the stored JSON, or None when ``text`` is not that (the older ``str(dict)`` form)."""
     try:
         d = json.loads(text)
@@ -68,7 +69,8 @@ def stored_diagnostics(idata: az.InferenceData, name: str = "run file", missing_
     A run with neither (no sampler statistics) raises a one-line :class:`BayesfootError` beginning with ``name``,
     or with ``missing_ok`` gives None.
     """
-    stored = _from_json(idata.posterior.attrs.get(DIAGNOSTICS_ATTR, "")) if "posterior" in idata.groups() else None
+    text = idata.posterior.attrs.get(DIAGNOSTICS_ATTR, "") if "posterior" in idata.groups() else ""
+    stored = parse_stored_diagnostics(text)
     if stored is not None:
         return stored
     stats = idata.sample_stats if "sample_stats" in idata.groups() else None

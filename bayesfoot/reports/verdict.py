@@ -3,26 +3,17 @@ draws: :func:`bayesfoot.inference.verdict.stored_diagnostics`) and a table of th
 
 from __future__ import annotations
 
-import json
-
 import pandas as pd
 
 from bayesfoot.inference.labels import readable_text
-from bayesfoot.inference.sampling import Diagnostics
-from bayesfoot.inference.verdict import DIAGNOSTICS_ATTR, stored_diagnostics
-
-#: the limits :func:`~bayesfoot.inference.sampling.diagnose` applies by default
-RHAT_MAX, ESS_MIN, DEPTH_SHARE_MAX, EBFMI_MIN = 1.01, 400.0, 0.05, 0.3
+from bayesfoot.inference.sampling import DEPTH_SHARE_MAX, EBFMI_MIN, ESS_MIN, RHAT_MAX, Diagnostics
+from bayesfoot.inference.verdict import DIAGNOSTICS_ATTR, parse_stored_diagnostics, stored_diagnostics
 
 
 def is_stored(idata) -> bool:
     """True when the run file holds its diagnostics as the JSON that :mod:`bayesfoot.inference.verdict` writes
     (older files hold none, or ``str(dict)``, and their verdict is recomputed from the draws)."""
-    try:
-        d = json.loads(str(idata.posterior.attrs.get(DIAGNOSTICS_ATTR, "")))
-    except json.JSONDecodeError:
-        return False
-    return isinstance(d, dict) and set(Diagnostics._fields) <= set(d)
+    return parse_stored_diagnostics(str(idata.posterior.attrs.get(DIAGNOSTICS_ATTR, ""))) is not None
 
 
 def run_diagnostics(idata) -> tuple[Diagnostics, str]:
@@ -54,7 +45,8 @@ def checks_table(diag: Diagnostics, max_tree_depth: int | None) -> pd.DataFrame:
 def verdict_text(diag: Diagnostics, idata) -> str:
     """One line: converged, or which checks failed (labels as people read them)."""
     if diag.ok:
-        return ("CONVERGED: every check passed (R-hat ≤ 1.01, bulk ESS ≥ 400, no divergent transitions, "
-                "≤ 5 % of draws at the maximum tree depth, E-BFMI ≥ 0.3).")
+        return (f"CONVERGED: every check passed (R-hat ≤ {RHAT_MAX}, bulk ESS ≥ {ESS_MIN:.0f}, no divergent "
+                f"transitions, ≤ {100 * DEPTH_SHARE_MAX:.0f} % of draws at the maximum tree depth, "
+                f"E-BFMI ≥ {EBFMI_MIN}).")
     failed = "; ".join(readable_text(f, idata) for f in diag.failures)
     return f"CONVERGENCE CHECKS FAILED: {failed}. Do not interpret these results."
