@@ -70,11 +70,10 @@ class RunPosterior(NamedTuple):
     @property
     def convergence_note(self) -> str:
         """``run.nc FAILED its convergence checks: …`` (or passed them, or has none)."""
-        if self.diagnostics is None:
-            return f"{self.path} has no convergence diagnostics (not checked)"
-        if self.diagnostics["ok"]:
-            return f"{self.path} passed its convergence checks"
-        return f"{self.path} FAILED its convergence checks: {'; '.join(self.diagnostics['failures'])}"
+        from bayesfoot.inference.verdict import verdict_words
+
+        d = self.diagnostics
+        return f"{self.path} " + (verdict_words(None) if d is None else verdict_words(d["ok"], d["failures"]))
 
 
 def _flat(da, posture: str | None) -> np.ndarray:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 
 import arviz as az
 
@@ -84,14 +85,19 @@ def stored_diagnostics(idata: az.InferenceData, name: str = "run file", missing_
     return diagnose(idata, SimpleNamespace(max_tree_depth=_max_tree_depth(idata)))
 
 
-def verdict_line(diag: Diagnostics | None) -> str:
-    """``passed its convergence checks``, ``FAILED its convergence checks: R-hat …; 26 divergent …``, or (None)
-    that it has none."""
-    if diag is None:
+def verdict_words(ok: bool | None, failures: Sequence[str] = ()) -> str:
+    """``passed its convergence checks``, ``FAILED its convergence checks: R-hat …; 26 divergent …``, or (``ok``
+    None) that it has none."""
+    if ok is None:
         return "has no convergence diagnostics (not checked)"
-    if diag.ok:
+    if ok:
         return "passed its convergence checks"
-    return "FAILED its convergence checks: " + "; ".join(diag.failures)
+    return "FAILED its convergence checks: " + "; ".join(failures)
+
+
+def verdict_line(diag: Diagnostics | None) -> str:
+    """:func:`verdict_words` of ``diag`` (None: a run without diagnostics)."""
+    return verdict_words(None) if diag is None else verdict_words(diag.ok, diag.failures)
 
 
 def refusal_message(name: str, diag: Diagnostics, purpose: str = "use it") -> str:
