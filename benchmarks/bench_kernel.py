@@ -51,7 +51,8 @@ from bayesfoot.data import load_default_cohort  # noqa: E402
 from bayesfoot.data.schema import is_synthetic  # noqa: E402
 from bayesfoot.inference.config import RunConfig  # noqa: E402
 from bayesfoot.inference.hierarchical import make_numpyro_model, model_inputs  # noqa: E402
-from bayesfoot.inference.run import prepare_sampler, random_effect_layout  # noqa: E402
+from bayesfoot.inference.layout import centring_by_design  # noqa: E402
+from bayesfoot.inference.run import prepare_sampler  # noqa: E402
 from bayesfoot.models import get_model  # noqa: E402
 
 
@@ -70,7 +71,7 @@ def build_model(state: dict, solver: str):
     """The NumPyro model of the default run, with the default or a dense solve, from host arrays."""
     cfg = state["cfg"]
     m = get_model(cfg.model)
-    _, centred = random_effect_layout(state["informed"], cfg.random_effects)
+    centred = state["centring"]
     inputs = model_inputs(state["obs"], cfg, centred, state["varying"])  # as prepare_sampler builds them
     response = m.response_function(cfg.posture) if solver == "default" else dense_response(
         m.linear_model(cfg.posture))
@@ -164,7 +165,8 @@ def main(argv=None) -> int:
           f"{os.cpu_count()} cores; each variant in its own fresh process; median of {args.repeats} calls per "
           "point (2 points) after a compile call")
 
-    state = {"cfg": cfg, "obs": setup.obs, "informed": setup.informed, "varying": setup.varying,
+    centring = centring_by_design(setup.design_sd, cfg.tau_scale)[setup.varying]
+    state = {"cfg": cfg, "obs": setup.obs, "centring": centring, "varying": setup.varying,
              "prior": jax.tree.map(np.asarray, setup.prior), "init": jax.tree.map(np.asarray, setup.init),
              "inverse_mass": jax.tree.map(np.asarray, setup.inverse_mass)}
     start, _ = ravel_pytree(initialize_start(setup))

@@ -25,22 +25,25 @@ from bayesfoot.models import POSTURES, get_model
 #: where the controller of the test run keeps the shared run files (tests/conftest.py sets it)
 SHARED_RUNS_VAR = "BAYESFOOT_TEST_SHARED_RUNS"
 
-#: the single-posture run: 2 chains x (25 + 25), 20 predictive draws; otherwise the defaults (dense subject blocks,
-#: regularised at this warm-up length, each subject's own toe resonance; the test data carry no H1 kernel moments)
+#: the single-posture run: 2 chains x (25 + 25), 20 predictive draws; otherwise the defaults (every parameter
+#: varying, the gain discrepancy, dense subject blocks regularised at this warm-up length; the test data carry no H1
+#: kernel moments)
 TINY = dict(chains=2, warmup=25, draws=25, predictive_draws=20, max_tree_depth=5, precision="float64")
 #: the joint run through the command line: its defaults (each subject's deviation per posture, dense subject
-#: blocks), with the toes' factor and the apparent-mass discrepancy, which the joint model leaves off by default
+#: blocks), with the toes' factor and the apparent-mass discrepancy (off by default) and two parameters pooled,
+#: without the shear that pooling turns on (test_shear.py covers it; its mode search would double this run's time)
 #: (the likelihood and layout without them, and without the deviations, are checked on the traced model in
 #: test_joint.py)
 JOINT_ARGS = ["--chains", "1", "--warmup", "10", "--draws", "8", "--predictive-draws", "4", "--max-tree-depth", "4",
-              "--toe-resonance", "--am-discrepancy"]
+              "--toe-resonance", "--am-discrepancy", "--pool", "k_c", "c_f", "--no-shear"]
 #: the single-posture run through the command line: the float32 sampler process (with its diagonal mass),
-#: the gain discrepancy, and the toes left out of the likelihood
+#: the default gain discrepancy, and the toes left out of the likelihood
 CLI_ARGS = ["--chains", "2", "--warmup", "15", "--draws", "10", "--predictive-draws", "4", "--max-tree-depth", "5",
-            "--discrepancy", "gain", "--exclude-areas", "toes", "--precision", "float32"]
-#: a run of AR(1) residuals (off by default), with each subject's own toe resonance and no shear
+            "--exclude-areas", "toes", "--precision", "float32"]
+#: a run of the optional components, all off by default: AR(1) residuals, each subject's own toe resonance and the
+#: apparent-mass discrepancy
 OPTIONS = dict(chains=1, warmup=15, draws=10, predictive_draws=4, max_tree_depth=5, precision="float64",
-               toe_resonance_per_subject=True, shear=False, discrepancy="ar1")
+               toe_resonance=True, toe_resonance_per_subject=True, am_discrepancy=True, discrepancy="ar1")
 
 
 def make_dataset(n_subjects=3, posture="backward", noise=0.02, seed=0, per_subject_am=True, postures=None):

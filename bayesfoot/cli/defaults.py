@@ -11,8 +11,6 @@ BATCH_POSTURES: tuple[str, ...] = (*POSTURES, "all")
 #: bayesfoot.models.list_models() (the built-in models)
 MODELS: tuple[str, ...] = ("fas7", "fas8")
 DEFAULT_MODEL = "fas8"
-#: bayesfoot.inference.config.INFORMED_THRESHOLD [log units]
-INFORMED_THRESHOLD = 0.1
 #: bayesfoot.inference.config.PRECISIONS
 PRECISIONS: tuple[str, ...] = ("float64", "float32")
 #: bayesfoot.inference.config.LSQ_WEIGHTINGS

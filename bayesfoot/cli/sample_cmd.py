@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from bayesfoot.cli import FORCED_EXIT_CLEANUPS
-from bayesfoot.cli.defaults import DEFAULT_MODEL, INFORMED_THRESHOLD, LSQ_WEIGHTINGS, MODELS, POSTURES, PRECISIONS
+from bayesfoot.cli.defaults import DEFAULT_MODEL, LSQ_WEIGHTINGS, MODELS, POSTURES, PRECISIONS
 
 #: exit code of a run that failed its convergence checks (README.md, "Exit codes")
 EXIT_UNCONVERGED = 3
@@ -61,41 +61,30 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mass-covariate", action="store_true",
                    help="add a body-mass effect on every log-parameter (default: none)")
     p.add_argument("--target-accept", type=float, default=None, metavar="P",
-                   help="NUTS target acceptance probability (default: 0.75; 0.7 in float32; 0.85 for --posture all)")
+                   help="NUTS target acceptance probability (default: 0.9; 0.7 in float32; 0.85 for --posture all)")
     p.add_argument("--max-tree-depth", type=int, default=8, metavar="D",
                    help="NUTS maximum tree depth: at most 2^D leapfrog steps per draw")
     p.add_argument("--mass-regularization", dest="regularize_mass", action=argparse.BooleanOptionalAction,
                    default=None,
                    help="shrink the warm-up's mass-matrix estimate towards 1e-3 I "
                         "(default: off for dense subject blocks in float64 with --warmup >= 300, else on)")
-    p.add_argument("--random-effects", choices=("informed", "all"), default="informed",
-                   help="subject random effects on the parameters the data inform, or on all")
-    p.add_argument("--informed-threshold", type=float, default=INFORMED_THRESHOLD, metavar="SD",
-                   help="random effects where the median least-squares Laplace sd of log-values is below SD "
-                        "[log units]")
-    p.add_argument("--pool-threshold", type=float, default=None, metavar="SD",
-                   help="with --random-effects all: pool parameters whose median Laplace sd is >= SD "
-                        "(default: none pooled)")
-    p.add_argument("--tau-scale-uninformed", type=float, default=None, metavar="S",
-                   help="with --random-effects all: HalfNormal scale of tau of uninformed parameters (default: 0.5)")
-    p.add_argument("--discrepancy", choices=("none", "gain", "ar1"), default="none",
-                   help="residual model: gain = complex gain/phase error per subject and area; ar1 = AR(1) over "
-                        "frequency")
+    p.add_argument("--pool", nargs="+", default=(), metavar="PARAM",
+                   help="parameters with one value for every subject, e.g. k_c c_f (default: every parameter varies)")
+    p.add_argument("--discrepancy", choices=("none", "gain", "ar1"), default=None,
+                   help="residual model: gain = gain/phase error and drift per subject and area; ar1 = AR(1) "
+                        "(default: gain; none with --likelihood student)")
     p.add_argument("--exclude-areas", nargs="+", default=(), metavar="AREA",
                    help="areas left out of the likelihood but still predicted, e.g. toes (default: none)")
     p.add_argument("--toe-resonance", action=argparse.BooleanOptionalAction, default=None,
-                   help="multiply the toes' response by a soft-tissue resonance "
-                        "(default: on, unless --exclude-areas toes or --no-posture-deviation)")
+                   help="multiply the toes' response by a soft-tissue resonance (default: off)")
     p.add_argument("--toe-resonance-per-subject", action=argparse.BooleanOptionalAction, default=None,
                    help="each subject its own toe resonance f_r and damping (default: on with the toe resonance)")
     p.add_argument("--am-discrepancy", action=argparse.BooleanOptionalAction, default=None,
-                   help="smooth complex factor 1 + delta(f) on the model's apparent mass, per posture "
-                        "(default: on, unless --no-apparent-mass or --no-posture-deviation)")
+                   help="smooth complex factor 1 + delta(f) on the model's apparent mass, per posture (default: off)")
     p.add_argument("--am-discrepancy-subject", action="store_true",
                    help="experimental: each subject's apparent mass its own smooth discrepancy too (default: off)")
     p.add_argument("--shear", action=argparse.BooleanOptionalAction, default=None,
-                   help="sample subjects in coordinates sheared along the pooled parameters "
-                        "(default: on, unless --no-posture-deviation)")
+                   help="sample subjects in coordinates sheared along the pooled parameters (default: on with --pool)")
     p.add_argument("--dense-mass", nargs="?", const="all", choices=("all", "subjects", "diagonal"), default=None,
                    help="dense mass blocks: all (subjects and population; the flag alone), subjects, or diagonal "
                         "(default: subjects in float64, diagonal in float32)")
@@ -124,11 +113,10 @@ def run_config_from_args(args: argparse.Namespace, posture: str, band_hz: tuple[
         chains=args.chains, warmup=args.warmup, draws=args.draws, seed=args.seed,
         target_accept=args.target_accept, max_tree_depth=args.max_tree_depth,
         predictive_draws=args.predictive_draws, init=args.init, lsq_weighting=args.lsq_weighting,
-        random_effects=args.random_effects,
-        informed_threshold=args.informed_threshold, pool_threshold=args.pool_threshold,
+        pooled=tuple(args.pool),
         discrepancy=args.discrepancy, posture_effect_scale=args.posture_effect_scale,
         posture_deviation=args.posture_deviation,
-        tau_scale_uninformed=args.tau_scale_uninformed, exclude_areas=tuple(args.exclude_areas),
+        exclude_areas=tuple(args.exclude_areas),
         toe_resonance=args.toe_resonance, toe_resonance_per_subject=args.toe_resonance_per_subject,
         dense_mass=None if args.dense_mass is None else args.dense_mass != "diagonal",
         dense_population=None if args.dense_mass is None else args.dense_mass == "all",

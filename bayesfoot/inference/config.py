@@ -11,9 +11,10 @@ from bayesfoot.errors import BayesfootError
 LIKELIHOODS = ("normal", "student")
 #: residual models beyond white noise: a complex gain error per subject and area, or AR(1) over frequency
 DISCREPANCIES = ("none", "gain", "ar1")
-#: A parameter gets a subject random effect (sampled centred) when the least-squares
-#: Laplace sd of a subject's log-value (median over subjects) is below this [log units].
-INFORMED_THRESHOLD = 0.1
+#: HalfNormal scale of the gain discrepancy's sds per area, of the offset g0 and the drift g1 (``discrepancy`` "gain")
+GAIN_PRIOR_SCALE = 0.1
+#: options of earlier versions that no longer exist; a stored configuration that has them reads back without them
+REMOVED_OPTIONS = ("random_effects", "informed_threshold", "pool_threshold", "tau_scale_uninformed")
 #: weighting of the least-squares start: by each block's estimated noise (as the likelihood), or every residual alike
 LSQ_WEIGHTINGS = ("noise", "equal")
 #: what a run made before these options existed did (read back by :meth:`RunConfig.from_json`)
@@ -41,15 +42,15 @@ class RunConfig:
     up to an order of magnitude (e.g. k_h 1.6 vs 19660 N/m, c_d 1299 vs 5608 N·s/m
     in Tables 12 and 17), and Table 17 does not reproduce the published peak
     features, so a prior that excluded a factor of 5 would be overconfident.
-    τ_j ~ HalfNormal(tau_scale) on the log scale: 0.5 allows subject-to-subject
-    variation up to ~±100 % (thesis Table 13 single-subject SDs are 2–70 %).
-    Random effects ("informed", default): only parameters whose subject-level value
-    the data pin down get a subject random effect (median least-squares Laplace sd of
-    a subject's log-value below ``informed_threshold``); the rest are pooled. With
-    random_effects="all", tau_scale_uninformed (if set) is the τ prior scale of the
-    parameters the data do not inform: a smaller one narrows their funnels; and
-    ``pool_threshold`` (if set) pools the parameters whose median sd is at or above it
-    (those no subject's data resolve), while the ones between the thresholds vary non-centred.
+    τ_j ~ HalfNormal(tau_scale) on the log scale, 0.3: thesis Table 13's single-subject SDs are 2–70 %, and a
+    spread of 70 % (0.53 log units) lies at the prior's 92nd percentile.
+    Random effects: every log-parameter varies between subjects except those named in ``pooled``; each is
+    sampled centred or non-centred by a rule of the design, not of the fit (inference.layout).
+    Discrepancy (``discrepancy``, default "gain"; "none" with the Student-t likelihood or coherence weighting,
+    which it cannot be combined with): each subject's area transmissibility is the model's times
+    1 + g0 + g1·x_f, a complex gain/phase error g0 constant over the band and a linear drift g1 (x_f the band
+    scaled to [−½, ½]), g0, g1 ~ CN(0, s²) with s ~ HalfNormal(0.1) per area, integrated out exactly
+    (hierarchical.gain_marginal_loglik); s → 0 is the model without it. "none": white noise only.
     Noise: one scale per area on real and imaginary parts, HalfNormal(sigma_scale),
     and one for the apparent mass, independent from frequency to frequency.
     ``frequency_stride`` (default 2): the likelihood uses every that-many-th
@@ -149,15 +150,9 @@ class RunConfig:
     residual alike, as the thesis did: then the normalised apparent mass, whose misfit is tens of times the
     transmissibilities' on the SYNTHETIC cohort, drives the fit, and the front-of-foot parameters go to their
     bounds.
-    ``target_accept`` (default for one posture 0.7 in float32, 0.75 in float64; 0.85 for "all"): with the
-    noise-weighted start and 0.85, a third of the draws of two chains hit the maximum tree depth on the bundled
-    SYNTHETIC cohort (every draw took 127 or 255 steps); with 0.8 (NumPyro's own default), 2 % did on one machine
-    and 7.6 % on another (the same seed: the chains differ with the CPU's rounding), which fails the 5 % check. The
-    trajectories need just over 127 steps when a chain's step size falls below about 0.027. With 0.75 two float64
-    seeds passed (0.9 % and 0.4 %, no divergences) with the same posterior; float32 adapts smaller steps, and at
-    0.75 one run of three failed (9.3 %), at 0.7 neither seed of two did (BENCHMARKS.md §2 and §5). The joint model
-    takes 0.85: with its other defaults 0.75 gave one divergent transition, 0.85 none, with every check passed (one
-    seed each, BENCHMARKS.md §2b).
+    ``target_accept`` (default for one posture 0.9 in float64, 0.7 in float32; 0.85 for "all"): with every
+    parameter varying, the weakly informed ones' hyperparameters made 13 divergent transitions at 0.85 and 1 at 0.9
+    on a 21-subject SYNTHETIC cohort of the calibration bench (docs/decisions.md).
     ``precision`` (default "float64"; "float32" was the default for one posture until the dense subject blocks,
     which diverge in float32, became it): "float32" runs NUTS in a float32
     process of its own (about twice as fast per gradient); the draws' derived quantities (θ, τ, the
@@ -175,8 +170,7 @@ class RunConfig:
     frf_correction: bool = True
     noise_scale: str = "absolute"
     prior_n: float = 10.0
-    tau_scale: float = 0.5
-    tau_scale_uninformed: float | None = None
+    tau_scale: float = 0.3
     sigma_scale: float = 0.2
     likelihood: str = "normal"
     student_df: float = 4.0
@@ -187,7 +181,7 @@ class RunConfig:
     warmup: int = 500
     draws: int | None = None  # None: 500 for one posture, 1000 for "all" (BENCHMARKS.md §2b, run G)
     seed: int = 0
-    target_accept: float | None = None  # None: one posture 0.7 in float32, 0.75 in float64; 0.85 for "all"
+    target_accept: float | None = None  # None: one posture 0.7 in float32, 0.9 in float64; 0.85 for "all"
     max_tree_depth: int = 8
     dense_mass: bool | None = None  # None: dense subject blocks for one posture in float64, else diagonal
     dense_population: bool | None = None  # with dense_mass: a dense block over the population sites too
@@ -195,10 +189,8 @@ class RunConfig:
     predictive_draws: int = 200
     init: str = "lsq"
     lsq_weighting: str | None = None  # None: "noise", for one posture and for "all"
-    random_effects: str = "informed"
-    informed_threshold: float = INFORMED_THRESHOLD
-    pool_threshold: float | None = None  # with random_effects "all": pool the parameters at or above it
-    discrepancy: str = "none"
+    pooled: tuple[str, ...] = ()  # parameters the user pools (one value for every subject); the others vary
+    discrepancy: str | None = None  # None: "gain", or "none" with the Student-t likelihood or coherence weighting
     posture_effect_scale: float = 0.5
     posture_deviation: bool | None = None  # None: on for "all"; each subject's values deviate per posture
     exclude_areas: tuple[str, ...] = ()
@@ -228,9 +220,9 @@ class RunConfig:
         use_default("draws", 500 if single else 1000)
         # the joint model's toe factor, shear and apparent-mass discrepancy need its posture deviations (docstring)
         extras = single or self.posture_deviation
-        for name, value in (("precision", "float64"),
-                            ("toe_resonance", extras and "toes" not in self.exclude_areas),
-                            ("am_discrepancy", extras and self.use_apparent_mass), ("shear", extras),
+        use_default("discrepancy", "none" if self.likelihood != "normal" or self.coherence_weighting else "gain")
+        for name, value in (("precision", "float64"), ("toe_resonance", False), ("am_discrepancy", False),
+                            ("shear", bool(extras and self.pooled)),
                             ("lsq_weighting", "noise"), ("frequency_stride", 2)):
             use_default(name, value)
         use_default("toe_resonance_per_subject", self.toe_resonance)
@@ -240,7 +232,7 @@ class RunConfig:
         use_default("dense_population", True)
         use_default("regularize_mass", not (single and self.dense_mass and not self.dense_population
                                             and self.precision == "float64" and self.warmup >= FULL_WARMUP))
-        use_default("target_accept", (0.7 if self.precision == "float32" else 0.75) if single else 0.85)
+        use_default("target_accept", (0.7 if self.precision == "float32" else 0.9) if single else 0.85)
         object.__setattr__(self, "defaulted", tuple(sorted(defaulted)))
         lo, hi = self.band_hz
         if not (0 < lo < hi):
@@ -255,17 +247,14 @@ class RunConfig:
         for name in ("chains", "warmup", "draws"):
             if getattr(self, name) < 1:
                 raise BayesfootError(f"--{name} must be at least 1, got {getattr(self, name)}")
-        if self.random_effects not in ("informed", "all"):
-            raise BayesfootError(f"random_effects must be 'informed' or 'all', got {self.random_effects!r}")
+        if len(set(self.pooled)) != len(self.pooled):
+            raise BayesfootError(f"--pool names a parameter twice: {', '.join(self.pooled)}")
         if self.discrepancy not in DISCREPANCIES:
             raise BayesfootError(
                 f"discrepancy must be one of {', '.join(DISCREPANCIES)}, got {self.discrepancy!r}")
         if self.discrepancy != "none" and (self.likelihood != "normal" or self.coherence_weighting):
             raise BayesfootError(
                 f"the {self.discrepancy} discrepancy needs the normal likelihood without coherence weighting")
-        if self.tau_scale_uninformed is not None and self.tau_scale_uninformed <= 0:
-            raise BayesfootError(
-                f"tau scale of uninformed parameters must be positive, got {self.tau_scale_uninformed}")
         if self.posture_effect_scale <= 0:
             raise BayesfootError(f"posture effect scale must be positive, got {self.posture_effect_scale}")
         if len(set(self.exclude_areas)) != len(self.exclude_areas):
@@ -273,13 +262,13 @@ class RunConfig:
         if self.toe_resonance and "toes" in self.exclude_areas:
             raise BayesfootError("--toe-resonance models the toes: it cannot be combined with --exclude-areas toes")
         if self.toe_resonance_per_subject and not self.toe_resonance:
-            raise BayesfootError("--toe-resonance-per-subject needs the toe resonance: drop --no-toe-resonance "
-                                 "(and --exclude-areas toes)")
+            raise BayesfootError("--toe-resonance-per-subject needs the toe resonance: add --toe-resonance "
+                                 "(without --exclude-areas toes)")
         if self.am_discrepancy and not self.use_apparent_mass:
             raise BayesfootError("--am-discrepancy models the apparent mass: it cannot be combined with "
                                  "--no-apparent-mass")
         if self.am_discrepancy_subject and not self.am_discrepancy:
-            raise BayesfootError("--am-discrepancy-subject needs the shared one: drop --no-am-discrepancy")
+            raise BayesfootError("--am-discrepancy-subject needs the shared one: add --am-discrepancy")
         if self.posture_deviation and single:
             raise BayesfootError("--posture-deviation is available for --posture all, not one posture")
         if self.am_discrepancy_subject and not single:
@@ -295,12 +284,6 @@ class RunConfig:
                                  f"{self.am_discrepancy_basis}")
         if self.am_discrepancy_sd <= 0:
             raise BayesfootError(f"apparent-mass discrepancy prior sd must be positive, got {self.am_discrepancy_sd}")
-        if self.informed_threshold <= 0:
-            raise BayesfootError(f"--informed-threshold must be positive, got {self.informed_threshold}")
-        if self.pool_threshold is not None and (self.random_effects != "all"
-                                                or self.pool_threshold <= self.informed_threshold):
-            raise BayesfootError(f"--pool-threshold needs --random-effects all and a value above --informed-threshold "
-                                 f"({self.informed_threshold:g}), got {self.pool_threshold:g}")
         if not self.regularize_mass and self.dense_mass and self.precision == "float32":
             raise BayesfootError("--no-mass-regularization with --dense-mass needs --precision float64 (in float32 "
                                  "every transition diverged on the synthetic cohort: BENCHMARKS.md section 5)")
@@ -342,5 +325,6 @@ class RunConfig:
     def from_json(cls, text: str) -> RunConfig:
         """Inverse of :meth:`to_json` (JSON lists back to tuples). A configuration stored before an option
         existed gets the value its run was made with (:data:`BEFORE_OPTION`), not today's default."""
-        stored = {k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(text).items()}
+        stored = {k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(text).items()
+                  if k not in REMOVED_OPTIONS}
         return cls(**(BEFORE_OPTION | stored))

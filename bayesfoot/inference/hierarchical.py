@@ -1,13 +1,9 @@
 """The hierarchical NumPyro model: population μ, τ; partially centred subject effects; likelihood.
 
-θ_s = μ + τ ⊙ z_s (+ β·log(M_s / M̄) with the mass covariate), z_s ~ N(0, I).
-Subject random effects are given to the parameters the data inform at the
-subject level (least-squares Laplace sd below a threshold), sampled centred
-(θ_s ~ N(μ, τ)); the others are pooled (shared by all subjects), because the
-data cannot resolve their subject-to-subject variation and leaving them free
-creates funnels NUTS cannot cross. With ``random_effects="all"`` every
-parameter varies, the uninformed ones non-centred (z_s). For centring c ∈ {0, 1}:
-θ̃ ~ N(c·μ, τ^c), θ = μ + τ^(1−c)·(θ̃ − c·μ), which gives θ ~ N(μ, τ) exactly.
+θ_s = μ + τ ⊙ z_s (+ β·log(M_s / M̄) with the mass covariate), z_s ~ N(0, I), for every
+parameter but those the user pools (one value for all subjects). Each parameter j is sampled with
+its own centring c_j ∈ [0, 1] (:mod:`.layout`): θ̃ ~ N(c·μ, τ^c), θ = μ + τ^(1−c)·(θ̃ − c·μ),
+which gives θ ~ N(μ, τ) exactly for every c.
 Each subject's θ̃ is its own sample site, so NUTS can adapt a dense mass block
 per subject (``dense_mass``).
 
@@ -39,7 +35,7 @@ import numpyro.distributions as dist
 
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import am_discrepancy
-from bayesfoot.inference.config import RunConfig
+from bayesfoot.inference.config import GAIN_PRIOR_SCALE, RunConfig
 from bayesfoot.inference.observations import Observations, fitted_area_mask, frf_stencil, relative_noise_scale
 from bayesfoot.inference.priors import PopulationPrior, toe_resonance_prior, toe_spread_prior
 from bayesfoot.models.soft_tissue import with_soft_tissue
@@ -371,8 +367,9 @@ def sample_noise_scales(cfg: RunConfig, shape: tuple[int, ...], n_area: int, wit
     ``am_subjects``: the apparent mass is each subject's own (then ``am_discrepancy_subject`` applies)."""
     out = {"sigma_t": numpyro.sample("sigma_t", dist.HalfNormal(cfg.sigma_scale * jnp.ones(shape + (n_area,))))}
     if cfg.discrepancy == "gain":
-        out["gain_sd"] = numpyro.sample("gain_sd", dist.HalfNormal(0.1 * jnp.ones(shape + (n_area,))))
-        out["gain_slope_sd"] = numpyro.sample("gain_slope_sd", dist.HalfNormal(0.1 * jnp.ones(shape + (n_area,))))
+        scale = GAIN_PRIOR_SCALE * jnp.ones(shape + (n_area,))
+        out["gain_sd"] = numpyro.sample("gain_sd", dist.HalfNormal(scale))
+        out["gain_slope_sd"] = numpyro.sample("gain_slope_sd", dist.HalfNormal(scale))
     if cfg.discrepancy == "ar1":
         out["rho_t"] = numpyro.sample("rho_t", dist.Uniform(jnp.zeros(shape + (n_area,)), 1.0))
     if cfg.toe_resonance:

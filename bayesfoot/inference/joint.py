@@ -32,6 +32,7 @@ from bayesfoot.inference.hierarchical import (
     subject_site,
     transmissibility_noise_scale,
 )
+from bayesfoot.inference.layout import centring_by_design, design_subject_sd, pooled_mask, random_effect_layout
 from bayesfoot.inference.lsq import fit_lsq
 from bayesfoot.inference.observations import (
     Observations,
@@ -48,7 +49,6 @@ from bayesfoot.inference.run import (
     assemble,
     coherence_array,
     constant_group,
-    informed_parameters,
     initial_inverse_mass,
     log_layout,
     lsq_noise_passes,
@@ -56,14 +56,11 @@ from bayesfoot.inference.run import (
     observed_group,
     population_informed,
     posterior_predictive,
-    random_effect_layout,
     run_attributes,
     sample_posterior,
     start_from_fits,
-    unresolved_parameters,
     with_subject_toe_start,
     with_toe_block,
-    with_uninformed_tau_scale,
 )
 from bayesfoot.inference.sampling import diagnose, subject_block
 from bayesfoot.inference.shear import apply_shear, scaled_inverse_mass, sheared_inputs
@@ -117,13 +114,12 @@ def prepare_joint_sampler(
                                area_mask=area_mask, toe_factor=cfg.toe_resonance,
                                noise_passes=lsq_noise_passes(cfg), relative_noise=cfg.noise_scale == "relative"))
     lsq_seconds = time.perf_counter() - t0
-    # a shared subject effect is informed when any posture's data pin it down
-    informed = (np.any([informed_parameters(r, m.n_params, cfg.informed_threshold) for r in lsq], axis=0)
-                if lsq else np.zeros(m.n_params, dtype=bool))
-    per_posture = [unresolved_parameters(r, m.n_params, cfg) for r in lsq]  # pooled if no posture resolves it
-    unresolved = np.all(per_posture, axis=0) if per_posture and per_posture[0] is not None else None
-    varying, centred = random_effect_layout(informed, cfg.random_effects, unresolved)
-    prior = with_uninformed_tau_scale(prior, informed, cfg)
+    # a shared subject effect is sampled centred when the design of any posture pins it down
+    design_sd = np.min([design_subject_sd(cfg.model, p, o.freqs, o.freqs_am if use_am and o.am_per_subject
+                                          else np.zeros(0), area_mask, cfg.tau_scale)
+                        for p, o in zip(postures, obs)], axis=0)
+    varying, centred = random_effect_layout(centring_by_design(design_sd, cfg.tau_scale),
+                                            pooled_mask(m.param_names, cfg.pooled))
     cfg_inputs = cfg if use_am else _without_am(cfg)
     inputs = [model_inputs(o, cfg_inputs, centred, varying) for o in obs]
     model_fn = make_joint_model([m.response_function(p) for p in postures], prior, inputs, cfg,
@@ -158,7 +154,7 @@ def prepare_joint_sampler(
         inv_mass = scaled_inverse_mass(inv_mass, shear, len(obs[0].subjects))
     # each posture's population medians are judged by its own data (against the reference's prior sd)
     mu_informed = np.array([population_informed(r, prior.scale) for r in lsq]) if lsq else None
-    setup = SamplerSetup(obs[0], prior, model_fn, init, inv_mass, lsq[0] if lsq else None, informed, varying,
+    setup = SamplerSetup(obs[0], prior, model_fn, init, inv_mass, lsq[0] if lsq else None, design_sd, varying,
                          use_am, lsq_seconds, area_mask, mu_informed)
     return setup, postures, obs
 

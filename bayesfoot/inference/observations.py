@@ -46,9 +46,10 @@ def observations_from_dataset(
 ) -> Observations:
     """Area-average, cut to the band and select one posture; areas in ``outputs`` order.
 
-    ``stride``: keep every ``stride``-th transmissibility frequency of the band, from its lowest. A Welch
-    (Hann-window) estimate's errors at neighbouring bins are correlated (0.45 on the synthetic cohort, 0.03
-    two bins apart: BENCHMARKS.md §2), which a white-noise likelihood would count as independent.
+    ``stride``: keep every ``stride``-th transmissibility frequency of the band, from its lowest, and every
+    ``stride``-th apparent-mass frequency. A Welch (Hann-window) estimate's errors at neighbouring bins are
+    correlated (0.45 on the synthetic cohort, 0.03 two bins apart: BENCHMARKS.md §2), which a white-noise
+    likelihood would count as independent.
     """
     if isinstance(stride, bool) or not isinstance(stride, (int, np.integer)) or stride < 1:
         raise BayesfootError(f"frequency stride must be a whole number >= 1, got {stride!r}")
@@ -77,8 +78,9 @@ def observations_from_dataset(
     coh = areas_ds["coherence"].transpose("subject", "frequency", "location").values
     am_da = apparent_mass(areas_ds)
     if am_da is not None:
-        am = am_da.transpose(*[d for d in ("subject", "frequency_am") if d in am_da.dims]).values
-        freqs_am = areas_ds["frequency_am"].values
+        keep = slice(None, None, int(stride))
+        am = am_da.transpose(*[d for d in ("subject", "frequency_am") if d in am_da.dims]).values[..., keep]
+        freqs_am = areas_ds["frequency_am"].values[keep]
     else:
         am, freqs_am = None, np.zeros(0)
     freqs = areas_ds["frequency"].values.astype(float)

@@ -21,7 +21,7 @@ from bayesfoot.data.io import atomic_write
 from bayesfoot.data.schema import is_synthetic
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import am_discrepancy
-from bayesfoot.inference.config import INFORMED_THRESHOLD, RunConfig
+from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.hierarchical import (
     TOE_SUBJECT_SITES,
     ModelInputs,
@@ -35,6 +35,7 @@ from bayesfoot.inference.hierarchical import (
     toe_subject_site,
     transmissibility_noise_scale,
 )
+from bayesfoot.inference.layout import centring_by_design, design_subject_sd, pooled_mask, random_effect_layout
 from bayesfoot.inference.lsq import LsqResult, fit_lsq
 from bayesfoot.inference.observations import (
     Observations,
@@ -76,13 +77,6 @@ def file_sha256(path: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
-def informed_parameters(lsq: LsqResult | None, n_par: int, threshold: float = INFORMED_THRESHOLD) -> np.ndarray:
-    """Boolean mask of the parameters each subject's data pin down (median LSQ Laplace sd < threshold)."""
-    if lsq is None:
-        return np.zeros(n_par, dtype=bool)
-    return np.median(subject_laplace_sds(lsq), axis=0) < threshold
-
-
 #: the data inform a parameter's population median when the median subject Laplace sd, over √(subjects), is
 #: below this fraction of the μ prior's sd: the data alone would then shrink the prior's variance by 75 % or more
 POPULATION_INFORMED_RATIO = 0.5
@@ -109,36 +103,11 @@ def population_informed(lsq: LsqResult | None, prior_scale: np.ndarray,
     return np.median(sd, axis=0) / np.sqrt(sd.shape[0]) < ratio * np.asarray(prior_scale)
 
 
-def random_effect_layout(informed: np.ndarray, mode: str, unresolved: np.ndarray | None = None
-                         ) -> tuple[np.ndarray, np.ndarray]:
-    """(indices of subject-varying parameters, their centring 1.0/0.0).
-
-    ``informed``: informed parameters vary (centred), the rest are pooled;
-    ``all`` (or nothing informed): every parameter varies, uninformed ones non-centred,
-    except the ``unresolved`` ones (``--pool-threshold``), which are pooled.
-    """
-    if mode == "informed" and informed.any():
-        varying = np.flatnonzero(informed)
-    elif unresolved is not None and mode == "all":
-        varying = np.flatnonzero(~unresolved | informed)
-    else:
-        varying = np.arange(len(informed))
-    return varying, informed[varying].astype(float)
-
-
-def unresolved_parameters(lsq: LsqResult | None, n_par: int, cfg: RunConfig) -> np.ndarray | None:
-    """With ``pool_threshold``: the parameters whose median subject Laplace sd is at or above it, else None
-    (also without a least-squares start, which leaves nothing to judge by: every parameter then varies)."""
-    if cfg.pool_threshold is None or lsq is None:
-        return None
-    return ~informed_parameters(lsq, n_par, cfg.pool_threshold)
-
-
-def with_uninformed_tau_scale(prior: PopulationPrior, informed: np.ndarray, cfg: RunConfig) -> PopulationPrior:
-    """τ prior scale of the parameters the data do not inform, when the run sets one of its own."""
-    if cfg.tau_scale_uninformed is None:
-        return prior
-    return prior._replace(tau_scale=np.where(informed, prior.tau_scale, cfg.tau_scale_uninformed))
+def design_layout_sd(obs: Observations, cfg: RunConfig, area_mask: np.ndarray, use_am: bool) -> np.ndarray:
+    """(P,) design sd of one subject's log-parameters on this run's frequencies and fitted areas (:mod:`.layout`);
+    the apparent mass counts where it is measured per subject."""
+    freqs_am = obs.freqs_am if use_am and obs.am_per_subject else np.zeros(0)
+    return design_subject_sd(cfg.model, cfg.posture, obs.freqs, freqs_am, area_mask, cfg.tau_scale)
 
 
 def initial_values(
@@ -260,8 +229,8 @@ def initial_inverse_mass(
         out[subject_block(s, init)] = 0.5 * (cov + cov.T)
     pooled_info = np.einsum("sjj->j", fisher) + prior.scale**-2
     var_mu = 1.0 / pooled_info
-    var_mu[varying] = np.where(centred > 0, tau**2 / n_sub, prior.scale[varying] ** 2)
-    var_log_tau = np.where(centred > 0, 1.0 / (2 * n_sub), 0.5)
+    var_mu[varying] = np.where(centred > 0.5, tau**2 / n_sub, prior.scale[varying] ** 2)
+    var_log_tau = np.where(centred > 0.5, 1.0 / (2 * n_sub), 0.5)
     pop = [var_mu, var_log_tau, np.full(np.size(init["sigma_t"]), 1.0 / max(n_obs, 1))]
     extra = tuple(k for k in OPTIONAL_POPULATION_SITES if k in init)
     for k in extra:  # log-scale variances: noise scales are sharp; gain spreads are learned from 21 subjects
@@ -412,7 +381,7 @@ class SamplerSetup(NamedTuple):
     init: dict | None
     inverse_mass: dict | None
     lsq: LsqResult | None
-    informed: np.ndarray
+    design_sd: np.ndarray  # (P,) layout.design_subject_sd: what one subject's data leave of each log-value
     varying: np.ndarray
     use_am: bool
     lsq_seconds: float
@@ -439,10 +408,9 @@ def prepare_sampler(
                       area_mask=area_mask, toe_factor=cfg.toe_resonance, noise_passes=lsq_noise_passes(cfg),
                       relative_noise=cfg.noise_scale == "relative")
     lsq_seconds = time.perf_counter() - t0
-    informed = informed_parameters(lsq, m.n_params, cfg.informed_threshold)
-    varying, centred = random_effect_layout(informed, cfg.random_effects,
-                                            unresolved_parameters(lsq, m.n_params, cfg))
-    prior = with_uninformed_tau_scale(prior, informed, cfg)
+    design_sd = design_layout_sd(obs, cfg, area_mask, use_am)
+    varying, centred = random_effect_layout(centring_by_design(design_sd, cfg.tau_scale),
+                                            pooled_mask(m.param_names, cfg.pooled))
     inputs = model_inputs(obs, cfg, centred, varying)
     if cfg.am_discrepancy_subject and use_am and not obs.am_per_subject:
         log("note: --am-discrepancy-subject changes nothing here: the data hold the cohort-mean apparent mass only")
@@ -468,7 +436,7 @@ def prepare_sampler(
         fisher = np.array([f.fisher for f in lsq.subjects])
         inv_mass = initial_inverse_mass(fisher, init, varying, centred, prior, n_obs=n_obs)
         inv_mass = with_toe_start(inv_mass, None if shear is None else shear.toe_variance)  # the mode's
-    return SamplerSetup(obs, prior, model_fn, init, inv_mass, lsq, informed, varying, use_am, lsq_seconds, area_mask,
+    return SamplerSetup(obs, prior, model_fn, init, inv_mass, lsq, design_sd, varying, use_am, lsq_seconds, area_mask,
                         population_informed(lsq, prior.scale), inputs)
 
 
@@ -519,7 +487,8 @@ def constant_group(obs: Observations, setup: SamplerSetup, names: list[str]) -> 
         "prior_mu_loc": per_parameter(setup.prior.loc),
         "prior_mu_scale": per_parameter(setup.prior.scale),
         "prior_tau_scale": per_parameter(setup.prior.tau_scale),
-        "informed": per_parameter(setup.informed.astype(int)),
+        "design_sd": per_parameter(setup.design_sd),
+        "centring": per_parameter(centring_by_design(setup.design_sd, setup.prior.tau_scale[0])),
         "random_effect": per_parameter(np.isin(np.arange(len(names)), setup.varying).astype(int)),
         "area_fitted": xr.DataArray(setup.area_mask.astype(int), dims=["area"], coords={"area": list(obs.areas)}),
     }
@@ -539,7 +508,6 @@ def run_attributes(cfg: RunConfig, ds: xr.Dataset, source: str, data_sha256: str
         "synthetic": int(is_synthetic(ds)),
         "data_title": str(ds.attrs.get("title", "")),
         **{k: round(v, 2) for k, v in timings.items()},
-        "informed_threshold": cfg.informed_threshold,
         "predictive_storage": "thinned draws, float32 real/imag parts",
     }
 
@@ -547,8 +515,10 @@ def run_attributes(cfg: RunConfig, ds: xr.Dataset, source: str, data_sha256: str
 def log_layout(m, setup: SamplerSetup, cfg: RunConfig, n_subjects: int, log: Callable[[str], None]) -> None:
     varying = set(setup.varying.tolist())
     pooled = [m.param_names[j] for j in range(m.n_params) if j not in varying]
-    log(f"subject random effects: {', '.join(m.param_names[j] for j in setup.varying)}; "
-        f"pooled (data cannot resolve subject variation): {', '.join(pooled) or 'none'}")
+    c = centring_by_design(setup.design_sd, setup.prior.tau_scale[0])
+    log("subject random effects (centring c: 1 centred, 0 non-centred): "
+        + ", ".join(f"{m.param_names[j]} {c[j]:.2f}" for j in setup.varying)
+        + f"; pooled (--pool): {', '.join(pooled) or 'none'}")
     if setup.mu_informed is not None and not np.all(setup.mu_informed):
         flat = np.any(~np.atleast_2d(setup.mu_informed), axis=0)
         where = " (in at least one posture)" if setup.mu_informed.ndim == 2 else ""

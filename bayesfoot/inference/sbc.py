@@ -90,7 +90,7 @@ class SbcConfig:
             prior_n=self.prior_n, tau_scale=self.tau_scale, sigma_scale=self.sigma_scale,
             chains=self.chains, warmup=self.warmup, draws=self.draws, max_tree_depth=self.max_tree_depth,
             dense_mass=self.dense_mass,
-            toe_resonance=False, am_discrepancy=False,  # the simulator draws from the model without them
+            toe_resonance=False, am_discrepancy=False, discrepancy="none",  # the simulator draws none of them
             frequency_stride=1,  # the simulator's noise is independent from frequency to frequency
             precision="float64",  # replications sample in their Dask worker's process (sbc_simulate)
             seed=int(np.random.SeedSequence([self.seed, index, 1]).generate_state(1)[0] % 2**31),

@@ -6,11 +6,9 @@ prior settings):
 μ_j ~ N(log V0_j, log(n)/1.96), τ_j ~ HalfNormal(tau_scale), θ_sj = μ_j + τ_j·z_sj,
 σ_t,a ~ HalfNormal(sigma_scale) per area, σ_am ~ HalfNormal(sigma_scale);
 observations = model response (bayesfoot.models) + N(0, σ) on real and imaginary
-parts — the likelihood's noise model exactly. Every parameter gets a subject
-effect in the generator; the default fit pools the parameters the data do not
-inform (τ ≡ 0), so τ ranks are only computed for the parameters that got a random
-effect in that replication's fit (recorded), and μ ranks of pooled parameters test
-that approximation too.
+parts — the likelihood's noise model exactly, without the gain discrepancy, the toe factor and the
+apparent-mass discrepancy, which the replications' fits leave out. Every parameter varies between subjects,
+in the generator and in the fit (unless the SBC configuration pools some, which it does not).
 
 The fit uses the code path of ``bayesfoot sample``: ``prepare_sampler`` (least-
 squares start, random-effect layout, dense mass) and ``run_nuts``.

@@ -9,7 +9,7 @@ import numpy as np
 import xarray as xr
 
 from bayesfoot.inference import am_discrepancy
-from bayesfoot.inference.config import RunConfig
+from bayesfoot.inference.config import GAIN_PRIOR_SCALE, RunConfig
 from bayesfoot.inference.labels import readable_text
 from bayesfoot.inference.sampling import Diagnostics
 from bayesfoot.models import get_model
@@ -171,7 +171,29 @@ def _noise_lines(idata: az.InferenceData, posture: str | None) -> list[str]:
         lines.append(line)
     if am_discrepancy.SITE in post and "frequency_am" in idata.observed_data.coords:
         lines.append(_am_discrepancy_line(idata, posture))
-    return lines + _residual_correlation_lines(idata, posture)
+    return lines + _gain_lines(post, posture) + _residual_correlation_lines(idata, posture)
+
+
+#: a gain-discrepancy sd whose posterior median lies above this is flagged: the HalfNormal(0.1) prior's 95th
+#: percentile, where the prior, not the data, bounds how large the systematic error may be
+GAIN_EDGE = 1.96 * GAIN_PRIOR_SCALE
+
+
+def _gain_lines(post, posture: str | None) -> list[str]:
+    """The gain discrepancy's sds per area (posterior medians, in %), and a warning where one is at its prior's
+    edge."""
+    if "gain_sd" not in post:
+        return []
+    areas = [str(a) for a in post["area"].values]
+    g0, g1 = (_at_posture(post[k], posture).median(("chain", "draw")).values for k in ("gain_sd", "gain_slope_sd"))
+    lines = ["systematic gain/phase error per area (sd over subjects, median): "
+             + ", ".join(f"{a} {100 * a0:.1f} %" for a, a0 in zip(areas, g0))
+             + "; its drift over the band: " + ", ".join(f"{a} {100 * a1:.1f} %" for a, a1 in zip(areas, g1))]
+    edge = [a for a, a0, a1 in zip(areas, g0, g1) if max(a0, a1) > GAIN_EDGE]
+    if edge:
+        lines.append(f"  at its prior's edge (> {100 * GAIN_EDGE:.0f} %) in {', '.join(edge)}: the model misfits "
+                     "there by more than a gain and a drift; the intervals of what those areas inform are too narrow")
+    return lines
 
 
 def _am_discrepancy_line(idata: az.InferenceData, posture: str | None) -> str:

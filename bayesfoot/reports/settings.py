@@ -82,19 +82,9 @@ def _toes(c: RunConfig) -> str:
 
 
 def _random_effects(c: RunConfig) -> str:
-    text = f"{c.random_effects}: parameters whose subject sd is below {c.informed_threshold:g} (log) vary"
-    if c.random_effects == "all":
-        text = "all parameters vary"
-        if c.pool_threshold is not None:
-            text += f", but those with subject sd ≥ {c.pool_threshold:g} (log) are pooled"
-    return text
-
-
-def _tau_prior(c: RunConfig) -> str:
-    text = f"HalfNormal({c.tau_scale:g}) on log scale"
-    if c.tau_scale_uninformed is not None:
-        text += f"; uninformed parameters HalfNormal({c.tau_scale_uninformed:g})"
-    return text
+    if not c.pooled:
+        return "every parameter varies between subjects"
+    return f"every parameter varies between subjects except {', '.join(c.pooled)} (pooled)"
 
 
 def _mass(c: RunConfig) -> str:
@@ -128,7 +118,7 @@ CONFIG_ROWS: tuple[Row, ...] = (
      _am_discrepancy),
     ("model", "subjects' apparent-mass discrepancy", ("am_discrepancy_subject", "am_discrepancy_subject_basis"),
      _am_subject),
-    ("model", "random effects", ("random_effects", "informed_threshold", "pool_threshold"), _random_effects),
+    ("model", "random effects", ("pooled",), _random_effects),
     ("model", "body-mass covariate", ("mass_covariate",), lambda c: on_off(c.mass_covariate)),
     ("model", "posture deviation", ("posture_deviation",),
      lambda c: ("on: each subject's own deviation per posture" if c.posture_deviation else "off")
@@ -142,7 +132,7 @@ CONFIG_ROWS: tuple[Row, ...] = (
      lambda c: "on: E[H1] of the model where the data give the H1 kernel moments" if c.frf_correction else "off"),
     ("likelihood", "coherence weighting", ("coherence_weighting",), lambda c: on_off(c.coherence_weighting)),
     ("priors", "prior bound factor n", ("prior_n",), lambda c: f"{c.prior_n:g} (μ's 95 % interval V0/n … n·V0)"),
-    ("priors", "subject spread τ prior", ("tau_scale", "tau_scale_uninformed"), _tau_prior),
+    ("priors", "subject spread τ prior", ("tau_scale",), lambda c: f"HalfNormal({c.tau_scale:g}) on log scale"),
     ("priors", "noise prior", ("sigma_scale",), lambda c: f"HalfNormal({c.sigma_scale:g})"),
     ("sampler", "chains × (warm-up + draws)", ("chains", "warmup", "draws"),
      lambda c: f"{c.chains} × ({c.warmup} + {c.draws})"),

@@ -137,7 +137,7 @@ def test_light_constants_agree_with_their_sources():
 
     assert d.POSTURES == POSTURES and d.BATCH_POSTURES == BATCH_POSTURES
     assert set(d.MODELS) == set(list_models()) and d.DEFAULT_MODEL == config.RunConfig().model
-    assert d.INFORMED_THRESHOLD == config.INFORMED_THRESHOLD and d.PRECISIONS == config.PRECISIONS
+    assert d.PRECISIONS == config.PRECISIONS
     assert d.LSQ_WEIGHTINGS == config.LSQ_WEIGHTINGS
     assert (d.SYNTHETIC_SEED, d.SYNTHETIC_SUBJECTS, d.WELCH_OVERLAP) == (DEFAULT_SEED, N_SUBJECTS, DEFAULT_OVERLAP)
     assert d.FREQUENCY_WEIGHTINGS == WEIGHTINGS and d.MATERIALS == (*CATALOGUE, "direct")

@@ -47,8 +47,8 @@ def test_loglik_multiplies_the_model_apparent_mass(dataset_factory, per_subject)
     """posture_loglik = independent Gaussian sums, the apparent mass times 1 + Bw (w = 0: the plain model)."""
     ds, _ = dataset_factory(n_subjects=3, noise=0.02, per_subject_am=per_subject)
     obs = observations_from_dataset(ds, "backward", (10.0, 100.0), AREAS)
-    cfg = RunConfig(am_discrepancy=True, am_discrepancy_basis=5, toe_resonance=False)
-    plain_cfg = RunConfig(am_discrepancy=False, toe_resonance=False)
+    cfg = RunConfig(am_discrepancy=True, am_discrepancy_basis=5, toe_resonance=False, discrepancy="none")
+    plain_cfg = RunConfig(am_discrepancy=False, toe_resonance=False, discrepancy="none")
     inputs = model_inputs(obs, cfg, np.ones(16), np.arange(16))
     plain = model_inputs(obs, plain_cfg, np.ones(16), np.arange(16))
     rng = np.random.default_rng(2)
@@ -140,15 +140,16 @@ def test_subject_start_recovers_spread_and_noise():
 
 
 def test_subject_discrepancy_defaults_and_errors():
-    assert not RunConfig().am_discrepancy_subject and RunConfig(am_discrepancy_subject=True).am_discrepancy_subject
+    assert not RunConfig().am_discrepancy_subject
+    assert RunConfig(am_discrepancy=True, am_discrepancy_subject=True).am_discrepancy_subject
     with pytest.raises(BayesfootError, match="needs the shared one"):
         RunConfig(am_discrepancy=False, am_discrepancy_subject=True)
     with pytest.raises(BayesfootError, match="for one posture, not --posture all"):
         RunConfig(posture="all", am_discrepancy=True, am_discrepancy_subject=True)
     with pytest.raises(BayesfootError, match="needs --likelihood normal"):
-        RunConfig(likelihood="student", am_discrepancy_subject=True)
+        RunConfig(likelihood="student", am_discrepancy=True, am_discrepancy_subject=True)
     with pytest.raises(BayesfootError, match="at least 4 basis functions, got 3"):
-        RunConfig(am_discrepancy_subject=True, am_discrepancy_subject_basis=3)
+        RunConfig(am_discrepancy=True, am_discrepancy_subject=True, am_discrepancy_subject_basis=3)
 
 
 def test_subject_discrepancy_site_start_and_likelihood(dataset_factory):
@@ -156,14 +157,16 @@ def test_subject_discrepancy_site_start_and_likelihood(dataset_factory):
     from bayesfoot.inference.run import prepare_sampler
 
     ds, _ = dataset_factory(n_subjects=2, noise=0.02)
-    cfg = RunConfig(am_discrepancy_subject=True, toe_resonance=False, shear=False, frequency_stride=1)
+    cfg = RunConfig(am_discrepancy=True, am_discrepancy_subject=True, discrepancy="none", shear=False,
+                    frequency_stride=1)
     setup = prepare_sampler(ds, cfg, source="test", log=lambda s: None)
     trace = handlers.trace(handlers.seed(setup.model_fn, 0)).get_trace()
     assert trace["am_subject_sd"]["value"].shape == ()
     assert 1e-3 <= setup.init["am_subject_sd"] < 1.0 and 1e-3 <= setup.init["sigma_am"] < 0.1
     assert setup.inputs.am_subject_basis.shape == (setup.obs.freqs_am.size, cfg.am_discrepancy_subject_basis)
     # with no spread the integrated likelihood is the white-noise one of the model without the option
-    plain = prepare_sampler(ds, RunConfig(toe_resonance=False, shear=False, frequency_stride=1), source="test",
+    plain = prepare_sampler(ds, RunConfig(am_discrepancy=True, discrepancy="none", shear=False, frequency_stride=1),
+                            source="test",
                             log=lambda s: None)
     values = {k: v["value"] for k, v in handlers.trace(handlers.seed(plain.model_fn, 1)).get_trace().items()
               if v["type"] == "sample"}
@@ -180,7 +183,8 @@ def test_subject_discrepancy_without_per_subject_data_says_so(dataset_factory):
 
     ds, _ = dataset_factory(n_subjects=2, noise=0.02, per_subject_am=False)
     lines = []
-    setup = prepare_sampler(ds, RunConfig(am_discrepancy_subject=True, toe_resonance=False, shear=False),
+    setup = prepare_sampler(ds, RunConfig(am_discrepancy=True, am_discrepancy_subject=True, discrepancy="none",
+                                          shear=False),
                             source="test", log=lines.append)
     assert any("--am-discrepancy-subject changes nothing here" in line for line in lines)
     assert setup.inputs.am_subject_basis is None and "am_subject_sd" not in setup.init
@@ -201,9 +205,9 @@ def test_option_errors_and_joint_sites(dataset_factory):
     assert setup.init["am_delta"].shape == (2, 6, 2) and not setup.init["am_delta"].any()
 
 
-def test_run_stores_the_discrepancy_and_predicts_with_it(tiny_run_file):
-    """The shared tiny run (tests/shared_runs.py) has the discrepancy by default."""
-    idata, cfg = read_with_config(tiny_run_file)
+def test_run_stores_the_discrepancy_and_predicts_with_it(options_run_file):
+    """The shared options run (tests/shared_runs.py) has the discrepancy."""
+    idata, cfg = read_with_config(options_run_file)
     assert cfg.am_discrepancy
     post, pp = idata.posterior, idata.posterior_predictive
     assert post["am_delta"].dims == ("chain", "draw", "am_basis_hz", "part")

@@ -202,7 +202,7 @@ def test_batch_refuses_the_float32_sampler(data_dir, tmp_path):
     assert BASE.precision == "float64" and "precision" in BASE.defaulted  # one posture's default
     plan = plan_batch([data_dir / "two.nc"], ["neutral"], BAND, BASE, tmp_path / "out")
     job = plan.jobs[0].run_config(plan.base)
-    assert (job.precision, job.target_accept) == ("float64", 0.75) and not (tmp_path / "out").exists()
+    assert (job.precision, job.target_accept) == ("float64", 0.9) and not (tmp_path / "out").exists()
 
 
 @pytest.mark.parametrize("postures", [["neutral", "all"], ["all"]])

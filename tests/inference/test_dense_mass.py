@@ -92,7 +92,7 @@ def test_dense_blocks_match_the_sites_and_sample(small_dataset, toe_per_subject)
     NUTS runs once, with the larger blocks (a minute of compilation each)."""
     ds, _ = small_dataset
     cfg = RunConfig(dense_mass=True, chains=1, warmup=10, draws=5, max_tree_depth=4,
-                    toe_resonance_per_subject=toe_per_subject)
+                    toe_resonance=True, toe_resonance_per_subject=toe_per_subject)
     setup = prepare_sampler(ds, cfg, source="test", log=lambda s: None)
     blocks = mass_blocks(setup.model_fn, cfg)
     assert set(setup.inverse_mass) == {tuple(b) for b in blocks}
@@ -157,7 +157,7 @@ def test_a_posture_deviation_run_with_unregularised_blocks_is_refused_before_sam
     from bayesfoot.inference.joint import prepare_joint_sampler
 
     ds, _ = dataset_factory(n_subjects=2, postures=["neutral", "backward"])
-    cfg = RunConfig(posture="all", posture_deviation=True, random_effects="all", dense_mass=True,
+    cfg = RunConfig(posture="all", posture_deviation=True, dense_mass=True,
                     dense_population=False, regularize_mass=False, init="prior", chains=1, toe_resonance=False)
     setup = prepare_joint_sampler(ds, cfg, source="test", log=lambda s: None)[0]
     with pytest.raises(BayesfootError, match="holds 32 values"):

@@ -36,7 +36,7 @@ def test_mask_names_and_errors():
 def test_loglik_equals_independent_normal_sum_over_fitted_areas(dataset_factory):
     """posture_loglik with toes excluded = Σ over the other areas of N(re; 0, σ_a) + N(im; 0, σ_a), plus AM."""
     obs = _obs(dataset_factory)
-    cfg = RunConfig(exclude_areas=("toes",), am_discrepancy=False)
+    cfg = RunConfig(exclude_areas=("toes",), am_discrepancy=False, discrepancy="none")
     inputs = model_inputs(obs, cfg, np.ones(16), np.arange(16))
     rng = np.random.default_rng(0)
     n_s, n_f, n_a = obs.t.shape

@@ -33,7 +33,9 @@ def test_stride_keeps_every_nth_frequency_of_the_band(small_dataset):
         assert obs.freqs[0] == 15.0  # counted from the band's lowest frequency, not the file's
         np.testing.assert_array_equal(obs.t, full.t[:, ::stride])
         np.testing.assert_array_equal(obs.coherence, full.coherence[:, ::stride])
-        np.testing.assert_array_equal(obs.am, full.am)  # the apparent mass has its own grid, untouched
+        # the apparent mass (the same estimator's bins) thinned alike on its own grid
+        np.testing.assert_array_equal(obs.freqs_am, full.freqs_am[::stride])
+        np.testing.assert_array_equal(obs.am, full.am[..., ::stride])
 
 
 @pytest.mark.parametrize("stride", [0, -1, 1.5, True, "2"])

@@ -67,7 +67,7 @@ def test_the_likelihood_sees_the_model_through_the_estimator(small_dataset):
     moments = (0.4 + 0.05j) * np.ones(f.size), (0.6 - 0.02j) * np.ones(f.size)
     obs = observations_from_dataset(_with_moments(ds, *moments), "backward", (10.0, 100.0), AREAS)
     cfg = RunConfig(posture="backward", toe_resonance=False, am_discrepancy=False, use_apparent_mass=False,
-                    frequency_stride=1)
+                    frequency_stride=1, discrepancy="none")
     nodes, weights = estimator_nodes(obs, cfg)
     theta = jnp.asarray(truth)
     batched = jax.vmap(M.response_function("backward"), in_axes=(0, 0, None))
@@ -124,7 +124,7 @@ def test_a_run_with_moments_samples_through_the_stencil(dataset_factory):
     ds = _with_moments(ds, 0.3 + 0.0 * f + 0.01j, 0.4 + 0.0 * f)
     lines = []
     cfg = RunConfig(posture="backward", chains=1, warmup=8, draws=6, predictive_draws=3, max_tree_depth=4,
-                    init="prior", shear=False)
+                    init="prior", shear=False, toe_resonance=True)
     idata = calibrate(ds, cfg, source="test", progress=False, log=lines.append)
     assert any(line.startswith("H1 estimator: the likelihood compares the data") for line in lines)
     assert not any(line.startswith("note: the band starts") for line in lines)

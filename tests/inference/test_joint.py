@@ -82,7 +82,7 @@ def test_joint_likelihood_is_sum_over_postures(joint_data, deviation):
     ``--posture-deviation`` too, whose θ differs per posture)."""
     ds, _ = joint_data
     # no least squares: any parameter values will do; the thesis's likelihood, which the sum below writes out
-    cfg = RunConfig(posture="all", init="prior", toe_resonance=False, am_discrepancy=False,
+    cfg = RunConfig(posture="all", init="prior", toe_resonance=False, am_discrepancy=False, discrepancy="none",
                     posture_deviation=deviation, **TINY)
     setup, postures, obs = prepare_joint_sampler(ds, cfg, source="test", log=lambda s: None)
     tr = handlers.trace(handlers.seed(setup.model_fn, 1)).get_trace()

@@ -37,52 +37,6 @@ def test_lsq_respects_bounds(dataset_factory):
         assert np.all(np.abs(fit.theta - v0) <= np.log(1.2) + 1e-9)
 
 
-def test_random_effect_layout_rules():
-    from bayesfoot.inference.run import random_effect_layout
-
-    informed = np.array([True, False, True, False])
-    varying, centred = random_effect_layout(informed, "informed")
-    assert varying.tolist() == [0, 2] and centred.tolist() == [1.0, 1.0]
-    varying, centred = random_effect_layout(informed, "all")
-    assert varying.tolist() == [0, 1, 2, 3] and centred.tolist() == [1.0, 0.0, 1.0, 0.0]
-    varying, centred = random_effect_layout(np.zeros(3, bool), "informed")  # nothing informed: all vary
-    assert varying.tolist() == [0, 1, 2] and centred.tolist() == [0.0, 0.0, 0.0]
-    unresolved = np.array([False, False, False, True])  # --pool-threshold: pooled, the others as before
-    varying, centred = random_effect_layout(informed, "all", unresolved)
-    assert varying.tolist() == [0, 1, 2] and centred.tolist() == [1.0, 0.0, 1.0]
-    assert random_effect_layout(informed, "informed", unresolved)[0].tolist() == [0, 2]
-
-
-def test_pool_threshold_needs_every_parameter_varying_and_a_higher_threshold():
-    from bayesfoot.errors import BayesfootError
-    from bayesfoot.inference import RunConfig
-    from bayesfoot.inference.run import unresolved_parameters
-
-    cfg = RunConfig(random_effects="all", pool_threshold=100.0)
-    assert cfg.pool_threshold == 100.0
-    assert unresolved_parameters(None, 16, cfg) is None  # no least-squares start: nothing judged unresolved
-    for kwargs in ({"pool_threshold": 100.0}, {"random_effects": "all", "pool_threshold": 0.05}):
-        with pytest.raises(BayesfootError, match="--pool-threshold needs --random-effects all"):
-            RunConfig(**kwargs)
-
-
-def test_informed_parameters_from_laplace_sd(dataset_factory):
-    from bayesfoot.inference.config import INFORMED_THRESHOLD
-    from bayesfoot.inference.run import informed_parameters
-
-    ds, _ = dataset_factory(n_subjects=2, noise=0.02)
-    m = get_model("fas8")
-    obs = observations_from_dataset(ds, "backward", (10.0, 100.0), m.outputs)
-    res = fit_lsq(obs, "fas8", "backward", bound_factor=10.0)
-    mask = informed_parameters(res, m.n_params)
-    sd = np.median([f.laplace_sd for f in res.subjects], axis=0)
-    assert mask.tolist() == (sd < INFORMED_THRESHOLD).tolist()
-    assert mask[m.param_index("k_heel_pad")]  # the heel pad dominates the heel response: always informed
-    # --informed-threshold: a wider threshold gives random effects to every parameter below it
-    wide = informed_parameters(res, m.n_params, threshold=0.3)
-    assert wide.tolist() == (sd < 0.3).tolist() and wide.sum() >= mask.sum()
-
-
 def _fits_with_sds(sds: np.ndarray):
     """An LsqResult whose subjects have the given Laplace sds (S, P); only the sds matter to the layout rules."""
     from bayesfoot.inference.lsq import LsqFit, LsqResult
@@ -111,14 +65,6 @@ def test_population_informed_uses_the_median_subject_sd():
     assert population_informed(_fits_with_sds(sds), np.array([1.0, 0.9, 1.1, 1.0])).tolist() == [
         True, False, True, False]
     assert population_informed(None, prior_sd) is None
-
-
-def test_informed_threshold_must_be_positive():
-    from bayesfoot.errors import BayesfootError
-    from bayesfoot.inference import RunConfig
-
-    with pytest.raises(BayesfootError, match="--informed-threshold must be positive"):
-        RunConfig(informed_threshold=0.0)
 
 
 def test_marginal_laplace_profiles_out_the_extra_parameters():
@@ -220,7 +166,7 @@ def test_lsq_weighting_option():
     assert lsq_noise_passes(cfg("--lsq-weighting", "equal")) == 0
     with pytest.raises(BayesfootError, match="lsq weighting must be one of noise, equal, got 'loud'"):
         RunConfig(lsq_weighting="loud")
-    assert cfg().target_accept == 0.75 and cfg("--target-accept", "0.9").target_accept == 0.9
+    assert cfg().target_accept == 0.9 and cfg("--target-accept", "0.8").target_accept == 0.8
     assert cfg("--precision", "float32").target_accept == 0.7 and cfg().precision == "float64"
     assert RunConfig.from_json(cfg().to_json()) == cfg()
     older = {k: v for k, v in json.loads(cfg().to_json()).items() if k not in ("lsq_weighting", "target_accept")}

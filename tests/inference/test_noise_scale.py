@@ -14,6 +14,8 @@ from bayesfoot.models import get_model
 AREAS = get_model("fas8").outputs
 #: options that leave the likelihood to the transmissibility alone: no toe factor, no apparent mass
 PLAIN = {"toe_resonance": False, "am_discrepancy": False, "use_apparent_mass": False}
+#: the white-noise likelihood (the gain discrepancy integrated out is tested in test_gain_discrepancy-style tests)
+WHITE = {"discrepancy": "none", **PLAIN}
 
 
 def _obs(dataset_factory):
@@ -40,12 +42,12 @@ def test_relative_scale_is_the_gain_with_a_floor():
 
 def test_noise_scale_absolute_is_one_and_coherence_divides(dataset_factory):
     obs = _obs(dataset_factory)
-    np.testing.assert_array_equal(transmissibility_noise_scale(obs, RunConfig(**PLAIN)), np.ones(obs.t.shape))
+    np.testing.assert_array_equal(transmissibility_noise_scale(obs, RunConfig(**WHITE)), np.ones(obs.t.shape))
     g2 = np.linspace(0.5, 0.98, obs.t.size).reshape(obs.t.shape)
     w = g2 / (1 - g2)
     w = w / w.mean(axis=(0, 1), keepdims=True)
     got = transmissibility_noise_scale(obs._replace(coherence=g2),
-                                       RunConfig(noise_scale="relative", coherence_weighting=True, **PLAIN))
+                                       RunConfig(noise_scale="relative", coherence_weighting=True, **WHITE))
     np.testing.assert_allclose(got, np.abs(obs.t) / np.sqrt(w), rtol=1e-12)
 
 
@@ -53,7 +55,7 @@ def test_noise_scale_absolute_is_one_and_coherence_divides(dataset_factory):
 def test_loglik_is_the_normal_density_of_the_data(dataset_factory, scale):
     """posture_loglik = Σ N(re; 0, σ_a·s) + N(im; 0, σ_a·s), s = |T_obs| (relative) or 1: a density of T_obs."""
     obs = _obs(dataset_factory)
-    cfg = RunConfig(noise_scale=scale, **PLAIN)
+    cfg = RunConfig(noise_scale=scale, **WHITE)
     inputs = model_inputs(obs, cfg, np.ones(16), np.arange(16))
     t_pred, batched = _fixed_prediction(obs, np.random.default_rng(1))
     sigma = np.array([0.01, 0.02, 0.03, 0.04, 0.05])

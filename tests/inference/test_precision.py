@@ -45,9 +45,10 @@ def test_float32_run_samples_in_float32_and_derives_in_float64(float32_run):
 
 @pytest.fixture(scope="module")
 def default_setup(small_dataset):
-    """The default single-posture setup (least-squares start, shear) of the tiny cohort, float64."""
+    """The single-posture setup of the tiny cohort with two parameters pooled (least-squares start, shear along
+    them), float64."""
     ds, _ = small_dataset
-    cfg = RunConfig(posture="backward", **TINY)
+    cfg = RunConfig(posture="backward", pooled=("k_c", "c_f"), **TINY)
     return prepare_sampler(ds, cfg, source="test", log=lambda s: None), cfg
 
 
@@ -62,7 +63,7 @@ def test_the_float32_process_rebuilds_the_same_model(default_setup):
     """What the child process receives (host arrays of the prior and the sheared inputs) makes the parent's model:
     the same log density at the start, in float64."""
     setup, cfg = default_setup
-    assert setup.inputs.shear is not None  # the default shears: the rebuilt model must carry the slopes
+    assert setup.inputs.shear is not None  # pooled parameters shear: the rebuilt model must carry the slopes
     prior, inputs = host_arrays((setup.prior, setup.inputs))
     rebuilt = make_numpyro_model(get_model(cfg.model).response_function(cfg.posture), prior, inputs, cfg)
     here, there = (log_density(fn, (), {}, setup.init)[0] for fn in (setup.model_fn, rebuilt))

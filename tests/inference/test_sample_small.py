@@ -44,17 +44,20 @@ def test_run_groups_and_names(tiny_run):
     assert post.attrs["synthetic"] == 1
 
 
-def test_theta_structure_pooled_and_varying(tiny_run):
-    """Pooled parameters (τ ≡ 0) equal μ for every subject; varying ones have finite standardised effects."""
-    idata, _ = tiny_run
-    post = idata.posterior
-    varying = idata.constant_data["random_effect"].values.astype(bool)
-    tau = post["tau"].values
-    assert np.all(tau[..., ~varying] == 0) and np.all(tau[..., varying] > 0)
-    theta, mu = post["theta"].values, post["mu"].values[:, :, None, :]
-    np.testing.assert_array_equal(theta[..., ~varying], np.broadcast_to(mu, theta.shape)[..., ~varying])
-    z = (theta - mu)[..., varying] / tau[:, :, None, varying]
+def test_every_parameter_varies_with_its_design_centring(tiny_run):
+    """The default varies every parameter between subjects (finite standardised effects), records each one's
+    design sd and centring c in [0, 1], and samples the gain discrepancy's sds."""
+    from bayesfoot.inference.layout import centring_by_design
+
+    idata, cfg = tiny_run
+    post, const = idata.posterior, idata.constant_data
+    assert const["random_effect"].values.all() and np.all(post["tau"].values > 0)
+    z = (post["theta"].values - post["mu"].values[:, :, None, :]) / post["tau"].values[:, :, None, :]
     assert np.all(np.isfinite(z))
+    c = const["centring"].values
+    np.testing.assert_allclose(c, centring_by_design(const["design_sd"].values, cfg.tau_scale))
+    assert np.all((c > 0) & (c < 1)) and c.max() > 0.9 and c.min() < 0.5
+    assert post["gain_sd"].dims == ("chain", "draw", "area") and post["gain_slope_sd"].dims == ("chain", "draw", "area")
 
 
 def test_run_records_what_the_data_inform(tiny_run):
@@ -87,11 +90,11 @@ def test_predictive_is_thinned_float32(tiny_run):
                                rtol=1e-4, atol=1e-5)
 
 
-def test_predictive_matches_physics(tiny_run, small_dataset):
-    """The stored subject curves equal the model response at the stored θ draws (toes times their factor)."""
-    idata, cfg = tiny_run
-    assert cfg.toe_resonance  # the default
-    ds, _ = small_dataset
+@pytest.mark.parametrize("run", ["tiny_run_file", "options_run_file"])
+def test_predictive_matches_physics(run, request):
+    """The stored subject curves equal the model response at the stored θ draws: the default's plain model, and
+    with the toe resonance (the options run: toes times subject 1's own base-excited SDOF factor)."""
+    idata, cfg = read_with_config(request.getfixturevalue(run))
     pp = idata.posterior_predictive
     d = int(pp["draw"].values[0])
     draw = idata.posterior.sel(chain=0, draw=d)
@@ -99,13 +102,14 @@ def test_predictive_matches_physics(tiny_run, small_dataset):
     mass = float(idata.constant_data["body_mass_kg"].values[1])
     f = pp["frequency_full"].values
     t, _ = get_model("fas8").response_function("backward")(theta, mass, f)
-    assert cfg.toe_resonance_per_subject  # the default: subject 1's own f_r and ζ
-    r, zeta = f / float(draw["toe_fr_subject_hz"][1]), float(draw["toe_zeta_subject"][1])  # base-excited SDOF
-    toes = list(idata.observed_data["area"].values).index("toes")
     t = np.asarray(t).copy()
-    t[:, toes] *= (1 + 2j * zeta * r) / (1 - r**2 + 2j * zeta * r)
+    assert cfg.toe_resonance == (run == "options_run_file") and cfg.toe_resonance_per_subject == cfg.toe_resonance
+    if cfg.toe_resonance:
+        r, zeta = f / float(draw["toe_fr_subject_hz"][1]), float(draw["toe_zeta_subject"][1])
+        toes = list(idata.observed_data["area"].values).index("toes")
+        t[:, toes] *= (1 + 2j * zeta * r) / (1 - r**2 + 2j * zeta * r)
     stored = pp["t_subject_re"].sel(chain=0, draw=d).values[1] + 1j * pp["t_subject_im"].sel(chain=0, draw=d).values[1]
-    np.testing.assert_allclose(stored, np.asarray(t), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(stored, t, rtol=1e-5, atol=1e-6)
 
 
 def test_diagnostics_flag_a_short_run(tiny_run):
@@ -187,18 +191,3 @@ def test_ar1_discrepancy_run(options_run_file):
         RunConfig(discrepancy="ar1", likelihood="student")
 
 
-def test_uninformed_tau_scale_only_changes_uninformed_parameters():
-    from bayesfoot.inference.priors import population_prior
-    from bayesfoot.inference.run import with_uninformed_tau_scale
-
-    prior = population_prior("fas8", "backward", 10.0, 0.5)
-    informed = np.zeros(16, dtype=bool)
-    informed[:5] = True
-    same = with_uninformed_tau_scale(prior, informed, RunConfig())
-    np.testing.assert_array_equal(same.tau_scale, prior.tau_scale)
-    narrowed = with_uninformed_tau_scale(prior, informed, RunConfig(random_effects="all", tau_scale_uninformed=0.1))
-    np.testing.assert_array_equal(narrowed.tau_scale[:5], 0.5)
-    np.testing.assert_array_equal(narrowed.tau_scale[5:], 0.1)
-    np.testing.assert_array_equal(narrowed.loc, prior.loc)
-    with pytest.raises(BayesfootError, match="tau scale of uninformed parameters must be positive"):
-        RunConfig(tau_scale_uninformed=0.0)

@@ -40,11 +40,13 @@ from bayesfoot.models import get_model
 FAS8 = get_model("fas8")
 VARYING = np.array([0, 1, 4, 5, 8, 9, 12])  # the other nine are pooled
 CENTRED = np.array([1, 1, 1, 0, 1, 0, 1], dtype=float)  # both centrings, to test the shear with each
+#: the parameters a prepared sampler pools (``--pool``), which its shear follows
+POOLED = ("k_c", "k_d", "k_g", "c_f")
 
 
 def _models(ds, cfg: RunConfig | None = None, centred: np.ndarray = CENTRED, varying: np.ndarray = VARYING):
     """(observations, build(shear=None) -> model) for a layout of subject effects (default: VARYING, CENTRED)."""
-    cfg = cfg or RunConfig(toe_resonance=False, am_discrepancy=False)  # _start has only these sites
+    cfg = cfg or RunConfig(discrepancy="none")  # _start has only these sites
     obs = observations_from_dataset(ds, "backward", (10.0, 100.0), FAS8.outputs)
     prior = population_prior("fas8", "backward", cfg.prior_n, cfg.tau_scale)
     inputs = model_inputs(obs, cfg, centred, varying)
@@ -113,7 +115,7 @@ def test_shift_follows_a_ridge_of_elements_that_add():
 def test_slopes_are_the_conditional_slopes_at_the_mode(dataset_factory):
     """Blockwise finite-difference slopes = −H_ss⁻¹H_sφ from the full autodiff Hessian at the mode given τ."""
     ds, _ = dataset_factory(n_subjects=2, noise=0.02)
-    _, build = _models(ds, RunConfig(use_apparent_mass=False, toe_resonance=False))  # a small graph
+    _, build = _models(ds, RunConfig(use_apparent_mass=False, discrepancy="none"))  # a small graph
     init = _start(2, np.random.default_rng(1))
     del init["sigma_am"]
     model = build()
@@ -176,10 +178,10 @@ def test_prepared_sampler_starts_at_the_same_point(dataset_factory, postures, de
     def prepare(shear):
         log = []
         if posture == "all":
-            setup = prepare_joint_sampler(ds, RunConfig(posture=posture, shear=shear, posture_deviation=deviation),
-                                          log=log.append)[0]
+            setup = prepare_joint_sampler(ds, RunConfig(posture=posture, shear=shear, posture_deviation=deviation,
+                                                        pooled=POOLED), log=log.append)[0]
         else:
-            setup = prepare_sampler(ds, RunConfig(posture=posture, shear=shear), log=log.append)
+            setup = prepare_sampler(ds, RunConfig(posture=posture, shear=shear, pooled=POOLED), log=log.append)
         lp = jax.jit(lambda: log_density(setup.model_fn, (), {}, setup.init)[0])()
         return setup, float(lp), log
 
@@ -199,13 +201,13 @@ def test_cli_option():
     def shear(*flags):
         return run_config_from_args(build_parser().parse_args(["sample", *flags]), "backward", (10.0, 100.0)).shear
 
-    assert shear() and shear("--shear") and RunConfig().shear  # on by default
-    assert not shear("--no-shear")
+    assert not shear() and shear("--shear") and not RunConfig().shear  # nothing pooled by default: nothing to follow
+    assert shear("--pool", "k_c") and RunConfig(pooled=("k_c",)).shear and not shear("--pool", "k_c", "--no-shear")
 
 
 def _all_varying_models(ds):
-    """``--random-effects all`` layout: every parameter varies, VARYING's centred, the rest non-centred."""
-    cfg = RunConfig(toe_resonance=False, am_discrepancy=False, random_effects="all")
+    """Every parameter varying, VARYING's centred, the rest non-centred (c = 0, where the own shear applies)."""
+    cfg = RunConfig(discrepancy="none")
     centred = np.isin(np.arange(16), VARYING).astype(float)
     return _models(ds, cfg, centred, np.arange(16))[1], centred
 
@@ -269,34 +271,32 @@ def test_own_slopes_are_the_conditional_slopes_on_theta(dataset_factory):
 
 
 @pytest.mark.parametrize("postures", [["backward"], ["neutral", "backward"]])
-def test_prepared_sampler_with_every_parameter_varying_shears_along_their_own(dataset_factory, postures):
-    """``--random-effects all --shear`` (single-posture and joint): same log density at the transformed start."""
+def test_prepared_sampler_with_pooled_parameters_shears_along_them(dataset_factory, postures):
+    """``--pool k_c c_f`` (single-posture and joint): the shear is on and keeps the log density at the transformed
+    start."""
     ds, _ = dataset_factory(n_subjects=3, noise=0.02, postures=postures)
 
     def prepare(shear):
         log = []
         if len(postures) > 1:
-            cfg = RunConfig(posture="all", shear=shear, random_effects="all", posture_deviation=False)
+            cfg = RunConfig(posture="all", shear=shear, pooled=("k_c", "c_f"), posture_deviation=False)
             setup = prepare_joint_sampler(ds, cfg, log=log.append)[0]
         else:
-            cfg = RunConfig(posture="backward", shear=shear, random_effects="all", toe_resonance=False)
+            cfg = RunConfig(posture="backward", shear=shear, pooled=("k_c", "c_f"))
             setup = prepare_sampler(ds, cfg, log=log.append)
         return setup, float(jax.jit(lambda: log_density(setup.model_fn, (), {}, setup.init)[0])()), log
 
     plain, lp_plain, _ = prepare(False)
     sheared, lp_shear, log = prepare(True)
-    assert any("their own uninformed parameters" in m for m in log) and any(m.startswith("shear: done") for m in log)
+    assert any("the pooled parameters" in m for m in log) and any(m.startswith("shear: done") for m in log)
     assert not np.allclose(sheared.init[subject_site(0)], plain.init[subject_site(0)])
     np.testing.assert_allclose(lp_shear, lp_plain, rtol=1e-10)
-    # their improper (flat) sites are traced as NumPyro's initialisation traces them, so that the dense mass
-    # blocks can be laid out (sampling them raised NotImplementedError with --dense-mass)
-    sites = latent_sites(sheared.model_fn)
-    assert all(subject_site(s) in sites for s in range(3))
+    assert all(subject_site(s) in latent_sites(sheared.model_fn) for s in range(3))
 
 
 def _posture_deviation_setup(ds, **options):
     """(setup, observations) of the plain posture-deviation layout on ``ds`` (neutral and backward)."""
-    cfg = RunConfig(posture="all", posture_deviation=True, shear=False, **options)
+    cfg = RunConfig(posture="all", posture_deviation=True, shear=False, pooled=POOLED, **options)
     setup, _, obs = prepare_joint_sampler(ds, cfg, log=lambda m: None)
     return setup, obs
 
@@ -333,7 +333,7 @@ def test_posture_sheared_model_is_the_same_density(dataset_factory):
     sheared_values = sheared_init(setup.init, shear, 3, setup.varying, posture_deviation=True)
     for site in (subject_site(0), toe_subject_site(0)):
         assert not np.allclose(sheared_values[site], setup.init[site])
-    cfg = RunConfig(posture="all", posture_deviation=True, shear=True, toe_resonance=True)
+    cfg = RunConfig(posture="all", posture_deviation=True, shear=True, toe_resonance=True, pooled=POOLED)
     m = get_model("fas8")
     inputs = [sheared_inputs(model_inputs(o, cfg, np.ones(n_var), setup.varying), shear) for o in obs]
     sheared_model = make_joint_model([m.response_function(p) for p in ("neutral", "backward")], setup.prior,
@@ -394,7 +394,7 @@ def test_one_posture_toe_variance_is_the_modes(dataset_factory, monkeypatch):
         return out
 
     monkeypatch.setattr(run_module, "apply_shear", capture)
-    cfg = RunConfig(use_apparent_mass=False, toe_resonance=True, shear=True, dense_mass=True)
+    cfg = RunConfig(use_apparent_mass=False, toe_resonance=True, shear=True, dense_mass=True, pooled=POOLED)
     setup = prepare_sampler(ds, cfg, log=lambda m: None)
     shear, pooled = seen["shear"], np.setdiff1d(np.arange(16), seen["varying"])
     assert len(pooled) and toe_subject_site(0) in seen["init"]

@@ -23,7 +23,7 @@ def test_loglik_applies_the_factor_to_the_toes_only(dataset_factory):
     """posture_loglik = independent Gaussian sum with the toes prediction multiplied by the generator's SDOF."""
     ds, _ = dataset_factory(n_subjects=2, noise=0.02)
     obs = observations_from_dataset(ds, "backward", (10.0, 100.0), AREAS)
-    cfg = RunConfig(toe_resonance=True, use_apparent_mass=False)
+    cfg = RunConfig(toe_resonance=True, use_apparent_mass=False, discrepancy="none")
     inputs = model_inputs(obs, cfg, np.ones(16), np.arange(16))
     rng = np.random.default_rng(1)
     t_pred = obs.t * (1 + 0.05 * rng.normal(size=obs.t.shape))
@@ -46,50 +46,44 @@ def test_option_errors():
         RunConfig(toe_resonance=True, exclude_areas=("toes",))
 
 
-def test_on_by_default_unless_the_toes_are_excluded():
+def test_off_by_default_and_asked_for_by_flag():
     from bayesfoot.cli import build_parser
     from bayesfoot.cli.sample_cmd import run_config_from_args
 
-    assert RunConfig().toe_resonance and not RunConfig(toe_resonance=False).toe_resonance
-    assert not RunConfig(exclude_areas=("toes",)).toe_resonance
-    assert RunConfig(exclude_areas=("heel",)).toe_resonance
+    assert not RunConfig().toe_resonance and RunConfig(toe_resonance=True).toe_resonance
 
     def cfg(*flags):
         return run_config_from_args(build_parser().parse_args(["sample", *flags]), "backward", (10.0, 100.0))
 
-    assert cfg().toe_resonance and cfg().am_discrepancy
-    assert not cfg("--no-toe-resonance").toe_resonance and not cfg("--exclude-areas", "toes").toe_resonance
-    assert not cfg("--no-am-discrepancy").am_discrepancy and not cfg("--no-apparent-mass").am_discrepancy
-    assert RunConfig.from_json(cfg().to_json()) == cfg()  # stored resolved, read back the same
+    assert not cfg().toe_resonance and not cfg().am_discrepancy and cfg().discrepancy == "gain"
+    on = cfg("--toe-resonance", "--am-discrepancy")
+    assert on.toe_resonance and on.toe_resonance_per_subject and on.am_discrepancy
+    assert not cfg("--no-apparent-mass").am_discrepancy
+    assert RunConfig.from_json(on.to_json()) == on  # stored resolved, read back the same
 
 
 def test_the_joint_model_defaults():
-    """Posture "all": the posture deviations on, and with them each subject's toe factor, the shear and the
-    apparent-mass discrepancy (off without the apparent mass); without the deviations none of the three unless
-    asked for; the start, stride and dense blocks as for one posture, the blocks regularised, target 0.85, 1000
-    draws (BENCHMARKS.md §2b, runs G, I, P and Q)."""
+    """Posture "all": the posture deviations on; the same model otherwise as for one posture (every parameter
+    varying, the gain discrepancy, no toe factor, apparent-mass discrepancy or shear); the start, stride and dense
+    blocks as for one posture, the blocks regularised, target 0.85, 1000 draws."""
     from bayesfoot.inference.batch import FitJob
 
     joint = RunConfig(posture="all")
-    assert joint.toe_resonance and joint.toe_resonance_per_subject and joint.shear and joint.am_discrepancy
-    assert not RunConfig(posture="all", use_apparent_mass=False).am_discrepancy
+    assert not (joint.toe_resonance or joint.shear or joint.am_discrepancy) and joint.discrepancy == "gain"
     assert joint.posture_deviation and not RunConfig().posture_deviation
-    shared = RunConfig(posture="all", posture_deviation=False)
-    assert not (shared.toe_resonance or shared.shear or shared.am_discrepancy)
-    assert not RunConfig(posture="all", exclude_areas=("toes",)).toe_resonance
+    assert RunConfig(posture="all", pooled=("k_c",)).shear  # the shear follows pooled parameters
     assert joint.lsq_weighting == "noise" == RunConfig().lsq_weighting
-    assert joint.target_accept == 0.85 and RunConfig().target_accept == 0.75
+    assert joint.target_accept == 0.85 and RunConfig().target_accept == 0.9
     assert joint.draws == 1000 and RunConfig().draws == 500 and RunConfig(posture="all", draws=20).draws == 20
     assert joint.frequency_stride == 2 == RunConfig().frequency_stride
     assert joint.precision == "float64" and joint.dense_mass and not joint.dense_population
     assert joint.regularize_mass and not RunConfig().regularize_mass
-    assert RunConfig(posture="all", toe_resonance=True, shear=True, posture_deviation=False).shear
     job = FitJob("data.nc", "0" * 64, "all", (10.0, 100.0))
     assert job.run_config(RunConfig()) == joint  # a batch resolves a joint fit's unset options as posture "all"
     chosen = job.run_config(RunConfig(toe_resonance=True, shear=False))  # the user's own choices are kept
-    assert chosen.toe_resonance and not chosen.shear and chosen.am_discrepancy
+    assert chosen.toe_resonance and not chosen.shear and not chosen.am_discrepancy
     back = FitJob("data.nc", "0" * 64, "backward", (10.0, 100.0)).run_config(joint)
-    assert back == RunConfig() and back.toe_resonance and back.shear  # and back again
+    assert back == RunConfig() and not back.toe_resonance and not back.shear  # and back again
 
 
 def test_joint_model_has_a_resonance_per_posture(dataset_factory):
@@ -110,7 +104,7 @@ def test_joint_model_has_each_subjects_resonance_per_posture(dataset_factory):
     from bayesfoot.inference.joint import prepare_joint_sampler
 
     ds, _ = dataset_factory(n_subjects=2, postures=["neutral", "backward"])
-    cfg = RunConfig(posture="all", toe_resonance=True, shear=False)  # plain units (the shear's: test_shear.py)
+    cfg = RunConfig(posture="all", toe_resonance=True, am_discrepancy=True, shear=False)  # plain units
     assert cfg.toe_resonance_per_subject and cfg.am_discrepancy
     setup, postures, obs = prepare_joint_sampler(ds, cfg, source="test", log=lambda s: None)
     values = {k: np.asarray(v) for k, v in setup.init.items()}
@@ -134,7 +128,8 @@ def test_joint_model_has_each_subjects_resonance_per_posture(dataset_factory):
     for p, (name, o) in enumerate(zip(postures, obs)):
         inputs = model_inputs(o, cfg, np.ones(16), setup.varying)
         batched = jax.vmap(get_model("fas8").response_function(name), in_axes=(0, 0, None))
-        noise = {k: np.asarray(trace[k]["value"])[p] for k in ("sigma_t", "sigma_am", "am_delta")}
+        noise = {k: np.asarray(trace[k]["value"])[p]
+                 for k in ("sigma_t", "sigma_am", "am_delta", "gain_sd", "gain_slope_sd")}
         _, tot = posture_loglik(batched, theta[p], inputs, cfg,
                                 noise | {"toe_fr_hz": fr[p][:, None], "toe_zeta": zeta[p][:, None]})
         total += float(tot)
@@ -145,7 +140,7 @@ def test_per_subject_loglik_uses_each_subjects_resonance(dataset_factory):
     """With (S, 1) values of f_r and ζ each subject's toes get their own factor."""
     ds, _ = dataset_factory(n_subjects=2, noise=0.02)
     obs = observations_from_dataset(ds, "backward", (10.0, 100.0), AREAS)
-    cfg = RunConfig(toe_resonance_per_subject=True, use_apparent_mass=False)
+    cfg = RunConfig(toe_resonance=True, toe_resonance_per_subject=True, use_apparent_mass=False, discrepancy="none")
     inputs = model_inputs(obs, cfg, np.ones(16), np.arange(16))
     t_pred = obs.t * (1 + 0.05 * np.random.default_rng(2).normal(size=obs.t.shape))
 
@@ -170,9 +165,9 @@ def test_per_subject_option_errors():
     from bayesfoot.cli import build_parser
     from bayesfoot.cli.sample_cmd import run_config_from_args
 
-    args = build_parser().parse_args(["sample", "--no-toe-resonance-per-subject"])
+    args = build_parser().parse_args(["sample", "--toe-resonance", "--no-toe-resonance-per-subject"])
     assert not run_config_from_args(args, "backward", (10.0, 100.0)).toe_resonance_per_subject
-    assert RunConfig().toe_resonance_per_subject  # on by default for one posture with the toe resonance
+    assert RunConfig(toe_resonance=True).toe_resonance_per_subject  # on by default with the toe resonance
     assert not RunConfig(toe_resonance=False).toe_resonance_per_subject
 
 
@@ -185,7 +180,7 @@ def test_mode_search_holds_the_toe_spread(dataset_factory):
     from bayesfoot.inference.shear import shear_slopes
 
     ds, _ = dataset_factory(n_subjects=2, noise=0.02)
-    cfg = RunConfig(toe_resonance_per_subject=True, use_apparent_mass=False, shear=False)
+    cfg = RunConfig(toe_resonance=True, toe_resonance_per_subject=True, use_apparent_mass=False, shear=False)
     setup = prepare_sampler(ds, cfg, source="test", log=lambda s: None)
     assert setup.init[toe_subject_site(0)].shape == (2,)
     shear = shear_slopes(setup.model_fn, setup.init, setup.varying, 16, 2, max_iter=200)

@@ -131,7 +131,7 @@ def test_every_config_field_has_a_row():
 def test_report_run_table_is_the_stored_configuration(run_file, tmp_path):
     """Everything off that the default turns on: the report's run table says so, from the stored config."""
     path, cfg = _variant(run_file, tmp_path, posture="backward", toe_resonance=False, am_discrepancy=False,
-                         shear=False, discrepancy="gain", frequency_stride=1, frf_correction=False,
+                         shear=False, discrepancy="none", frequency_stride=1, frf_correction=False,
                          precision="float32", seed=11, target_accept=0.9, max_tree_depth=6, chains=3,
                          warmup=40, draws=30, likelihood="normal")
     out = build_report(path, tmp_path / "rep", log=lambda s: None)
@@ -139,7 +139,7 @@ def test_report_run_table_is_the_stored_configuration(run_file, tmp_path):
     rows = dict(zip(csv["setting"], csv["value"]))
     assert rows["toe resonance"] == "off" and rows["apparent-mass discrepancy"] == "off"
     assert rows["shear of the subject coordinates"] == "off"
-    assert rows["residual discrepancy"].startswith("gain")
+    assert rows["residual discrepancy"].startswith("none")
     assert rows["frequency stride"] == "every bin" and rows["FRF correction"] == "off"
     assert rows["precision"] == "float32" and rows["mass matrix"].startswith("diagonal")
     assert rows["seed"] == "11" and rows["target acceptance"] == "0.9" and rows["max tree depth"] == "6"
@@ -152,12 +152,12 @@ def test_report_run_table_is_the_stored_configuration(run_file, tmp_path):
     assert "True" not in run and "False" not in run
 
 
-def test_default_run_table_shows_what_the_defaults_turn_on(run_file):
+def test_default_run_table_shows_the_default_model(run_file):
     rows = _table(RunConfig.from_json(read_run(run_file).posterior.attrs["run_config"]))
-    assert rows["apparent-mass discrepancy"].startswith("on: model × (1 + δ(f)), 10 cubic splines")
-    assert rows["toe resonance"] == "on, each subject's own f_r and ζ"
-    assert rows["residual discrepancy"].startswith("none")
-    assert rows["shear of the subject coordinates"] == "on"
+    assert rows["apparent-mass discrepancy"] == "off" and rows["toe resonance"] == "off"
+    assert rows["residual discrepancy"].startswith("gain")
+    assert rows["random effects"] == "every parameter varies between subjects"
+    assert rows["shear of the subject coordinates"] == "off"
     assert rows["frequency stride"] == "every 2nd bin" and rows["FRF correction"].startswith("on")
     assert rows["mass matrix"].startswith("dense block per subject")
     assert rows["apparent mass"] == "fitted" and rows["seed"] == "0"
@@ -167,7 +167,13 @@ def test_default_run_table_shows_what_the_defaults_turn_on(run_file):
 @pytest.mark.parametrize("config, expected, absent", [
     (dict(use_apparent_mass=False), {"apparent mass": "not fitted", "apparent-mass discrepancy": "off"},
      ["subjects' apparent-mass discrepancy"]),
-    (dict(toe_resonance_per_subject=False), {"toe resonance": "on, one f_r and ζ for the cohort"}, []),
+    (dict(toe_resonance=True, toe_resonance_per_subject=False), {"toe resonance": "on, one f_r and ζ for the cohort"},
+     []),
+    (dict(toe_resonance=True), {"toe resonance": "on, each subject's own f_r and ζ"}, []),
+    (dict(am_discrepancy=True), {"apparent-mass discrepancy": "on: model × (1 + δ(f)), 10 cubic splines, weight "
+                                                               "prior sd 0.25, shared by the subjects"}, []),
+    (dict(pooled=("k_c", "c_f")), {"random effects": "every parameter varies between subjects except k_c, c_f "
+                                                     "(pooled)", "shear of the subject coordinates": "on"}, []),
     (dict(exclude_areas=("toes",)), {"toe resonance": "off",
                                      "areas fitted": "all but toes (predicted, not fitted)"}, []),
     (dict(discrepancy="ar1", am_discrepancy_subject=False), {"residual discrepancy": "AR(1) residuals over frequency"},
@@ -227,9 +233,9 @@ def test_frequency_labels_rounded_to_the_data_grid():
 
 def test_diagnostics_labels_are_readable_and_grouped(report):
     dt = pd.read_csv(report / "table_diagnostics.csv")
-    am = dt[dt["site"] == "am_delta"]
-    assert len(am) == 20
-    assert all(re.fullmatch(r"am_delta\[\d+ Hz, (re|im)\]", s) for s in am["label"])  # the test data's 1 Hz grid
+    gain = dt[dt["site"] == "gain_sd"]  # the default's gain discrepancy, one sd per area
+    assert len(gain) == 5
+    assert all(re.fullmatch(r"gain_sd\[(heel|ankle|midfoot|forefoot|toes)\]", s) for s in gain["label"])
     by_site = tables.diagnostics_by_site(dt)
     assert by_site["site"].is_unique and by_site["quantities"].sum() == len(dt)
     assert by_site["worst R-hat"].is_monotonic_decreasing
