@@ -51,7 +51,6 @@ from bayesfoot.data import load_default_cohort  # noqa: E402
 from bayesfoot.data.schema import is_synthetic  # noqa: E402
 from bayesfoot.inference.config import RunConfig  # noqa: E402
 from bayesfoot.inference.hierarchical import make_numpyro_model, model_inputs  # noqa: E402
-from bayesfoot.inference.layout import centring_by_design  # noqa: E402
 from bayesfoot.inference.run import prepare_sampler  # noqa: E402
 from bayesfoot.models import get_model  # noqa: E402
 
@@ -165,7 +164,7 @@ def main(argv=None) -> int:
           f"{os.cpu_count()} cores; each variant in its own fresh process; median of {args.repeats} calls per "
           "point (2 points) after a compile call")
 
-    centring = centring_by_design(setup.design_sd, cfg.tau_scale)[setup.varying]
+    centring = setup.centring[setup.varying]
     state = {"cfg": cfg, "obs": setup.obs, "centring": centring, "varying": setup.varying,
              "prior": jax.tree.map(np.asarray, setup.prior), "init": jax.tree.map(np.asarray, setup.init),
              "inverse_mass": jax.tree.map(np.asarray, setup.inverse_mass)}

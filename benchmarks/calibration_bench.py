@@ -53,6 +53,7 @@ if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", "")
 
 import bayesfoot._jax  # noqa: E402, F401  (float64 in JAX)
 from bayesfoot.data.generators import FAMILY, GENERATOR, CohortSpec, simulate  # noqa: E402
+from bayesfoot.inference.components import ATTR as COMPONENT_ATTR  # noqa: E402
 from bayesfoot.inference.sampling import ESS_MIN, RHAT_MAX  # noqa: E402
 from bayesfoot.inference.sbc_stats import rank_of_truth, thin, uniformity_verdict  # noqa: E402
 
@@ -182,8 +183,10 @@ def run_job(job: dict) -> dict:
         t_fit = time.perf_counter()
         idata = calibrate(ds, cfg, source=ds.attrs["title"], progress=False, log=fit_log.append)
         fit_s = time.perf_counter() - t_fit
-        doc |= {"status": "ok", "error": None, "bayesfoot_version": __version__, "run_config": json.loads(
-            cfg.to_json()), "scores": score(idata, truth), "truth": truth, "fit_seconds": round(fit_s, 2)}
+        doc |= {"status": "ok", "error": None, "bayesfoot_version": __version__,
+                "run_config": json.loads(idata.posterior.attrs["run_config"]),  # with the components chosen
+                "component_choice": json.loads(idata.posterior.attrs.get(COMPONENT_ATTR, "null")),
+                "scores": score(idata, truth), "truth": truth, "fit_seconds": round(fit_s, 2)}
     except Exception as err:  # noqa: BLE001 - a failed job is recorded, and the others go on
         doc |= {"status": "failed", "error": f"{type(err).__name__}: {err}".splitlines()[0][:500],
                 "traceback": traceback.format_exc()[-4000:]}

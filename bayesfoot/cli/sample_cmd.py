@@ -76,11 +76,11 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--exclude-areas", nargs="+", default=(), metavar="AREA",
                    help="areas left out of the likelihood but still predicted, e.g. toes (default: none)")
     p.add_argument("--toe-resonance", action=argparse.BooleanOptionalAction, default=None,
-                   help="multiply the toes' response by a soft-tissue resonance (default: off)")
+                   help="multiply the toes' response by a soft-tissue resonance (default: chosen for the data by BIC)")
     p.add_argument("--toe-resonance-per-subject", action=argparse.BooleanOptionalAction, default=None,
                    help="each subject its own toe resonance f_r and damping (default: on with the toe resonance)")
     p.add_argument("--am-discrepancy", action=argparse.BooleanOptionalAction, default=None,
-                   help="smooth complex factor 1 + delta(f) on the model's apparent mass, per posture (default: off)")
+                   help="smooth factor 1 + delta(f) on the model's apparent mass (default: chosen for the data by BIC)")
     p.add_argument("--am-discrepancy-subject", action="store_true",
                    help="experimental: each subject's apparent mass its own smooth discrepancy too (default: off)")
     p.add_argument("--shear", action=argparse.BooleanOptionalAction, default=None,

@@ -73,26 +73,18 @@ class RunConfig:
     own intervals"), so the default stays. ``exclude_areas``: areas left out of the
     likelihood (and the least-squares start), e.g. the toes, whose soft tissue
     resonates above 100 Hz in a way fas8 cannot represent; they are still predicted.
-    ``toe_resonance`` (default: on for one posture unless the toes are excluded): multiply the toes'
-    model response by a soft-tissue factor (bayesfoot.models.soft_tissue) with
-    population-level f_r and ζ and priors from the thesis's toe peaks
-    (inference.priors.toe_resonance_prior). ``toe_resonance_per_subject``: each subject has its own f_r and ζ,
+    ``toe_resonance``: multiply the toes' model response by a soft-tissue factor (bayesfoot.models.soft_tissue)
+    with population-level f_r and ζ and priors from the thesis's toe peaks (inference.priors.toe_resonance_prior).
+    ``toe_resonance_per_subject`` (default: with the toe resonance): each subject has its own f_r and ζ,
     log-normal about the population's (centred: each subject's toes pin them down), with spread priors from
     the thesis's toe peak band (inference.priors.toe_spread_prior); in a joint model each posture has its own
-    values, with one pair of spreads. On by default with the toe resonance: for one posture, with one toe factor
-    for the cohort the toes' misfit pulled the pooled k_g,
-    which missed its truth on four SYNTHETIC cohorts of four; with each subject's own it did not, and with the
-    H1 estimator modelled (``frf_correction``) neither did c_f (BENCHMARKS.md §2, "The H1 estimator's bias").
-    ``am_discrepancy`` (default: on when the apparent mass is fitted, for one posture and for "all" with its posture
-    deviations): the apparent mass is the model's times 1 + δ(f), δ a smooth complex function
+    values, with one pair of spreads.
+    ``am_discrepancy``: the apparent mass is the model's times 1 + δ(f), δ a smooth complex function
     (``am_discrepancy_basis`` cubic B-splines, weights ~ Normal(0, ``am_discrepancy_sd``)) shared by the subjects of
-    a posture (inference.am_discrepancy). The least-squares start is fitted without it. Both are on by
-    default for one posture because the thesis's likelihood without them is biased: over four SYNTHETIC
-    cohorts its random-effect parameters' 90 % intervals held the population median 58 %
-    of the time, against 78 % with them (BENCHMARKS.md §2); both False is the thesis's. In the joint model
-    (posture "all", each posture its own δ; seeds 0 and 1) 12, 13 and 13 of the 14 informed population medians lay
-    inside their 90 % intervals with it, against 10, 13 and 12 without it, and the pooled k_g and c_f moved onto
-    their truths in every posture (BENCHMARKS.md §2b, "P and Q").
+    a posture (inference.am_discrepancy). The least-squares start is fitted without it.
+    Left unset, each of the two resolves to off here and :func:`bayesfoot.inference.calibrate` chooses it for the
+    data (inference.components: on where the least-squares fits with it gain ΔBIC > 10); the joint model has them
+    only with its posture deviations.
     ``am_discrepancy_subject`` (off by default; one posture, with ``am_discrepancy``, the normal likelihood and no
     AR(1) discrepancy; it applies where the data hold each subject's apparent mass): each subject's curve also has
     a smooth factor 1 + δ_s(f) of its own (``am_discrepancy_subject_basis`` splines, weights ~ Normal(0, τ_δ),
@@ -194,9 +186,9 @@ class RunConfig:
     posture_effect_scale: float = 0.5
     posture_deviation: bool | None = None  # None: on for "all"; each subject's values deviate per posture
     exclude_areas: tuple[str, ...] = ()
-    toe_resonance: bool | None = None  # None: on unless the toes are excluded, or "all" without posture deviations
+    toe_resonance: bool | None = None  # None: chosen for the data by calibrate (inference.components)
     toe_resonance_per_subject: bool | None = None  # None: on with the toe resonance
-    am_discrepancy: bool | None = None  # None: on when the apparent mass is fitted ("all": with posture deviations)
+    am_discrepancy: bool | None = None  # None: chosen for the data by calibrate (inference.components)
     am_discrepancy_subject: bool = False
     am_discrepancy_basis: int = 10
     am_discrepancy_subject_basis: int = 10
@@ -305,6 +297,15 @@ class RunConfig:
         """These settings in ``precision``, with the other options left unset resolved again for it."""
         unset = {name: None for name in self.defaulted if name != "precision"}
         return dataclasses.replace(self, precision=precision, defaulted=(), **unset)
+
+    def with_components(self, chosen: dict[str, bool]) -> RunConfig:
+        """These settings with the optional components ``chosen`` (option name -> on) for a data set
+        (inference.components); the options that follow them and were left unset are resolved again. The chosen
+        options stay in :attr:`defaulted`, so that another posture or data set chooses them afresh."""
+        if not chosen:
+            return self
+        unset = {name: None for name in self.defaulted if name not in chosen}
+        return dataclasses.replace(self, defaulted=tuple(chosen), **unset, **chosen)
 
     def for_job(self, posture: str, band_hz: tuple[float, float]) -> RunConfig:
         """These settings for another posture and band, with the options left unset resolved for that posture.

@@ -58,10 +58,9 @@ class ModelInputs(NamedTuple):
     toe_index: int  # index of the toes area (its soft-tissue factor with --toe-resonance), −1 if none
     am_basis: jnp.ndarray | None = None  # (F_am, K) spline basis of the apparent-mass discrepancy, if modelled
     am_subject_basis: jnp.ndarray | None = None  # (F_am, K_s) the same of each subject's own (am_discrepancy_subject)
-    shear: jnp.ndarray | None = None  # (S, V, Q) slopes of the subject sites on φ (pooled μ or own θ_s);
+    shear: jnp.ndarray | None = None  # (S, V, Q) slopes of the subject sites on φ, the pooled μ;
     # with posture deviations (S, V·n_post, n_post·Q) on every posture's pooled μ_p (posture_shear_shift)
-    shear_ref: jnp.ndarray | None = None  # (Q,), (S, Q) or (n_post·Q,): the φ at which the shear is zero
-    shear_own: np.ndarray | None = None  # (Q,) varying-parameter indices: the non-centred θ_s the shear follows
+    shear_ref: jnp.ndarray | None = None  # (Q,) or (n_post·Q,): the φ at which the shear is zero
     shear_scale: jnp.ndarray | None = None  # (S, V·n_post [+ n_post·2]) posture-deviation shear: each subject's
     # values (then toe logs) are sampled in these units (posture_shear_shift, sample_subject_toe_resonance)
     t_stencil: jnp.ndarray | None = None  # (F, E) complex: the model at E nodes -> the H1 estimate's expectation
@@ -234,27 +233,15 @@ def tilde_from_theta(theta, mu, tau, centred):
 
 
 def shear_shift(slopes, along, reference):
-    """Each subject's shift h_s = B_s (e^(φ_s − φ₀) − 1) (S, V), for slopes B (S, V, Q).
+    """Each subject's shift h_s = B_s (e^(φ − φ₀) − 1) (S, V), for slopes B (S, V, Q).
 
-    ``along`` and ``reference`` are (Q,) when the shear follows the pooled μ (the same
-    φ for every subject) or (S, Q) when it follows each subject's own non-centred θ_s.
+    ``along`` and ``reference`` are (Q,): the pooled μ, the same φ for every subject.
     Zero at φ₀ with slope B_s there. Exponential rather than linear in φ because
     elements add in natural units (K = Σ k_j g_j g_jᵀ, MODEL.md §3): an element that
     trades off against a subject's keeps e^θ + a·e^φ fixed, so dθ/dφ grows as e^φ (:mod:`.shear`).
     """
     x = jnp.broadcast_to(jnp.expm1(along - reference), (slopes.shape[0], slopes.shape[-1]))
     return jnp.einsum("svq,sq->sv", slopes, x)
-
-
-def own_shear_shift(slopes, reference, mu_v, tau_re, u, own: np.ndarray):
-    """The shift h_s (S, V) of a shear that follows each subject's own non-centred θ_s (components ``own``).
-
-    h_s = B_s (e^(θ_s[own] − θ_s⁰) − 1) with θ_s[own] = μ + τ·u_s there; the rows of B for
-    ``own`` are ignored, so those components are not shifted and u_s there is θ̃_s itself:
-    the map u → θ̃ = u + h is triangular with unit Jacobian.
-    """
-    along = mu_v[own] + tau_re[own] * u[:, own]
-    return shear_shift(slopes.at[:, own, :].set(0.0), along, reference)
 
 
 def sample_spread(name: str, tau_scale, idx: np.ndarray, n_par: int):
@@ -271,17 +258,13 @@ def new_subject_spread(tau, omega=None):
     return tau if omega is None else np.sqrt(tau**2 + omega**2)
 
 
-def sample_subject_effects(mu, c, idx: np.ndarray, tau_scale, n_sub: int, shear=None, shear_ref=None,
-                           shear_own: np.ndarray | None = None):
+def sample_subject_effects(mu, c, idx: np.ndarray, tau_scale, n_sub: int, shear=None, shear_ref=None):
     """Sample τ of the varying parameters and each subject's site; return θ (S, P).
 
     Pooled parameters equal μ for every subject; the deterministic full-length
     ``tau`` records them as 0. With ``shear`` (S, V, Q) each site holds
-    u_s = θ̃_s − h_s (:func:`shear_shift`) and its density is θ̃_s's at u_s + h_s:
-    the same model in coordinates that follow the ridge (:mod:`.shear`). h_s follows
-    the pooled μ, or, with ``shear_own`` (indices of non-centred components of the
-    site), the subject's own θ_s there; those components are not shifted (their rows
-    of B are ignored), so the map is triangular with unit Jacobian.
+    u_s = θ̃_s − h_s (:func:`shear_shift`, h_s following the pooled μ) and its density
+    is θ̃_s's at u_s + h_s: the same model in coordinates that follow the ridge (:mod:`.shear`).
     """
     n_par = mu.shape[-1]
     tau_re = sample_spread("tau", tau_scale, idx, n_par)
@@ -289,15 +272,10 @@ def sample_subject_effects(mu, c, idx: np.ndarray, tau_scale, n_sub: int, shear=
     prior_v = dist.Normal(c * mu_v, tau_re**c)
     if shear is None:
         tilde = jnp.stack([numpyro.sample(subject_site(s), prior_v) for s in range(n_sub)])
-    elif shear_own is None:
+    else:
         shift = shear_shift(shear, mu[np.setdiff1d(np.arange(n_par), idx)], shear_ref)
         tilde = jnp.stack([numpyro.sample(subject_site(s), dist.Normal(prior_v.loc - shift[s], prior_v.scale))
                            + shift[s] for s in range(n_sub)])
-    else:  # the shift depends on the site's own (unshifted) components: the prior density enters as a factor
-        flat = dist.ImproperUniform(dist.constraints.real, (), (len(idx),))
-        u = jnp.stack([numpyro.sample(subject_site(s), flat) for s in range(n_sub)])
-        tilde = u + own_shear_shift(shear, shear_ref, mu_v, tau_re, u, shear_own)
-        numpyro.factor("subject_effects", prior_v.log_prob(tilde).sum())
     theta_v = mu_v + tau_re ** (1 - c) * (tilde - c * mu_v)
     return jnp.broadcast_to(mu, (n_sub, n_par)).at[:, idx].set(theta_v)
 
@@ -486,7 +464,7 @@ def make_numpyro_model(response_fn, prior: PopulationPrior, inputs: ModelInputs,
     def model():
         mu = numpyro.sample("mu", dist.Normal(jnp.asarray(prior.loc), jnp.asarray(prior.scale)))
         theta = sample_subject_effects(mu, inputs.centred, inputs.varying, prior.tau_scale, n_sub, inputs.shear,
-                                       inputs.shear_ref, inputs.shear_own)
+                                       inputs.shear_ref)
         if cfg.mass_covariate:
             beta = numpyro.sample("beta_mass", dist.Normal(jnp.zeros(n_par), 0.5))
             theta = theta + beta * inputs.log_mass_ratio[:, None]
@@ -535,7 +513,7 @@ def make_joint_model(
                                                    ref.shear_ref, values_scale)
         else:
             theta = sample_subject_effects(mu, ref.centred, ref.varying, prior.tau_scale, n_sub, ref.shear,
-                                           ref.shear_ref, ref.shear_own)[None] + offsets[:, None, :]
+                                           ref.shear_ref)[None] + offsets[:, None, :]
         if cfg.mass_covariate:
             beta = numpyro.sample("beta_mass", dist.Normal(jnp.zeros(n_par), 0.5))
             theta = theta + beta * ref.log_mass_ratio[:, None]

@@ -118,8 +118,8 @@ def prepare_joint_sampler(
     design_sd = np.min([design_subject_sd(cfg.model, p, o.freqs, o.freqs_am if use_am and o.am_per_subject
                                           else np.zeros(0), area_mask, cfg.tau_scale)
                         for p, o in zip(postures, obs)], axis=0)
-    varying, centred = random_effect_layout(centring_by_design(design_sd, cfg.tau_scale),
-                                            pooled_mask(m.param_names, cfg.pooled))
+    centring = centring_by_design(design_sd, cfg.tau_scale)
+    varying, centred = random_effect_layout(centring, pooled_mask(m.param_names, cfg.pooled))
     cfg_inputs = cfg if use_am else _without_am(cfg)
     inputs = [model_inputs(o, cfg_inputs, centred, varying) for o in obs]
     model_fn = make_joint_model([m.response_function(p) for p in postures], prior, inputs, cfg,
@@ -150,11 +150,11 @@ def prepare_joint_sampler(
             model_fn, lambda sh: make_joint_model([m.response_function(p) for p in postures], prior,
                                                   [sheared_inputs(i, sh) for i in inputs], cfg,
                                                   cfg.posture_effect_scale),
-            init, varying, m.n_params, len(obs[0].subjects), log, centred, bool(cfg.posture_deviation))
+            init, varying, m.n_params, len(obs[0].subjects), log, posture_deviation=bool(cfg.posture_deviation))
         inv_mass = scaled_inverse_mass(inv_mass, shear, len(obs[0].subjects))
     # each posture's population medians are judged by its own data (against the reference's prior sd)
     mu_informed = np.array([population_informed(r, prior.scale) for r in lsq]) if lsq else None
-    setup = SamplerSetup(obs[0], prior, model_fn, init, inv_mass, lsq[0] if lsq else None, design_sd, varying,
+    setup = SamplerSetup(obs[0], prior, model_fn, init, inv_mass, lsq[0] if lsq else None, design_sd, centring, varying,
                          use_am, lsq_seconds, area_mask, mu_informed)
     return setup, postures, obs
 

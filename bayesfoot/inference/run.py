@@ -20,7 +20,7 @@ from bayesfoot import __version__
 from bayesfoot.data.io import atomic_write
 from bayesfoot.data.schema import is_synthetic
 from bayesfoot.errors import BayesfootError
-from bayesfoot.inference import am_discrepancy
+from bayesfoot.inference import am_discrepancy, components
 from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.hierarchical import (
     TOE_SUBJECT_SITES,
@@ -382,6 +382,7 @@ class SamplerSetup(NamedTuple):
     inverse_mass: dict | None
     lsq: LsqResult | None
     design_sd: np.ndarray  # (P,) layout.design_subject_sd: what one subject's data leave of each log-value
+    centring: np.ndarray  # (P,) layout.centring_by_design: 1 centred, 0 non-centred
     varying: np.ndarray
     use_am: bool
     lsq_seconds: float
@@ -409,8 +410,8 @@ def prepare_sampler(
                       relative_noise=cfg.noise_scale == "relative")
     lsq_seconds = time.perf_counter() - t0
     design_sd = design_layout_sd(obs, cfg, area_mask, use_am)
-    varying, centred = random_effect_layout(centring_by_design(design_sd, cfg.tau_scale),
-                                            pooled_mask(m.param_names, cfg.pooled))
+    centring = centring_by_design(design_sd, cfg.tau_scale)
+    varying, centred = random_effect_layout(centring, pooled_mask(m.param_names, cfg.pooled))
     inputs = model_inputs(obs, cfg, centred, varying)
     if cfg.am_discrepancy_subject and use_am and not obs.am_per_subject:
         log("note: --am-discrepancy-subject changes nothing here: the data hold the cohort-mean apparent mass only")
@@ -428,7 +429,7 @@ def prepare_sampler(
         model_fn, init, shear = apply_shear(
             model_fn, lambda sh: make_numpyro_model(m.response_function(cfg.posture), prior,
                                                     sheared_inputs(inputs, sh), cfg),
-            init, varying, m.n_params, len(obs.subjects), log, centred)
+            init, varying, m.n_params, len(obs.subjects), log)
         inputs = inputs if shear is None else sheared_inputs(inputs, shear)
     inv_mass = None
     if init is not None and cfg.dense_mass and not cfg.mass_covariate:
@@ -436,8 +437,8 @@ def prepare_sampler(
         fisher = np.array([f.fisher for f in lsq.subjects])
         inv_mass = initial_inverse_mass(fisher, init, varying, centred, prior, n_obs=n_obs)
         inv_mass = with_toe_start(inv_mass, None if shear is None else shear.toe_variance)  # the mode's
-    return SamplerSetup(obs, prior, model_fn, init, inv_mass, lsq, design_sd, varying, use_am, lsq_seconds, area_mask,
-                        population_informed(lsq, prior.scale), inputs)
+    return SamplerSetup(obs, prior, model_fn, init, inv_mass, lsq, design_sd, centring, varying, use_am, lsq_seconds,
+                        area_mask, population_informed(lsq, prior.scale), inputs)
 
 
 #: posterior variables written to the run file, with their dimensions after (chain, draw)
@@ -488,7 +489,7 @@ def constant_group(obs: Observations, setup: SamplerSetup, names: list[str]) -> 
         "prior_mu_scale": per_parameter(setup.prior.scale),
         "prior_tau_scale": per_parameter(setup.prior.tau_scale),
         "design_sd": per_parameter(setup.design_sd),
-        "centring": per_parameter(centring_by_design(setup.design_sd, setup.prior.tau_scale[0])),
+        "centring": per_parameter(setup.centring),
         "random_effect": per_parameter(np.isin(np.arange(len(names)), setup.varying).astype(int)),
         "area_fitted": xr.DataArray(setup.area_mask.astype(int), dims=["area"], coords={"area": list(obs.areas)}),
     }
@@ -515,7 +516,7 @@ def run_attributes(cfg: RunConfig, ds: xr.Dataset, source: str, data_sha256: str
 def log_layout(m, setup: SamplerSetup, cfg: RunConfig, n_subjects: int, log: Callable[[str], None]) -> None:
     varying = set(setup.varying.tolist())
     pooled = [m.param_names[j] for j in range(m.n_params) if j not in varying]
-    c = centring_by_design(setup.design_sd, setup.prior.tau_scale[0])
+    c = setup.centring
     log("subject random effects (centring c: 1 centred, 0 non-centred): "
         + ", ".join(f"{m.param_names[j]} {c[j]:.2f}" for j in setup.varying)
         + f"; pooled (--pool): {', '.join(pooled) or 'none'}")
@@ -592,10 +593,47 @@ def calibrate(
     Every group's ``diagnostics`` attribute holds the run's convergence verdict
     (:func:`bayesfoot.inference.verdict.stored_diagnostics` reads it).
     """
+    cfg, choice = with_chosen_components(ds, cfg, source, log)
     if cfg.posture == ALL_POSTURES:
         from bayesfoot.inference.joint import calibrate_joint
 
-        return calibrate_joint(ds, cfg, source=source, data_sha256=data_sha256, progress=progress, log=log)
+        idata = calibrate_joint(ds, cfg, source=source, data_sha256=data_sha256, progress=progress, log=log)
+    else:
+        idata = calibrate_posture(ds, cfg, source, data_sha256, progress, log)
+    if choice is not None:
+        for group in idata.groups():
+            idata[group].attrs[components.ATTR] = choice.to_json()
+    return idata
+
+
+def with_chosen_components(ds: xr.Dataset, cfg: RunConfig, source: str, log: Callable[[str], None]
+                           ) -> tuple[RunConfig, components.ComponentChoice | None]:
+    """``cfg`` with the optional components left at their defaults chosen for ``ds`` (:mod:`.components`), and
+    the choice (None when there was nothing to choose)."""
+    if not set(components.CHOSEN) & set(cfg.defaulted):
+        return cfg, None
+    m = get_model(cfg.model)
+    if cfg.posture == ALL_POSTURES:
+        from bayesfoot.inference.joint import joint_postures
+
+        postures = joint_postures(ds, source)
+    else:
+        postures = (cfg.posture,)
+    per_posture = [(p, observations_from_dataset(ds, p, cfg.band_hz, m.outputs, source=source,
+                                                 stride=cfg.frequency_stride)) for p in postures]
+    use_am = cfg.use_apparent_mass and all(o.am is not None for _, o in per_posture)
+    area_mask = fitted_area_mask(per_posture[0][1].areas, cfg.exclude_areas)
+    if not any(components.compared(cfg, per_posture[0][1], area_mask, use_am)):
+        return cfg, None
+    stage(log, "choosing the optional components (least squares with and without them)")
+    choice = components.choose_components(cfg, per_posture, area_mask, use_am, lsq_noise_passes(cfg))
+    log(components.describe(choice))
+    return cfg.with_components(choice.chosen), choice
+
+
+def calibrate_posture(ds: xr.Dataset, cfg: RunConfig, source: str, data_sha256: str, progress: bool,
+                      log: Callable[[str], None]) -> az.InferenceData:
+    """:func:`calibrate` of one posture, its optional components chosen."""
     m = get_model(cfg.model)
     t0 = time.perf_counter()
     setup = prepare_sampler(ds, cfg, source=source, log=log)

@@ -32,12 +32,8 @@ H_sφ (V×Q) at once. (With only a cohort-mean apparent mass the subjects are
 coupled through it, which this ignores; the shear is then less exact, the model
 still the same.)
 
-With every parameter varying (``--random-effects all``) nothing is pooled, and the
-same trade-offs run inside each subject: an informed element (centred, θ̃_s = θ_s)
-against an uninformed one (non-centred, θ_s = μ + τ z_s). The centred components
-then follow the subject's own θ_s of the non-centred ones, h_s = B_s (e^(θ_s − θ_s⁰) − 1)
-with B_s = −H_cc⁻¹ H_cz / τ; the followed components are not shifted, so the map is
-still triangular with unit Jacobian (:func:`own_coordinates`).
+With every parameter varying nothing is pooled, so there is nothing for the subject
+sites to follow, and :func:`apply_shear` leaves the model as it is.
 
 With the posture deviations of the joint model (``--posture all``) a subject's site
 holds its values in every posture, and each posture's pooled μ_p trades off against
@@ -65,7 +61,6 @@ import numpy as np
 
 from bayesfoot.inference.hierarchical import (
     TOE_SUBJECT_SITES,
-    own_shear_shift,
     posture_offsets,
     posture_shear_shift,
     shear_shift,
@@ -92,39 +87,22 @@ class Shear(NamedTuple):
     """Slopes and reference of the shear, and how they were found."""
 
     slopes: np.ndarray  # (S, V, Q): d θ̃_s / d φ at the mode
-    reference: np.ndarray  # φ₀ at the mode: (Q,) the pooled μ, or (S, Q) each subject's own θ_s[own]
-    pooled: np.ndarray  # (Q,) indices of the pooled parameters in μ (empty when the shear follows ``own``)
+    reference: np.ndarray  # φ₀ at the mode: (Q,) the pooled μ (posture deviations: (n_post·Q,) every posture's)
+    pooled: np.ndarray  # (Q,) indices of the pooled parameters in μ
     mode: np.ndarray  # the flat unconstrained point (``potential.flat_potential``'s layout) of the slopes
     log_density_gain: float  # log density at the mode minus at the start
     iterations: int  # of the optimiser
     converged: bool  # whether the optimiser met its tolerance (else it stopped at ``max_iter``)
     seconds: float
-    own: np.ndarray | None = None  # (Q,) indices into the varying parameters: the non-centred ones it follows
     scale: np.ndarray | None = None  # (S, block) posture deviations: the units of each subject's values, toe logs
     #: (S, T) one posture: each subject's toe logs' variance given the population at the mode, diag(H_bb⁻¹) over its
     #: values and toe logs (NaN where that block is not positive definite); None without the subjects' toe sites
     toe_variance: np.ndarray | None = None
 
 
-def own_coordinates(centred: np.ndarray | None, n_pooled: int) -> np.ndarray | None:
-    """The non-centred components a shear follows within each subject, or None when it follows the pooled μ.
-
-    Without pooled parameters (``--random-effects all``) the ridges run inside each
-    subject: an informed (centred) element against an uninformed (non-centred) one.
-    """
-    if n_pooled or centred is None:
-        return None
-    own = np.flatnonzero(np.asarray(centred) == 0)
-    return own if 0 < len(own) < len(centred) else None
-
-
 def shear_slopes(model_fn, init: dict, varying: np.ndarray, n_par: int, n_sub: int, max_iter: int = 5000,
-                 step: float = 1e-5, centred: np.ndarray | None = None) -> Shear:
+                 step: float = 1e-5) -> Shear:
     """The subject sites' slopes on the pooled μ at the posterior mode given τ (τ stays at its start).
-
-    Without pooled parameters but with both centrings (``centred``), the slopes of the
-    centred components on the subject's own non-centred θ_s instead (:func:`own_coordinates`):
-    with θ_s = μ + τ z_s there, d/dθ = (1/τ) d/dz.
 
     A hierarchical log density has no joint mode (it grows without bound as τ → 0
     with every θ_s → μ), so τ is held at its start value (the least-squares spread),
@@ -150,18 +128,10 @@ def shear_slopes(model_fn, init: dict, varying: np.ndarray, n_par: int, n_sub: i
     h_sq = np.empty((n_sub, n_v, len(pooled)))
     for k, q in enumerate(pooled):
         h_sq[:, :, k] = hvp_ones(index["mu"][q])[sites]
-    own = own_coordinates(centred, len(pooled))
-    if own is None:
-        slopes, reference = _conditional_slopes(h_ss, h_sq), x[index["mu"][pooled]]
-    else:
-        tau = np.exp(x[index["tau_re"]])  # HalfNormal's unconstrained coordinate is log τ
-        cen = np.setdiff1d(np.arange(n_v), own)
-        slopes = np.zeros((n_sub, n_v, len(own)))
-        slopes[:, cen] = _conditional_slopes(h_ss[:, cen][:, :, cen], h_ss[:, cen][:, :, own]) / tau[own]
-        reference = x[index["mu"][varying[own]]] + tau[own] * x[sites][:, own]
+    slopes, reference = _conditional_slopes(h_ss, h_sq), x[index["mu"][pooled]]
     gain = float(value_and_grad(jnp.asarray(x0))[0]) - float(sol.fun)
     return Shear(slopes, reference, pooled, x, gain, int(sol.nit), bool(sol.success), time.perf_counter() - t0,
-                 own, toe_variance=toe_variance)
+                 toe_variance=toe_variance)
 
 
 def _mode_given_scales(model_fn, init: dict, max_iter: int) -> tuple:
@@ -306,9 +276,9 @@ def sheared_init(init: dict, shear: Shear, n_sub: int, varying: np.ndarray | Non
                  posture_deviation: bool = False) -> dict:
     """The start ``init`` (plain coordinates θ̃_s) in sheared coordinates u_s = θ̃_s − h_s(φ).
 
-    ``varying`` (the subject-varying parameters) is needed when the shear follows the subjects' own θ_s, or
-    with ``posture_deviation`` (:func:`posture_deviation_slopes`): then u_s = (θ_s − h_s) / d_s and the toe
-    logs are divided by their units too.
+    ``varying`` (the subject-varying parameters) is needed with ``posture_deviation``
+    (:func:`posture_deviation_slopes`): then u_s = (θ_s − h_s) / d_s and the toe logs are divided by their
+    units too.
     """
     out = dict(init)
     mu = np.asarray(init["mu"])
@@ -325,37 +295,27 @@ def sheared_init(init: dict, shear: Shear, n_sub: int, varying: np.ndarray | Non
                 toe = np.asarray(init[toe_subject_site(s)])
                 out[toe_subject_site(s)] = toe / toe_unit[s].reshape(toe.shape)
         return out
-    if shear.own is None:
-        shift = shear_shift(slopes, mu[shear.pooled], shear.reference)
-    else:  # the followed components are not shifted, so their θ̃_s is their u_s
-        tilde = jnp.stack([jnp.asarray(init[subject_site(s)]) for s in range(n_sub)])
-        shift = own_shear_shift(slopes, shear.reference, mu[varying], jnp.asarray(init["tau_re"]), tilde, shear.own)
-    shift = np.asarray(shift)
+    shift = np.asarray(shear_shift(slopes, mu[shear.pooled], shear.reference))
     for s in range(n_sub):
         out[subject_site(s)] = np.asarray(init[subject_site(s)]) - shift[s]
     return out
 
 
 def apply_shear(model_fn, rebuild, init: dict | None, varying: np.ndarray, n_par: int, n_sub: int,
-                log, centred: np.ndarray | None = None, posture_deviation: bool = False) -> tuple:
+                log, *, posture_deviation: bool = False) -> tuple:
     """(model, start, shear) in sheared coordinates; ``rebuild(shear)`` makes the model with the slopes.
 
-    With pooled parameters the subject sites follow them (every posture's, with
-    ``posture_deviation``); without (every parameter varies), the centred components
-    follow the subject's own non-centred ones. Nothing to shear without a start, or
-    when every parameter varies with one centring: the inputs come back unchanged,
-    with shear None.
+    The subject sites follow the pooled parameters (every posture's, with ``posture_deviation``).
+    Nothing to shear without a start, or without a pooled parameter (every parameter varies): the
+    inputs come back unchanged, with shear None.
     """
-    n_pooled = n_par - len(varying)
-    own = None if posture_deviation else own_coordinates(centred, n_pooled)
-    if init is None or (n_pooled == 0 and own is None):
-        log("shear: nothing to shear (no least-squares start, or no pooled parameter and no uninformed one)")
+    if init is None or n_par == len(varying):
+        log("shear: nothing to shear (no least-squares start, or no pooled parameter)")
         return model_fn, init, None
-    along = ("every posture's pooled parameters" if posture_deviation else
-             "the pooled parameters" if own is None else "their own uninformed parameters")
+    along = "every posture's pooled parameters" if posture_deviation else "the pooled parameters"
     log(f"shear: finding the posterior mode for the subject sites' slopes on {along} ...")
     shear = (posture_deviation_slopes(model_fn, init, varying, n_par, n_sub) if posture_deviation
-             else shear_slopes(model_fn, init, varying, n_par, n_sub, centred=centred))
+             else shear_slopes(model_fn, init, varying, n_par, n_sub))
     units = "" if shear.scale is None else f", the sites' units {shear.scale.min():.1e}–{shear.scale.max():.1e}"
     log(f"shear: done in {shear.seconds:.1f} s ({shear.iterations} optimiser iterations; log density at the mode "
         f"{shear.log_density_gain:+.0f} above the start), largest slope {np.abs(shear.slopes).max():.3f}{units}")
@@ -366,6 +326,6 @@ def apply_shear(model_fn, rebuild, init: dict | None, varying: np.ndarray, n_par
 
 
 def sheared_inputs(inputs, shear: Shear):
-    """``ModelInputs`` carrying the shear's slopes, reference and (when it follows the subjects' own θ_s) which."""
+    """``ModelInputs`` carrying the shear's slopes, reference and (posture deviations) the sites' units."""
     return inputs._replace(shear=jnp.asarray(shear.slopes), shear_ref=jnp.asarray(shear.reference),
-                           shear_own=shear.own, shear_scale=None if shear.scale is None else jnp.asarray(shear.scale))
+                           shear_scale=None if shear.scale is None else jnp.asarray(shear.scale))

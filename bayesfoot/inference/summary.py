@@ -8,7 +8,7 @@ import arviz as az
 import numpy as np
 import xarray as xr
 
-from bayesfoot.inference import am_discrepancy
+from bayesfoot.inference import am_discrepancy, components
 from bayesfoot.inference.config import GAIN_PRIOR_SCALE, RunConfig
 from bayesfoot.inference.labels import readable_text
 from bayesfoot.inference.sampling import Diagnostics
@@ -250,6 +250,8 @@ def format_summary(idata: az.InferenceData, diag: Diagnostics) -> str:
     if int(post.attrs.get("synthetic", 0)):
         lines.append(synthetic_banner(post.attrs, bundled_cohort_sha256()))
     lines.append(f"model {post.attrs['model']}, posture {post.attrs['posture']}, band {post.attrs['band_hz']} Hz")
+    if (choice := components.stored_choice(post.attrs)) is not None and (line := components.describe(choice)):
+        lines.append(line)
     postures = [str(p) for p in post["posture"].values] if "posture" in post["mu"].dims else [None]
     for p in postures:
         if p is not None:

@@ -67,7 +67,7 @@ def test_terminal_shows_a_bar_per_chain_that_advances_in_both_phases(tmp_path):
         assert len(draws) >= 4 and min(draws) >= 20 and 40 in draws, (chain, draws)
     assert re.search(r"step [0-9.e-]+, \d+ divergent", text)
     stages = re.findall(r"^stage: (\w[\w-]*)", text, re.M)
-    assert stages[:1] == ["compiling"] and stages[-2:] == ["predictive", "writing"], stages
+    assert stages[:2] == ["choosing", "compiling"] and stages[-2:] == ["predictive", "writing"], stages
     assert "stage: warm-up" not in text  # in a terminal the bars say the phase
 
 
@@ -77,7 +77,7 @@ def test_output_to_a_pipe_has_stage_lines_and_no_carriage_returns(cli_run_file):
     rc, text = cli_output(cli_run_file)
     assert "\r" not in text
     stages = re.findall(r"^stage: (\w[\w-]*)", text, re.M)
-    assert stages[0] == "least-squares" and stages[-2:] == ["predictive", "writing"], stages
+    assert stages[:2] == ["choosing", "least-squares"] and stages[-2:] == ["predictive", "writing"], stages
     assert "compiling" in stages
     warm = re.findall(r"^stage: warm-up (\d+)/15 \(chains 1-2\), step size \S+, \d+ divergent", text, re.M)
     draws = re.findall(r"^stage: sampling (\d+)/10 \(chains 1-2\), step size \S+, \d+ divergent", text, re.M)

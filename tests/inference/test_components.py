@@ -1,0 +1,83 @@
+"""The per-data-set choice of the optional components (inference.components) on SYNTHETIC generated cohorts."""
+
+import json
+
+import numpy as np
+import pytest
+
+from bayesfoot.data.generators import CohortSpec, simulate
+from bayesfoot.inference import RunConfig
+from bayesfoot.inference.components import ATTR, BIC_THRESHOLD
+from bayesfoot.inference.run import with_chosen_components
+
+#: six subjects on a 2 Hz grid: enough for each component's evidence, a few seconds of least squares
+SMALL = dict(n_subjects=6, freq_hz=(10.0, 160.0, 2.0))
+
+
+def choose(spec: CohortSpec, cfg: RunConfig | None = None):
+    ds, _ = simulate(spec, seed=4)
+    return with_chosen_components(ds, cfg or RunConfig(posture="backward"), spec.name, lambda line: None)
+
+
+@pytest.mark.parametrize("toes", [False, True])
+def test_toe_factor_is_chosen_where_the_toes_resonate(toes):
+    cfg, choice = choose(CohortSpec("toes", toe_resonance=toes, **SMALL),
+                         RunConfig(posture="backward", am_discrepancy=False))
+    assert choice.chosen == {"toe_resonance": toes} and cfg.toe_resonance is toes
+    assert cfg.toe_resonance_per_subject is toes  # the option that follows it is resolved again
+    assert bool(choice.toe_delta_bic > BIC_THRESHOLD) is toes
+
+
+@pytest.mark.parametrize("am", ["model", "independent"])
+def test_am_discrepancy_is_chosen_for_an_independent_apparent_mass(am):
+    """21 subjects: with six, the least-squares fits' compromise with the cohort-mean curve alone can pass the
+    threshold (ΔBIC 17-50 seen)."""
+    cfg, choice = choose(CohortSpec("am", apparent_mass=am, n_subjects=21, freq_hz=(10.0, 160.0, 2.0)),
+                         RunConfig(posture="backward", toe_resonance=False))
+    assert choice.chosen["am_discrepancy"] is (am == "independent") is cfg.am_discrepancy
+
+
+def test_options_the_user_sets_are_kept():
+    spec = CohortSpec("toes", toe_resonance=True, apparent_mass="independent", **SMALL)
+    cfg, choice = choose(spec, RunConfig(posture="backward", toe_resonance=False, am_discrepancy=False))
+    assert choice is None and not cfg.toe_resonance and not cfg.am_discrepancy
+    cfg, choice = choose(spec, RunConfig(posture="backward", am_discrepancy=False))
+    assert set(choice.chosen) == {"toe_resonance"} and cfg.toe_resonance and not cfg.am_discrepancy
+    assert np.isnan(choice.am_delta_bic)
+
+
+def test_chosen_config_round_trips_and_chooses_afresh_per_job():
+    cfg = RunConfig(posture="backward").with_components({"toe_resonance": True, "am_discrepancy": False})
+    assert cfg.toe_resonance and cfg.toe_resonance_per_subject and not cfg.am_discrepancy
+    assert {"toe_resonance", "am_discrepancy"} <= set(cfg.defaulted)
+    assert RunConfig.from_json(cfg.to_json()) == cfg
+    job = cfg.for_job("forward", (10.0, 100.0))
+    assert not job.toe_resonance and "toe_resonance" in job.defaulted  # chosen again for that job's data
+    assert RunConfig(posture="backward").with_components({}) == RunConfig(posture="backward")
+
+
+def test_run_file_stores_the_choice_and_the_summary_prints_it(tiny_run_file):
+    from shared_runs import read_with_config
+
+    from bayesfoot.inference import diagnose
+    from bayesfoot.inference.components import stored_choice
+    from bayesfoot.inference.summary import format_summary
+
+    idata, cfg = read_with_config(tiny_run_file)
+    stored = json.loads(idata.posterior.attrs[ATTR])
+    assert stored["threshold"] == BIC_THRESHOLD and set(stored["chosen"]) == {"toe_resonance", "am_discrepancy"}
+    assert stored_choice(idata.posterior.attrs).chosen == stored["chosen"]
+    assert cfg.toe_resonance == stored["chosen"]["toe_resonance"]  # the stored configuration is the one sampled
+    assert "optional components, chosen by the least-squares fits" in format_summary(idata, diagnose(idata, cfg))
+
+
+def test_joint_model_sums_the_postures_and_needs_its_deviations():
+    from shared_runs import joint_dataset
+
+    ds, _ = joint_dataset()  # SYNTHETIC, from fas8 itself: no toe tissue, the model's apparent mass
+    quiet = lambda line: None  # noqa: E731
+    cfg, choice = with_chosen_components(ds, RunConfig(posture="all"), "joint", quiet)
+    assert set(choice.chosen) == {"toe_resonance", "am_discrepancy"} and not cfg.toe_resonance
+    assert np.isfinite(choice.toe_delta_bic) and np.isfinite(choice.am_delta_bic)
+    cfg, choice = with_chosen_components(ds, RunConfig(posture="all", posture_deviation=False), "joint", quiet)
+    assert choice is None and not cfg.toe_resonance and not cfg.am_discrepancy
