@@ -13,7 +13,7 @@ component's extra parameters and N the real observations it is judged on (Schwar
   passes, as the sampler's start), without and with its own (f_r, ζ); k = 2 per subject, N the real parts of all
   the fitted transmissibilities and apparent masses.
 - Apparent-mass discrepancy (:mod:`.am_discrepancy`): the shared spline factor 1 + δ(f) is fitted linearly to
-  the apparent-mass residuals of the fits without it (with the toe factor where that is chosen; the subjects'
+  the apparent-mass residuals of the fits without it (with the toe factor where that is chosen or set; the subjects'
   mean curve where the data hold the cohort mean); k = 2K (real and imaginary weights), N the apparent mass's
   real parts.
 
@@ -111,20 +111,25 @@ def choose_components(cfg: RunConfig, per_posture: list[tuple[str, Observations]
                       use_am: bool, noise_passes: int) -> ComponentChoice:
     """Compare the optional components on the postures' observations (ΔBIC summed over postures). The
     apparent-mass discrepancy is judged on the fits of the transmissibility model chosen first (with the toe
-    factor where it is chosen), so that a toe misfit does not show up as an apparent-mass one."""
+    factor where it is chosen or the user sets it), so that a toe misfit does not show up as an apparent-mass
+    one."""
     do_toe, do_am = compared(cfg, per_posture[0][1], area_mask, use_am)
     if not (do_toe or do_am):
         return ComponentChoice(float("nan"), float("nan"), {})
     options = dict(bound_factor=cfg.prior_n, use_apparent_mass=use_am, area_mask=area_mask,
                    noise_passes=noise_passes, relative_noise=cfg.noise_scale == "relative")
-    plain = [fit_lsq(obs, cfg.model, posture, toe_factor=False, **options) for posture, obs in per_posture]
-    chosen, toe_bic, am_bic, fits = {}, float("nan"), float("nan"), plain
+    def fits_of(toe_factor: bool) -> list[LsqResult]:
+        return [fit_lsq(obs, cfg.model, posture, toe_factor=toe_factor, **options) for posture, obs in per_posture]
+
+    chosen, toe_bic, am_bic = {}, float("nan"), float("nan")
     if do_toe:
-        toe = [fit_lsq(obs, cfg.model, posture, toe_factor=True, **options) for posture, obs in per_posture]
+        plain, toe = fits_of(False), fits_of(True)
         toe_bic = sum(toe_delta_bic(a, b, len(obs.freqs), len(obs.freqs_am) if use_am else 0, area_mask)
                       for a, b, (_, obs) in zip(plain, toe, per_posture))
         chosen["toe_resonance"] = bool(toe_bic > BIC_THRESHOLD)
         fits = toe if chosen["toe_resonance"] else plain
+    else:  # the user's setting decides the transmissibility model
+        fits = fits_of(bool(cfg.toe_resonance))
     if do_am:
         am_bic = sum(am_delta_bic(obs, fit, cfg.model, posture, cfg.am_discrepancy_basis)
                      for fit, (posture, obs) in zip(fits, per_posture))

@@ -44,6 +44,10 @@ def test_options_the_user_sets_are_kept():
     cfg, choice = choose(spec, RunConfig(posture="backward", am_discrepancy=False))
     assert set(choice.chosen) == {"toe_resonance"} and cfg.toe_resonance and not cfg.am_discrepancy
     assert np.isnan(choice.am_delta_bic)
+    # the apparent mass is judged on the fits of the user's transmissibility model: here with the toe factor
+    toes_only = CohortSpec("am", toe_resonance=True, n_subjects=21, freq_hz=(10.0, 160.0, 2.0))
+    cfg, choice = choose(toes_only, RunConfig(posture="backward", toe_resonance=True))
+    assert set(choice.chosen) == {"am_discrepancy"} and cfg.toe_resonance and not cfg.am_discrepancy
 
 
 def test_chosen_config_round_trips_and_chooses_afresh_per_job():
