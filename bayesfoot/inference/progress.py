@@ -4,8 +4,7 @@ The sampler (:mod:`bayesfoot.inference.chunked`) runs each chain in chunks of :f
 iterations, driven from the host, and after each chunk reports every divergent transition in it and then
 the chain's iterations done: (chain, iterations done, step size, divergent?). Nothing is called back from
 inside a compiled program (a program with a host callback never enters JAX's persistent compilation cache).
-Parallel chains report their own number; chains run one after another report chain −1, and
-:class:`ChainMonitor` counts them by their iteration counts starting again.
+Every chain reports its own number, whether the chains run in parallel or in turn on one device.
 
 NumPyro's own bars for parallel chains (``numpyro.util.progress_bar_factory``) are tqdm bars that are blank
 lines where the terminal reports a size of 0 x 0 (:func:`terminal_size`), show no phase, step size or
@@ -37,7 +36,7 @@ FALLBACK_COLUMNS, FALLBACK_ROWS = 100, 24
 BAR = "{desc} {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}{postfix}]"
 
 Mode = Literal["bars", "lines", "off"]
-#: ``report(chain, iterations done, step size, divergent)``; chain −1: chains run one after another
+#: ``report(chain, iterations done, step size, divergent)``
 Report = Callable[[int, int, float, bool], None]
 
 
@@ -110,8 +109,6 @@ class ChainMonitor:
         self._state = [_Chain() for _ in range(chains)]
         self._lock = threading.Lock()
         self._said: set[tuple] = set()
-        self._sequential = -1  # chain now running, where chains run one after another
-        self._last_i = 0
         self._failed = False
 
     def phase(self, done: int) -> str:
@@ -130,10 +127,6 @@ class ChainMonitor:
             warnings.warn(f"progress display stopped: {type(err).__name__}: {err}", stacklevel=2)
 
     def _take(self, chain: int, i: int, step_size: float, diverging: bool) -> None:
-        if chain < 0:  # one after another: a chain's count starting again is the next chain
-            if self._sequential < 0 or i <= self._last_i:
-                self._sequential += 1
-            self._last_i, chain = i, self._sequential
         chain = min(chain, self.chains - 1)
         st = self._state[chain]
         if st.t0 is None:
@@ -164,22 +157,18 @@ class ChainMonitor:
 
     def _say_line(self) -> None:
         started = [s for s in self._state if s.done > 0]
-        if self._sequential >= 0:
-            started = [self._state[self._sequential]]
-            label = f"chain {self._sequential + 1} of {self.chains}" if self.chains > 1 else "chain 1"
-        else:
-            label = f"chains 1-{self.chains}"
-            if len(started) < self.chains:
-                started = started + [_Chain()]  # a chain yet to report has done nothing
+        label = f"chains 1-{self.chains}" if self.chains > 1 else "chain 1"
+        if len(started) < self.chains:
+            started = started + [_Chain()]  # a chain yet to report has done nothing
         done = min(s.done for s in started)
         phase = self.phase(done)
         n, size = (done, self.warmup) if phase == "warm-up" else (done - self.warmup, self.draws)
         tenth = 10 * n // max(size, 1)
-        key = (max(self._sequential, 0), phase, tenth)
+        key = (phase, tenth)
         if key in self._said:
             return
-        if phase == "sampling" and self.warmup and (max(self._sequential, 0), "warm-up", 10) not in self._said:
-            self._said.add((max(self._sequential, 0), "warm-up", 10))
+        if phase == "sampling" and self.warmup and ("warm-up", 10) not in self._said:
+            self._said.add(("warm-up", 10))
             self._line("warm-up", self.warmup, self.warmup, label, started, done)
         self._said.add(key)
         self._line(phase, n, size, label, started, done)

@@ -49,15 +49,6 @@ def test_lines_follow_the_slowest_chain():
     assert lines[-1].startswith("stage: warm-up 5/10 (chains 1-2), step size 0.1-0.2")
 
 
-def test_chains_one_after_another_are_told_apart():
-    lines = []
-    monitor = ChainMonitor(2, 4, 4, "lines", log=lines.append)
-    feed(monitor, [-1], 8)  # chain 1, then chain 2, both reporting chain -1
-    feed(monitor, [-1], 8)
-    assert sum("(chain 1 of 2)" in line for line in lines) == sum("(chain 2 of 2)" in line for line in lines) > 5
-    assert lines[-1].startswith("stage: sampling 4/4 (chain 2 of 2)")
-
-
 def test_bars_show_each_chain_its_phase_count_and_step_size():
     out = io.StringIO()
     monitor = ChainMonitor(2, 6, 4, "bars", stream=out)
@@ -163,7 +154,8 @@ def normal_model():
 
 @pytest.mark.parametrize("chains, method", [(2, "parallel"), (2, "sequential"), (1, "sequential")])
 def test_chunked_draws_are_those_of_numpyro_mcmc(chains, method):
-    """Same seed: the chunked driver's draws and statistics equal MCMC's (parallel: pmap; sequential: laxmap)."""
+    """Same seed, no pooling: the chunked driver's draws and statistics equal MCMC's (parallel: pmap;
+    sequential: the chains in turn, chunk by chunk)."""
     import jax
     from numpyro.infer import MCMC, NUTS
 
@@ -174,7 +166,8 @@ def test_chunked_draws_are_those_of_numpyro_mcmc(chains, method):
                 progress_bar=False)
     mcmc.run(jax.random.PRNGKey(4), extra_fields=EXTRA_FIELDS)
     reports = []
-    run = run_chunked(NUTS(normal_model), 4, chains, 50, 50, method == "parallel", lambda *r: reports.append(r))
+    run = run_chunked(NUTS(normal_model), 4, chains, 50, 50, method == "parallel", lambda *r: reports.append(r),
+                      pool=False)
     a, b = mcmc.get_samples(group_by_chain=True), run.get_samples(group_by_chain=True)
     assert set(a) == set(b) == {"x", "total"}
     for k in a:
@@ -185,6 +178,60 @@ def test_chunked_draws_are_those_of_numpyro_mcmc(chains, method):
     assert b["x"].shape == (chains, 50, 3) and run.get_samples()["x"].shape == (chains * 50, 3)
     np.testing.assert_allclose(jax.tree.leaves(run.last_state.z), jax.tree.leaves(mcmc.last_state.z), rtol=1e-12)
     assert [r[1] for r in reports if not r[3]][-1] == 100
+    assert {r[0] for r in reports} == set(range(chains))  # every chain reports its own number
+
+
+def test_pooled_welford_is_the_statistics_of_all_chains_draws():
+    """Pooling the chains' (n, mean, M2) gives what one Welford pass over all their draws gives, dense and
+    diagonal, for chains of different lengths."""
+    from numpyro.infer.hmc_util import welford_covariance
+
+    from bayesfoot.inference.chunked import pooled_welford
+
+    rng = np.random.default_rng(0)
+    draws = [rng.normal(size=(n, 3)) @ np.array([[1, 0.5, 0], [0, 1, 0], [0, 0.2, 2]]) + c
+             for c, n in enumerate((7, 11, 4))]
+    for diagonal in (False, True):
+        init, update, _ = welford_covariance(diagonal=diagonal)
+        per_chain = []
+        for x in draws:
+            state = init(3)
+            for row in x:
+                state = update(row, state)
+            per_chain.append(state)
+        stacked = [np.stack([np.asarray(s[i]) for s in per_chain]) for i in range(3)]
+        mean, m2, n = pooled_welford(*stacked)
+        allx = np.concatenate(draws)
+        centred = allx - allx.mean(0)
+        want = centred.T @ centred if not diagonal else (centred**2).sum(0)
+        for c in range(3):
+            assert n[c] == 22
+            np.testing.assert_allclose(mean[c], allx.mean(0), rtol=1e-12)
+            np.testing.assert_allclose(m2[c], want, rtol=1e-10)
+
+
+def test_pooling_cuts_the_chunks_at_each_slow_window_and_gives_the_chains_one_mass_matrix():
+    """The chunks end where the statistics are pooled; after the warm-up the chains' inverse mass matrices
+    differ only by the one draw each adds at its window's end (without pooling they differ widely)."""
+    import jax
+    from numpyro.infer import NUTS
+    from numpyro.infer.hmc_util import build_adaptation_schedule
+
+    from bayesfoot.inference.chunked import pooling_points, run_chunked, split_at
+
+    assert pooling_points(200) == [w.end for w in build_adaptation_schedule(200)[1:-1]] == [99, 149]
+    assert split_at([40, 40, 40, 40, 40], (99, 149)) == [40, 40, 19, 21, 29, 11, 40]
+    assert split_at([3, 2], ()) == [3, 2]
+
+    def spread(pool: bool) -> float:
+        run = run_chunked(NUTS(normal_model, dense_mass=True), 1, 2, 200, 20, jax.local_device_count() >= 2,
+                          pool=pool)
+        (inv,) = jax.tree.leaves(run.last_state.adapt_state.inverse_mass_matrix)  # (chain, 3, 3)
+        inv = np.asarray(inv)
+        return float(np.abs(inv[0] - inv[1]).max() / np.abs(inv).max())
+
+    pooled, own = spread(True), spread(False)
+    assert pooled < 0.05 < own
 
 
 CACHE_CHILD = """
