@@ -124,7 +124,7 @@ def run_chunked(kernel, seed: int, chains: int, warmup: int, draws: int, paralle
 def in_turn(chunk, chains: int):
     """``chunk`` of one chain, run on each of ``chains`` chain-leading states in turn; results stacked."""
     def run(states, n, keep):
-        runs = [chunk(jax.tree.map(lambda x: x[c], states), n, keep) for c in range(chains)]
+        runs = [chunk(jax.tree.map(lambda x, c=c: x[c], states), n, keep) for c in range(chains)]
         return tuple(jax.tree.map(lambda *x: jnp.stack(x), *part) for part in zip(*runs, strict=True))
 
     return run
