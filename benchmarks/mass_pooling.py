@@ -1,0 +1,89 @@
+"""Benchmark: the chains' pooled mass adaptation against each chain adapting its own, side by side, one cohort.
+
+Fits one SYNTHETIC cohort twice with the package's default configuration (``calibrate``, 4 chains in parallel):
+once as ``bayesfoot sample`` does (the chains' Welford statistics pooled before each slow window's end,
+:mod:`bayesfoot.inference.chunked`) and once with ``run_chunked(..., pool=False)`` (each chain adapts its own
+mass matrix, as ``numpyro.infer.MCMC`` does). Prints per fit the sampling time, the stored convergence
+diagnostics (max R-hat, min bulk ESS and where, divergences, share of draws at the maximum tree depth) and the
+mean leapfrog steps per draw, as a Markdown table.
+
+The cohort is a calibration-bench variant (``bayesfoot.data.generators.FAMILY``) and seed, or ``bundled`` (the
+package's default SYNTHETIC cohort, the quick start's data).
+
+Usage:
+    python benchmarks/mass_pooling.py n8 0
+    python benchmarks/mass_pooling.py well_specified 1 --only pooled
+    python benchmarks/mass_pooling.py bundled 0
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import os
+import time
+
+if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4").strip()
+
+import bayesfoot._jax  # noqa: E402, F401  (float64 in JAX)
+import bayesfoot.inference.sampling as sampling  # noqa: E402
+from bayesfoot.data.generators import FAMILY, simulate  # noqa: E402
+from bayesfoot.data.synthetic import load_default_cohort  # noqa: E402
+from bayesfoot.inference.config import RunConfig  # noqa: E402
+from bayesfoot.inference.run import calibrate  # noqa: E402
+
+MODES = ("per-chain", "pooled")
+
+
+def cohort(variant: str, seed: int):
+    """(dataset, model, posture) of a bench variant and seed, or of the bundled cohort."""
+    if variant == "bundled":
+        return load_default_cohort(), "fas8", "backward"
+    spec = FAMILY[variant]
+    ds, _ = simulate(spec, seed)
+    return ds, spec.model, spec.posture
+
+
+def fit(ds, model: str, posture: str, seed: int, pool: bool) -> dict:
+    """One default fit with the chains' statistics pooled or not; its diagnostics and timings."""
+    original = sampling.run_chunked
+    sampling.run_chunked = functools.partial(original, pool=pool)
+    try:
+        t0 = time.perf_counter()
+        idata = calibrate(ds, RunConfig(model=model, posture=posture, seed=seed), progress=False, log=lambda _: None)
+        wall = time.perf_counter() - t0
+    finally:
+        sampling.run_chunked = original
+    diag = json.loads(idata.sample_stats.attrs["diagnostics"])
+    return diag | {"sampling_s": float(idata.posterior.attrs["sampling_seconds"]), "wall_s": wall,
+                   "mean_steps": float(idata.sample_stats["n_steps"].mean())}
+
+
+def row(label: str, mode: str, r: dict) -> str:
+    return (f"| {label} | {mode} | {r['sampling_s']:.0f} | {r['max_rhat']:.2f} | {r['min_ess_bulk']:.0f} ({r['worst']}) "
+            f"| {r['divergences']} | {100 * r['tree_depth_saturation']:.1f} % | {r['mean_steps']:.0f} |")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("variant", help="a calibration-bench variant, or 'bundled'")
+    ap.add_argument("seed", type=int)
+    ap.add_argument("--only", choices=MODES, help="fit one way only")
+    args = ap.parse_args(argv)
+    if args.variant != "bundled" and args.variant not in FAMILY:
+        ap.error(f"unknown variant {args.variant!r}; choose from bundled, {', '.join(FAMILY)}")
+    ds, model, posture = cohort(args.variant, args.seed)
+    label = f"{args.variant}/{args.seed} (SYNTHETIC)"
+    print("| cohort | mass adaptation | sampling (s) | max R-hat | min bulk ESS | divergences | draws at max depth "
+          "| mean steps per draw |")
+    print("|---|---|---|---|---|---|---|---|")
+    for mode in MODES:
+        if args.only in (None, mode):
+            print(row(label, mode, fit(ds, model, posture, args.seed, pool=mode == "pooled")), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
