@@ -62,8 +62,9 @@ def fit(ds, model: str, posture: str, seed: int, pool: bool) -> dict:
 
 
 def row(label: str, mode: str, r: dict) -> str:
-    return (f"| {label} | {mode} | {r['sampling_s']:.0f} | {r['max_rhat']:.2f} | {r['min_ess_bulk']:.0f} ({r['worst']}) "
-            f"| {r['divergences']} | {100 * r['tree_depth_saturation']:.1f} % | {r['mean_steps']:.0f} |")
+    """One Markdown table row of :func:`fit`'s result."""
+    return (f"| {label} | {mode} | {r['sampling_s']:.0f} | {r['max_rhat']:.2f} | {r['min_ess_bulk']:.0f} "
+            f"({r['worst']}) | {r['divergences']} | {100 * r['tree_depth_saturation']:.1f} % | {r['mean_steps']:.0f} |")
 
 
 def main(argv=None) -> int:
