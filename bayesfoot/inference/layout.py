@@ -11,11 +11,12 @@ How each is sampled is fixed by the experimental design before the data are fitt
   would leave of its log-value;
 - each parameter is sampled partially centred (Papaspiliopoulos, Roberts & Sköld 2007, Statist. Sci. 22:59):
   θ̃_s ~ N(c·μ, τ^c), θ_s = μ + τ^(1−c)·(θ̃_s − c·μ), which gives θ_s ~ N(μ, τ) for any c ∈ [0, 1], with
-  c = τ₀²/(τ₀² + sd²), τ₀ the τ prior's median (:data:`HALFNORMAL_MEDIAN` × its scale). For the normal
-  hierarchy this c makes θ̃_s a posteriori independent of μ and τ at τ = τ₀: near 1 (centred) where one
-  subject's data pin its value down, near 0 (non-centred) where they leave it to the population. A value
-  between keeps both funnels open a little, so a parameter the design sees weakly but a cohort's truth makes
-  visible (or the reverse) still samples.
+  c = τ₀²/(τ₀² + sd²), τ₀ the τ prior's median (:data:`HALFNORMAL_MEDIAN` × its scale): near 1 (centred)
+  where one subject's data pin its value down, near 0 (non-centred) where they leave it to the population. For
+  the normal hierarchy this c makes the conditional spread of θ̃_s independent of τ at τ = τ₀; its conditional
+  mean still moves with μ, at the rate c·(1 − τ₀^(c−1)) (zero only at c = 0 or 1). A value between keeps both
+  funnels open a little, so a parameter the design sees weakly but a cohort's truth makes visible (or the
+  reverse) still samples.
 
 Two cohorts measured on the same design therefore get the same layout, whatever their fits look like.
 """
