@@ -468,8 +468,13 @@ def variant_row(variant: str, docs: list[dict]) -> dict:
         "mu_width": float(np.median([d["scores"]["mu_width_median"] for d in ok])) if ok else None,
         "theta_width": float(np.median([d["scores"]["theta_width_median"] for d in ok])) if ok else None,
         "wall_s": float(np.median([d["wall_seconds"] for d in ok])) if ok else None,
-        "configs": len({d.get("job_hash") for d in ok}),
+        "configs": len({config_key(d) for d in ok}),
     }
+
+
+def config_key(doc: dict) -> str:
+    """What a job's result depends on apart from its seed: the cohort spec and the fit's overrides."""
+    return json.dumps({"spec": doc.get("spec"), "overrides": doc.get("overrides")}, sort_keys=True)
 
 
 TABLE_HEADER = ("| variant | seeds done | failed | converged | max R-hat | min ESS | divergences | population 90% "
@@ -555,7 +560,7 @@ def summary_markdown(results: dict[str, list[dict]], command: str) -> str:
     lines += [table_line(r) for r in rows]
     mixed = [r["variant"] for r in rows if r["configs"] > 1]
     if mixed:
-        lines += ["", f"Note: rows of {', '.join(mixed)} mix jobs of different configurations (job hashes)."]
+        lines += ["", f"Note: rows of {', '.join(mixed)} mix jobs of different cohort specs or overrides."]
     lines += per_parameter_table(results)
     failed = [d for docs in results.values() for d in docs if d.get("status") != "ok"]
     if failed:

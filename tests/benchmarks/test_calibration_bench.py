@@ -170,6 +170,7 @@ def test_main_in_process_writes_jsons_and_summary(tmp_path, capsys):
     row = next(line for line in text.splitlines() if line.startswith("| well_specified |"))
     assert row.split(" | ")[1:4] == ["2", "0", "2/2"]
     assert "| toe_resonance | 2 |" in text and text in printed
+    assert "Note: rows of" not in text  # two seeds of one configuration are not a mix
     # a second run skips everything; --summary-only re-reads the JSONs
     assert bench.main(argv, job_fn=fake_fit_job) == 0
     assert "0 to run" in capsys.readouterr().out
