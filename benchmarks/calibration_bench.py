@@ -97,13 +97,19 @@ def spec_from_dict(d: dict) -> CohortSpec:
     return CohortSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
-def job_hash(spec: CohortSpec, seed: int, overrides: dict) -> str:
-    """sha256 of everything that defines a job's result: cohort spec, seed, the fit's whole resolved RunConfig
-    (so a change of a package default redoes the job), versions."""
-    doc = {"spec": spec.to_dict(), "seed": int(seed), "overrides": dict(sorted(overrides.items())),
-           "run_config": json.loads(run_config(spec, seed, overrides).to_json()),
+def config_hash(spec: CohortSpec, overrides: dict) -> str:
+    """sha256 of what defines a job's result apart from its seed: cohort spec, the fit's whole resolved RunConfig
+    but its seed (so a change of a package default changes it), versions."""
+    config = json.loads(run_config(spec, 0, overrides).to_json())
+    config.pop("seed")
+    doc = {"spec": spec.to_dict(), "overrides": dict(sorted(overrides.items())), "run_config": config,
            "generator": GENERATOR, "score_version": SCORE_VERSION}
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+
+
+def job_hash(spec: CohortSpec, seed: int, overrides: dict) -> str:
+    """sha256 of everything that defines a job's result: its :func:`config_hash` and its seed."""
+    return hashlib.sha256(f"{config_hash(spec, overrides)}:{int(seed)}".encode()).hexdigest()
 
 
 def job_path(out: Path, variant: str, seed: int) -> Path:
@@ -114,7 +120,7 @@ def make_job(variant: str, seed: int, spec: CohortSpec, overrides: dict, out: Pa
     """A job as a JSON-ready dict (what a Dask task receives)."""
     return {"variant": variant, "seed": int(seed), "spec": spec.to_dict(), "overrides": dict(overrides),
             "path": str(job_path(Path(out).absolute(), variant, seed)), "job_hash": job_hash(spec, seed, overrides),
-            "command": command}
+            "config_hash": config_hash(spec, overrides), "command": command}
 
 
 def is_done(job: dict) -> bool:
@@ -170,7 +176,8 @@ def run_job(job: dict) -> dict:
     """
     t0 = time.perf_counter()
     spec = spec_from_dict(job["spec"])
-    doc = {"variant": job["variant"], "seed": job["seed"], "job_hash": job["job_hash"], "spec": job["spec"],
+    doc = {"variant": job["variant"], "seed": job["seed"], "job_hash": job["job_hash"],
+           "config_hash": job["config_hash"], "spec": job["spec"],
            "overrides": job["overrides"], "command": job.get("command", ""), "synthetic": 1,
            "worker_pid": os.getpid()}
     fit_log: list[str] = []
@@ -473,8 +480,10 @@ def variant_row(variant: str, docs: list[dict]) -> dict:
 
 
 def config_key(doc: dict) -> str:
-    """What a job's result depends on apart from its seed: the cohort spec and the fit's overrides."""
-    return json.dumps({"spec": doc.get("spec"), "overrides": doc.get("overrides")}, sort_keys=True)
+    """What a job's result depends on apart from its seed: its :func:`config_hash` (for a JSON written before
+    that was recorded, its cohort spec and overrides)."""
+    return doc.get("config_hash") or json.dumps({"spec": doc.get("spec"), "overrides": doc.get("overrides")},
+                                                sort_keys=True)
 
 
 TABLE_HEADER = ("| variant | seeds done | failed | converged | max R-hat | min ESS | divergences | population 90% "
@@ -560,7 +569,7 @@ def summary_markdown(results: dict[str, list[dict]], command: str) -> str:
     lines += [table_line(r) for r in rows]
     mixed = [r["variant"] for r in rows if r["configs"] > 1]
     if mixed:
-        lines += ["", f"Note: rows of {', '.join(mixed)} mix jobs of different cohort specs or overrides."]
+        lines += ["", f"Note: rows of {', '.join(mixed)} mix jobs of different configurations."]
     lines += per_parameter_table(results)
     failed = [d for docs in results.values() for d in docs if d.get("status") != "ok"]
     if failed:

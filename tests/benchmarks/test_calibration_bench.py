@@ -115,7 +115,8 @@ def fake_fit_job(job: dict) -> dict:
                          coords={"parameter": truth["param_names"], "subject": truth["subjects"]},
                          dims={"mu": ["parameter"], "theta": ["subject", "parameter"], "tau": ["parameter"]})
     stamp_diagnostics(idata, diagnostics())
-    doc = {"variant": job["variant"], "seed": job["seed"], "job_hash": job["job_hash"], "spec": job["spec"],
+    doc = {"variant": job["variant"], "seed": job["seed"], "job_hash": job["job_hash"],
+           "config_hash": job["config_hash"], "spec": job["spec"],
            "overrides": job["overrides"], "command": job["command"], "status": "ok", "error": None,
            "scores": bench.score(idata, truth), "truth": truth, "wall_seconds": 1.0, "n_markers": ds.sizes["location"]}
     bench.write_json(Path(job["path"]), doc)
@@ -144,6 +145,9 @@ def test_resume_skips_a_finished_job_and_redoes_stale_or_failed(tmp_path):
     # another configuration (overrides) has another hash: redone; so is a failed job
     other = bench.make_job("gain_errors", 0, spec, {"chains": 2}, tmp_path)
     assert other["job_hash"] != jobs[0]["job_hash"]
+    # the seeds of one configuration share its config hash; another configuration has its own
+    assert jobs[0]["config_hash"] == jobs[1]["config_hash"] != other["config_hash"]
+    assert jobs[0]["job_hash"] != jobs[1]["job_hash"]
     doc1 = json.loads(Path(jobs[1]["path"]).read_text()) | {"status": "failed"}
     Path(jobs[1]["path"]).write_text(json.dumps(doc1))
     bench.run_bench([other, jobs[1]], workers=0, job_fn=job_fn, log=lines.append)
