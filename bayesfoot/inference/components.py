@@ -108,14 +108,15 @@ def compared(cfg: RunConfig, obs: Observations, area_mask: np.ndarray, use_am: b
 
 
 def choose_components(cfg: RunConfig, per_posture: list[tuple[str, Observations]], area_mask: np.ndarray,
-                      use_am: bool, noise_passes: int) -> ComponentChoice:
+                      use_am: bool, noise_passes: int) -> tuple[ComponentChoice, list[LsqResult] | None]:
     """Compare the optional components on the postures' observations (ΔBIC summed over postures). The
     apparent-mass discrepancy is judged on the fits of the transmissibility model chosen first (with the toe
     factor where it is chosen or the user sets it), so that a toe misfit does not show up as an apparent-mass
-    one."""
+    one. Returns the choice and those fits, one per posture (the sampler's least-squares start; None when
+    nothing was compared)."""
     do_toe, do_am = compared(cfg, per_posture[0][1], area_mask, use_am)
     if not (do_toe or do_am):
-        return ComponentChoice(float("nan"), float("nan"), {})
+        return ComponentChoice(float("nan"), float("nan"), {}), None
     options = dict(bound_factor=cfg.prior_n, use_apparent_mass=use_am, area_mask=area_mask,
                    noise_passes=noise_passes, relative_noise=cfg.noise_scale == "relative")
     def fits_of(toe_factor: bool) -> list[LsqResult]:
@@ -134,7 +135,7 @@ def choose_components(cfg: RunConfig, per_posture: list[tuple[str, Observations]
         am_bic = sum(am_delta_bic(obs, fit, cfg.model, posture, cfg.am_discrepancy_basis)
                      for fit, (posture, obs) in zip(fits, per_posture))
         chosen["am_discrepancy"] = bool(am_bic > BIC_THRESHOLD)
-    return ComponentChoice(float(toe_bic), float(am_bic), chosen)
+    return ComponentChoice(float(toe_bic), float(am_bic), chosen), fits
 
 
 def describe(choice: ComponentChoice) -> str | None:

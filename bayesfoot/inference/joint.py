@@ -90,12 +90,14 @@ def joint_postures(ds: xr.Dataset, source: str) -> tuple[str, ...]:
 
 
 def prepare_joint_sampler(
-    ds: xr.Dataset, cfg: RunConfig, source: str = "data", log: Callable[[str], None] = print
+    ds: xr.Dataset, cfg: RunConfig, source: str = "data", log: Callable[[str], None] = print,
+    lsq_starts: list | None = None,
 ) -> tuple[SamplerSetup, tuple[str, ...], list[Observations]]:
     """Observations of every posture, per-posture least-squares starts and the joint NumPyro model.
 
     Returns (setup, postures, observations per posture); ``setup.obs`` and ``setup.lsq``
-    are the reference posture's.
+    are the reference posture's. ``lsq_starts``: the postures' least-squares fits under ``cfg``, already made
+    (by the component choice); fitted here when None.
     """
     m = get_model(cfg.model)
     postures = joint_postures(ds, source)
@@ -107,7 +109,10 @@ def prepare_joint_sampler(
     area_mask = fitted_area_mask(obs[0].areas, cfg.exclude_areas)
     t0 = time.perf_counter()
     lsq = []
-    if cfg.init == "lsq":
+    if cfg.init == "lsq" and lsq_starts is not None:
+        stage(log, f"least-squares start, {', '.join(postures)}: the component choice's fits")
+        lsq = list(lsq_starts)
+    elif cfg.init == "lsq":
         for p, o in zip(postures, obs):
             stage(log, f"least-squares start, {p} ({len(o.subjects)} subjects)")
             lsq.append(fit_lsq(o, cfg.model, p, bound_factor=cfg.prior_n, use_apparent_mass=use_am,
@@ -223,15 +228,16 @@ def _stack(datasets: list[xr.Dataset], postures: tuple[str, ...]) -> xr.Dataset:
 
 def calibrate_joint(
     ds: xr.Dataset, cfg: RunConfig, source: str = "data", data_sha256: str = "", progress: bool = True,
-    log: Callable[[str], None] = say,
+    log: Callable[[str], None] = say, lsq_starts: list | None = None,
 ) -> az.InferenceData:
     """Fit every posture of ``ds`` jointly; the run file gains a ``posture`` dimension (see module doc).
 
-    The convergence verdict is stored as in :func:`bayesfoot.inference.run.calibrate`.
+    The convergence verdict is stored as in :func:`bayesfoot.inference.run.calibrate`; ``lsq_starts``: as
+    :func:`prepare_joint_sampler`'s.
     """
     m = get_model(cfg.model)
     t0 = time.perf_counter()
-    setup, postures, obs = prepare_joint_sampler(ds, cfg, source=source, log=log)
+    setup, postures, obs = prepare_joint_sampler(ds, cfg, source=source, log=log, lsq_starts=lsq_starts)
     log_layout(m, setup, cfg, len(obs[0].subjects), log)
     log(f"postures: {', '.join(postures)} (reference {postures[0]})")
     if (note := frf_note(cfg.frf_correction, obs[0], cfg.band_hz, ds["frequency"].values)) is not None:

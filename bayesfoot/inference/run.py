@@ -392,9 +392,13 @@ class SamplerSetup(NamedTuple):
 
 
 def prepare_sampler(
-    ds: xr.Dataset, cfg: RunConfig, source: str = "data", log: Callable[[str], None] = print
+    ds: xr.Dataset, cfg: RunConfig, source: str = "data", log: Callable[[str], None] = print,
+    lsq_start: LsqResult | None = None,
 ) -> SamplerSetup:
-    """Observations, priors, least-squares start, random-effect layout and the NumPyro model."""
+    """Observations, priors, least-squares start, random-effect layout and the NumPyro model.
+
+    ``lsq_start``: the least-squares fits of these data under ``cfg``, already made (by the component choice,
+    :func:`with_chosen_components`); fitted here when None."""
     m = get_model(cfg.model)
     obs = observations_from_dataset(ds, cfg.posture, cfg.band_hz, m.outputs, source=source,
                                     stride=cfg.frequency_stride)
@@ -403,7 +407,10 @@ def prepare_sampler(
     area_mask = fitted_area_mask(obs.areas, cfg.exclude_areas)
     t0 = time.perf_counter()
     lsq = None
-    if cfg.init == "lsq":
+    if cfg.init == "lsq" and lsq_start is not None:
+        stage(log, f"least-squares start ({len(obs.subjects)} subjects): the component choice's fits")
+        lsq = lsq_start
+    elif cfg.init == "lsq":
         stage(log, f"least-squares start ({len(obs.subjects)} subjects)")
         lsq = fit_lsq(obs, cfg.model, cfg.posture, bound_factor=cfg.prior_n, use_apparent_mass=use_am,
                       area_mask=area_mask, toe_factor=cfg.toe_resonance, noise_passes=lsq_noise_passes(cfg),
@@ -593,13 +600,14 @@ def calibrate(
     Every group's ``diagnostics`` attribute holds the run's convergence verdict
     (:func:`bayesfoot.inference.verdict.stored_diagnostics` reads it).
     """
-    cfg, choice = with_chosen_components(ds, cfg, source, log)
+    cfg, choice, fits = with_chosen_components(ds, cfg, source, log)
     if cfg.posture == ALL_POSTURES:
         from bayesfoot.inference.joint import calibrate_joint
 
-        idata = calibrate_joint(ds, cfg, source=source, data_sha256=data_sha256, progress=progress, log=log)
+        idata = calibrate_joint(ds, cfg, source=source, data_sha256=data_sha256, progress=progress, log=log,
+                                lsq_starts=fits)
     else:
-        idata = calibrate_posture(ds, cfg, source, data_sha256, progress, log)
+        idata = calibrate_posture(ds, cfg, source, data_sha256, progress, log, None if fits is None else fits[0])
     if choice is not None:
         for group in idata.groups():
             idata[group].attrs[components.ATTR] = choice.to_json()
@@ -607,11 +615,12 @@ def calibrate(
 
 
 def with_chosen_components(ds: xr.Dataset, cfg: RunConfig, source: str, log: Callable[[str], None]
-                           ) -> tuple[RunConfig, components.ComponentChoice | None]:
-    """``cfg`` with the optional components left at their defaults chosen for ``ds`` (:mod:`.components`), and
-    the choice (None when there was nothing to choose)."""
+                           ) -> tuple[RunConfig, components.ComponentChoice | None, list[LsqResult] | None]:
+    """``cfg`` with the optional components left at their defaults chosen for ``ds`` (:mod:`.components`), the
+    choice, and the least-squares fits per posture under the returned ``cfg`` (both None when there was nothing
+    to choose)."""
     if not set(components.CHOSEN) & set(cfg.defaulted):
-        return cfg, None
+        return cfg, None, None
     m = get_model(cfg.model)
     if cfg.posture == ALL_POSTURES:
         from bayesfoot.inference.joint import joint_postures
@@ -624,19 +633,19 @@ def with_chosen_components(ds: xr.Dataset, cfg: RunConfig, source: str, log: Cal
     use_am = cfg.use_apparent_mass and all(o.am is not None for _, o in per_posture)
     area_mask = fitted_area_mask(per_posture[0][1].areas, cfg.exclude_areas)
     if not any(components.compared(cfg, per_posture[0][1], area_mask, use_am)):
-        return cfg, None
+        return cfg, None, None
     stage(log, "choosing the optional components (least squares with and without them)")
-    choice = components.choose_components(cfg, per_posture, area_mask, use_am, lsq_noise_passes(cfg))
+    choice, fits = components.choose_components(cfg, per_posture, area_mask, use_am, lsq_noise_passes(cfg))
     log(components.describe(choice))
-    return cfg.with_components(choice.chosen), choice
+    return cfg.with_components(choice.chosen), choice, fits
 
 
 def calibrate_posture(ds: xr.Dataset, cfg: RunConfig, source: str, data_sha256: str, progress: bool,
-                      log: Callable[[str], None]) -> az.InferenceData:
-    """:func:`calibrate` of one posture, its optional components chosen."""
+                      log: Callable[[str], None], lsq_start: LsqResult | None = None) -> az.InferenceData:
+    """:func:`calibrate` of one posture, its optional components chosen (``lsq_start``: :func:`prepare_sampler`'s)."""
     m = get_model(cfg.model)
     t0 = time.perf_counter()
-    setup = prepare_sampler(ds, cfg, source=source, log=log)
+    setup = prepare_sampler(ds, cfg, source=source, log=log, lsq_start=lsq_start)
     obs = setup.obs
     log_layout(m, setup, cfg, len(obs.subjects), log)
     if (note := frf_note(cfg.frf_correction, obs, cfg.band_hz, ds["frequency"].values)) is not None:

@@ -14,9 +14,34 @@ from bayesfoot.inference.run import with_chosen_components
 SMALL = dict(n_subjects=6, freq_hz=(10.0, 160.0, 2.0))
 
 
-def choose(spec: CohortSpec, cfg: RunConfig | None = None):
+def choose_with_fits(spec: CohortSpec, cfg: RunConfig | None = None):
     ds, _ = simulate(spec, seed=4)
-    return with_chosen_components(ds, cfg or RunConfig(posture="backward"), spec.name, lambda line: None)
+    return ds, *with_chosen_components(ds, cfg or RunConfig(posture="backward"), spec.name, lambda line: None)
+
+
+def choose(spec: CohortSpec, cfg: RunConfig | None = None):
+    return choose_with_fits(spec, cfg)[1:3]
+
+
+@pytest.mark.parametrize("user", [{}, {"toe_resonance": True}])
+def test_the_choice_fits_are_the_sampler_start_under_the_chosen_configuration(user):
+    """The fits the choice ends on are what prepare_sampler fits for the chosen configuration, so the sampler
+    starts from them instead of fitting again."""
+    from bayesfoot.inference.run import prepare_sampler
+
+    ds, cfg, choice, fits = choose_with_fits(CohortSpec("toes", toe_resonance=True, **SMALL),
+                                             RunConfig(posture="backward", **user))
+    assert choice is not None and len(fits) == 1 and cfg.toe_resonance
+    fresh = prepare_sampler(ds, cfg, source="toes", log=lambda line: None)
+    for a, b in zip(fits[0].subjects, fresh.lsq.subjects, strict=True):
+        np.testing.assert_array_equal(a.theta, b.theta)
+        np.testing.assert_array_equal(a.toe, b.toe)
+        np.testing.assert_array_equal(a.epsilon_noise, b.epsilon_noise)
+    lines = []
+    reused = prepare_sampler(ds, cfg, source="toes", log=lines.append, lsq_start=fits[0])
+    assert reused.lsq is fits[0] and any("the component choice's fits" in line for line in lines)
+    for k, v in fresh.init.items():
+        np.testing.assert_array_equal(reused.init[k], v, err_msg=k)
 
 
 @pytest.mark.parametrize("toes", [False, True])
@@ -80,8 +105,10 @@ def test_joint_model_sums_the_postures_and_needs_its_deviations():
 
     ds, _ = joint_dataset()  # SYNTHETIC, from fas8 itself: no toe tissue, the model's apparent mass
     quiet = lambda line: None  # noqa: E731
-    cfg, choice = with_chosen_components(ds, RunConfig(posture="all"), "joint", quiet)
+    cfg, choice, fits = with_chosen_components(ds, RunConfig(posture="all"), "joint", quiet)
     assert set(choice.chosen) == {"toe_resonance", "am_discrepancy"} and not cfg.toe_resonance
     assert np.isfinite(choice.toe_delta_bic) and np.isfinite(choice.am_delta_bic)
-    cfg, choice = with_chosen_components(ds, RunConfig(posture="all", posture_deviation=False), "joint", quiet)
-    assert choice is None and not cfg.toe_resonance and not cfg.am_discrepancy
+    assert len(fits) == len(set(ds["posture"].values.tolist()))  # one start per posture
+    cfg, choice, fits = with_chosen_components(ds, RunConfig(posture="all", posture_deviation=False), "joint",
+                                               quiet)
+    assert choice is None and fits is None and not cfg.toe_resonance and not cfg.am_discrepancy
