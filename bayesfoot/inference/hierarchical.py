@@ -32,6 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 import numpyro
 import numpyro.distributions as dist
+import scipy.special
 
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import am_discrepancy
@@ -65,6 +66,7 @@ class ModelInputs(NamedTuple):
     # values (then toe logs) are sampled in these units (posture_shear_shift, sample_subject_toe_resonance)
     t_stencil: jnp.ndarray | None = None  # (F, E) complex: the model at E nodes -> the H1 estimate's expectation
     t_log_jacobian: jnp.ndarray | float = 0.0  # (S, A) Σ_f 2 log t_scale: real and imaginary part per datum
+    pairs: tuple = ()  # ((i, j, log a), ...) additive pairs, i and j positions in ``varying`` (theta_from_pair_values)
 
 
 SUBJECT_SITE_PREFIX = "theta_tilde_"
@@ -75,7 +77,8 @@ def subject_site(s: int) -> str:
     return f"{SUBJECT_SITE_PREFIX}{s}"
 
 
-def model_inputs(obs: Observations, cfg: RunConfig, centred: np.ndarray, varying: np.ndarray) -> ModelInputs:
+def model_inputs(obs: Observations, cfg: RunConfig, centred: np.ndarray, varying: np.ndarray,
+                 pairs: tuple = ()) -> ModelInputs:
     use_am = cfg.use_apparent_mass and obs.am is not None
     scale = transmissibility_noise_scale(obs, cfg)
     t_nodes, stencil = estimator_nodes(obs, cfg)
@@ -99,6 +102,7 @@ def model_inputs(obs: Observations, cfg: RunConfig, centred: np.ndarray, varying
                           if use_am and cfg.am_discrepancy_subject and obs.am_per_subject else None),
         t_stencil=None if stencil is None else jnp.asarray(stencil),
         t_log_jacobian=jnp.asarray(2.0 * np.log(scale).sum(axis=1)),
+        pairs=tuple(pairs),
     )
 
 
@@ -232,6 +236,41 @@ def tilde_from_theta(theta, mu, tau, centred):
     return centred * mu + (theta - mu) / tau ** (1 - centred)
 
 
+def theta_from_pair_values(values, pairs):
+    """Each subject's log-values θ from the sampled values v, along the last axis, for additive pairs.
+
+    For a pair (i, j, log a) (:func:`bayesfoot.inference.layout.additive_pairs`, i the element the data see more):
+    θ_j = v_j and θ_i = v_i − a·e^(v_j − v_i). Then e^(θ_i) + a·e^(θ_j) = e^(v_i)·(1 + O(r²)), r = a·e^(θ_j)/e^(v_i):
+    v_i is the log of the sum the data see, to second order in the weaker element's share r, and moving v_j at
+    fixed v_i follows the ridge the data leave. One-to-one on ℝ², ∂θ_i/∂v_i = 1 + a·e^(v_j − v_i)
+    (:func:`pair_log_jacobian`).
+    """
+    for i, j, log_a in pairs:
+        values = values.at[..., i].add(-jnp.exp(log_a + values[..., j] - values[..., i]))
+    return values
+
+
+def pair_log_jacobian(values, pairs):
+    """log |det ∂θ/∂v| of :func:`theta_from_pair_values` over the last axis: Σ_pairs log(1 + a·e^(v_j − v_i))."""
+    return sum(jnp.log1p(jnp.exp(log_a + values[..., j] - values[..., i])) for i, j, log_a in pairs)
+
+
+def pair_values_from_theta(theta: np.ndarray, pairs) -> np.ndarray:
+    """Inverse of :func:`theta_from_pair_values` (numpy): v_j = θ_j, v_i = θ_i + w with w·e^w = a·e^(θ_j − θ_i)
+    (Lambert's W)."""
+    values = np.array(theta, dtype=float)
+    for i, j, log_a in pairs:
+        values[..., i] += scipy.special.lambertw(np.exp(log_a + values[..., j] - values[..., i])).real
+    return values
+
+
+def pair_factor(prior_i, values_i, theta_i, log_jacobian) -> None:
+    """The factor ``additive_pairs``: Σ log p(θ_i) − log p(v_i) + log |∂θ/∂v|, which turns the sites' density of
+    the pairs' stronger-element values v_i (``prior_i``, the subjects' distribution) into that of θ_i = θ_i(v)."""
+    numpyro.factor("additive_pairs", jnp.sum(prior_i.log_prob(theta_i) - prior_i.log_prob(values_i))
+                   + jnp.sum(log_jacobian))
+
+
 def shear_shift(slopes, along, reference):
     """Each subject's shift h_s = B_s (e^(φ − φ₀) − 1) (S, V), for slopes B (S, V, Q).
 
@@ -258,13 +297,17 @@ def new_subject_spread(tau, omega=None):
     return tau if omega is None else np.sqrt(tau**2 + omega**2)
 
 
-def sample_subject_effects(mu, c, idx: np.ndarray, tau_scale, n_sub: int, shear=None, shear_ref=None):
+def sample_subject_effects(mu, c, idx: np.ndarray, tau_scale, n_sub: int, shear=None, shear_ref=None,
+                           pairs: tuple = ()):
     """Sample τ of the varying parameters and each subject's site; return θ (S, P).
 
     Pooled parameters equal μ for every subject; the deterministic full-length
     ``tau`` records them as 0. With ``shear`` (S, V, Q) each site holds
     u_s = θ̃_s − h_s (:func:`shear_shift`, h_s following the pooled μ) and its density
     is θ̃_s's at u_s + h_s: the same model in coordinates that follow the ridge (:mod:`.shear`).
+    With ``pairs`` ((i, j, log a), positions among the varying parameters) the partially centred values are the
+    pairs' v (:func:`theta_from_pair_values`), and the factor ``additive_pairs`` turns their density
+    N(v; μ, τ) into N(θ(v); μ, τ)·|∂θ/∂v|, θ's: the same model again.
     """
     n_par = mu.shape[-1]
     tau_re = sample_spread("tau", tau_scale, idx, n_par)
@@ -277,6 +320,11 @@ def sample_subject_effects(mu, c, idx: np.ndarray, tau_scale, n_sub: int, shear=
         tilde = jnp.stack([numpyro.sample(subject_site(s), dist.Normal(prior_v.loc - shift[s], prior_v.scale))
                            + shift[s] for s in range(n_sub)])
     theta_v = mu_v + tau_re ** (1 - c) * (tilde - c * mu_v)
+    if pairs:
+        values, theta_v = theta_v, theta_from_pair_values(theta_v, pairs)
+        pos = np.array([i for i, _, _ in pairs])
+        pair_factor(dist.Normal(mu_v[pos], tau_re[pos]), values[:, pos], theta_v[:, pos],
+                    pair_log_jacobian(values, pairs))
     return jnp.broadcast_to(mu, (n_sub, n_par)).at[:, idx].set(theta_v)
 
 
@@ -305,7 +353,7 @@ def posture_shear_shift(slopes, mu_posture, reference, idx: np.ndarray):
 
 
 def sample_posture_subject_effects(mu_posture, idx: np.ndarray, tau_scale, n_sub: int, shear=None,
-                                   shear_ref=None, scale=None):
+                                   shear_ref=None, scale=None, pairs: tuple = ()):
     """Sample τ and ω of the varying parameters and each subject's own value in every posture; θ (n_post, S, P).
 
     θ_{s,p,v} = μ_{p,v} + b_{s,v} + e_{s,p,v} with a subject effect b ~ Normal(0, τ_v) that every posture
@@ -318,6 +366,10 @@ def sample_posture_subject_effects(mu_posture, idx: np.ndarray, tau_scale, n_sub
     (``scale`` (S, V·n_post), default 1): h_s depends on the pooled μ_p only, so the map's Jacobian is the
     constant Π d_s and the model is the same. The units keep the values' spread (sds down to 10⁻⁴ on the
     SYNTHETIC cohort) far above the floor NumPyro's mass regularisation adds (:mod:`.shear`).
+
+    With ``pairs`` (log a per posture, (n_post,)) the site holds each posture's pair values v
+    (:func:`theta_from_pair_values`), and the factor ``additive_pairs`` makes their density θ's, as in
+    :func:`sample_subject_effects`.
     """
     n_post, n_par = mu_posture.shape
     tau_re = sample_spread("tau", tau_scale, idx, n_par)
@@ -335,6 +387,13 @@ def sample_posture_subject_effects(mu_posture, idx: np.ndarray, tau_scale, n_sub
             numpyro.sample(subject_site(s), dist.MultivariateNormal(
                 (loc - shift[s]) / unit[s], covariance_matrix=cov / (unit[s][:, :, None] * unit[s][:, None, :])))
             * unit[s] + shift[s] for s in range(n_sub)])
+    if pairs:
+        pair_values = jnp.swapaxes(values, 1, 2)  # (S, n_post, V)
+        theta = jnp.swapaxes(theta_from_pair_values(pair_values, pairs), 1, 2)
+        pos = np.array([i for i, _, _ in pairs])
+        pair_factor(dist.MultivariateNormal(loc[pos], covariance_matrix=cov[pos]), values[:, pos], theta[:, pos],
+                    pair_log_jacobian(pair_values, pairs))
+        values = theta
     return jnp.broadcast_to(mu_posture[:, None, :], (n_post, n_sub, n_par)).at[:, :, idx].set(
         jnp.transpose(values, (2, 0, 1)))
 
@@ -464,7 +523,7 @@ def make_numpyro_model(response_fn, prior: PopulationPrior, inputs: ModelInputs,
     def model():
         mu = numpyro.sample("mu", dist.Normal(jnp.asarray(prior.loc), jnp.asarray(prior.scale)))
         theta = sample_subject_effects(mu, inputs.centred, inputs.varying, prior.tau_scale, n_sub, inputs.shear,
-                                       inputs.shear_ref)
+                                       inputs.shear_ref, inputs.pairs)
         if cfg.mass_covariate:
             beta = numpyro.sample("beta_mass", dist.Normal(jnp.zeros(n_par), 0.5))
             theta = theta + beta * inputs.log_mass_ratio[:, None]
@@ -478,6 +537,16 @@ def make_numpyro_model(response_fn, prior: PopulationPrior, inputs: ModelInputs,
         numpyro.factor("likelihood", total)
 
     return model
+
+
+def stack_posture_pairs(per_posture: list[tuple]) -> tuple:
+    """One posture's additive pairs with log a per posture ((n_post,) arrays), from every posture's own pairs
+    (the same (i, j) in each)."""
+    if not per_posture[0]:
+        return ()
+    if any([(i, j) for i, j, _ in p] != [(i, j) for i, j, _ in per_posture[0]] for p in per_posture):
+        raise BayesfootError("the postures' additive pairs differ; a joint model needs the same in each")
+    return tuple((i, j, np.array([p[k][2] for p in per_posture])) for k, (i, j, _) in enumerate(per_posture[0]))
 
 
 def make_joint_model(
@@ -499,6 +568,7 @@ def make_joint_model(
     n_par = prior.loc.shape[0]
     n_area = ref.t_obs.shape[-1]
     batched = [jax.vmap(fn, in_axes=(0, 0, None)) for fn in response_fns]
+    posture_pairs = stack_posture_pairs([i.pairs for i in inputs])
     values_scale = toe_scale = None  # the sheared posture-deviation sites' units: values, then toe logs
     if cfg.posture_deviation and ref.shear_scale is not None:
         values_scale, toe_scale = split_site_units(ref.shear_scale, len(ref.varying) * n_post)
@@ -510,10 +580,10 @@ def make_joint_model(
         numpyro.deterministic("mu_posture", mu + offsets)
         if cfg.posture_deviation:
             theta = sample_posture_subject_effects(mu + offsets, ref.varying, prior.tau_scale, n_sub, ref.shear,
-                                                   ref.shear_ref, values_scale)
+                                                   ref.shear_ref, values_scale, posture_pairs)
         else:
             theta = sample_subject_effects(mu, ref.centred, ref.varying, prior.tau_scale, n_sub, ref.shear,
-                                           ref.shear_ref)[None] + offsets[:, None, :]
+                                           ref.shear_ref, ref.pairs)[None] + offsets[:, None, :]
         if cfg.mass_covariate:
             beta = numpyro.sample("beta_mass", dist.Normal(jnp.zeros(n_par), 0.5))
             theta = theta + beta * ref.log_mass_ratio[:, None]

@@ -16,6 +16,8 @@ import time
 from collections.abc import Callable
 
 import arviz as az
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 import scipy.linalg
@@ -29,10 +31,13 @@ from bayesfoot.inference.hierarchical import (
     make_joint_model,
     model_inputs,
     new_subject_spread,
+    pair_values_from_theta,
+    stack_posture_pairs,
     subject_site,
+    theta_from_pair_values,
     transmissibility_noise_scale,
 )
-from bayesfoot.inference.layout import centring_by_design, design_subject_sd, pooled_mask, random_effect_layout
+from bayesfoot.inference.layout import design_layout
 from bayesfoot.inference.lsq import fit_lsq
 from bayesfoot.inference.observations import (
     Observations,
@@ -120,13 +125,12 @@ def prepare_joint_sampler(
                                noise_passes=lsq_noise_passes(cfg), relative_noise=cfg.noise_scale == "relative"))
     lsq_seconds = time.perf_counter() - t0
     # a shared subject effect is sampled centred when the design of any posture pins it down
-    design_sd = np.min([design_subject_sd(cfg.model, p, o.freqs, o.freqs_am if use_am and o.am_per_subject
-                                          else np.zeros(0), area_mask, cfg.tau_scale)
-                        for p, o in zip(postures, obs)], axis=0)
-    centring = centring_by_design(design_sd, cfg.tau_scale)
-    varying, centred = random_effect_layout(centring, pooled_mask(m.param_names, cfg.pooled))
+    design_sd, centring, varying, centred, pairs = design_layout(
+        cfg.model, postures, [(o.freqs, o.freqs_am if use_am and o.am_per_subject else np.zeros(0)) for o in obs],
+        area_mask, cfg.tau_scale, cfg.pooled)
     cfg_inputs = cfg if use_am else _without_am(cfg)
-    inputs = [model_inputs(o, cfg_inputs, centred, varying) for o in obs]
+    inputs = [model_inputs(o, cfg_inputs, centred, varying, pp) for o, pp in zip(obs, pairs)]
+    posture_pairs = stack_posture_pairs([i.pairs for i in inputs])
     model_fn = make_joint_model([m.response_function(p) for p in postures], prior, inputs, cfg,
                                 cfg.posture_effect_scale)
     init = inv_mass = None
@@ -139,17 +143,19 @@ def prepare_joint_sampler(
         toe = [lsq_toe_values(r) for r in lsq]
         init = start_from_fits(theta_ref, eps, am_eps, prior, varying, centred, cfg.discrepancy, cfg.toe_resonance,
                                cfg.am_discrepancy_basis if cfg.am_discrepancy else 0,
-                               None if toe[0] is None else np.array(toe))
+                               None if toe[0] is None else np.array(toe), inputs[0].pairs)
         init["delta"] = mu_p[1:] - mu_p[0]
         if cfg.toe_resonance_per_subject:
             init = with_subject_toe_start(init, len(obs[0].subjects), np.array(toe))
         if cfg.posture_deviation:
-            init |= posture_deviation_start(theta, varying)
+            init |= posture_deviation_start(theta, varying, posture_pairs)
         if not cfg.mass_covariate:  # with a diagonal mass, the sampler starts at this one's diagonal
             fisher = np.array([[f.fisher for f in r.subjects] for r in lsq])  # (n_post, S, P, P)
             n_obs = 2 * sum(o.t.shape[0] * o.t.shape[1] for o in obs)
-            inv_mass = (posture_deviation_inverse_mass(fisher, init, varying, prior, n_obs) if cfg.posture_deviation
-                        else initial_inverse_mass(fisher.sum(axis=0), init, varying, centred, prior, n_obs=n_obs))
+            inv_mass = (posture_deviation_inverse_mass(fisher, init, varying, prior, n_obs, posture_pairs)
+                        if cfg.posture_deviation
+                        else initial_inverse_mass(fisher.sum(axis=0), init, varying, centred, prior, n_obs=n_obs,
+                                                  pairs=inputs[0].pairs))
     if cfg.shear:  # after the dense-mass start, which it puts in the sheared sites' units (with the deviations)
         model_fn, init, shear = apply_shear(
             model_fn, lambda sh: make_joint_model([m.response_function(p) for p in postures], prior,
@@ -160,26 +166,28 @@ def prepare_joint_sampler(
     # each posture's population medians are judged by its own data (against the reference's prior sd)
     mu_informed = np.array([population_informed(r, prior.scale) for r in lsq]) if lsq else None
     setup = SamplerSetup(obs[0], prior, model_fn, init, inv_mass, lsq[0] if lsq else None, design_sd, centring, varying,
-                         use_am, lsq_seconds, area_mask, mu_informed)
+                         use_am, lsq_seconds, area_mask, mu_informed,
+                         pairs=posture_pairs if cfg.posture_deviation else inputs[0].pairs)
     return setup, postures, obs
 
 
-def posture_deviation_start(theta: np.ndarray, varying: np.ndarray) -> dict:
+def posture_deviation_start(theta: np.ndarray, varying: np.ndarray, pairs: tuple = ()) -> dict:
     """Start of ``--posture-deviation``'s sites from per-posture fits θ (n_post, S, P): each subject's own values
     in every posture (V, n_post), and ω from the fits' deviations about their subject's shared effect (floored
-    at 0.01, so that the start is not at the boundary; the fits' own errors inflate it a little)."""
+    at 0.01, so that the start is not at the boundary; the fits' own errors inflate it a little). With additive
+    ``pairs`` (log a per posture) the sites hold the pairs' values v."""
     n_post = theta.shape[0]
     dev = theta[:, :, varying] - theta[:, :, varying].mean(axis=1, keepdims=True)  # about each posture's mean
     within = dev - dev.mean(axis=0, keepdims=True)  # about the subject's mean over postures
     omega = np.sqrt(np.mean(within**2, axis=(0, 1)) * n_post / (n_post - 1))
     out = {"omega_re": np.maximum(omega, 0.01)}
     for s in range(theta.shape[1]):
-        out[subject_site(s)] = theta[:, s, varying].T.copy()
+        out[subject_site(s)] = pair_values_from_theta(theta[:, s, varying], pairs).T.copy()
     return out
 
 
 def posture_deviation_inverse_mass(
-    fisher: np.ndarray, init: dict, varying: np.ndarray, prior: PopulationPrior, n_obs: int
+    fisher: np.ndarray, init: dict, varying: np.ndarray, prior: PopulationPrior, n_obs: int, pairs: tuple = ()
 ) -> dict[tuple[str, ...], np.ndarray]:
     """Starting inverse mass of ``--posture-deviation`` with dense subject blocks, from per-posture fits.
 
@@ -200,11 +208,18 @@ def posture_deviation_inverse_mass(
     prior_prec = np.linalg.inv(tau[:, None, None] ** 2 * np.ones((n_post, n_post))
                                + omega[:, None, None] ** 2 * np.eye(n_post))  # (V, n_post, n_post)
     prec_prior = scipy.linalg.block_diag(*prior_prec)  # row-major (v, p): one (n_post, n_post) block per v
+    to_theta = jax.jacfwd(lambda v, log_a: theta_from_pair_values(
+        v, tuple((i, j, log_a[k]) for k, (i, j, _) in enumerate(pairs))))
     for s in range(n_sub):
         prec = prec_prior.copy()
         for p in range(n_post):
             idx = np.arange(n_var) * n_post + p
-            prec[np.ix_(idx, idx)] += fisher[p, s][np.ix_(varying, varying)]
+            f_vv = fisher[p, s][np.ix_(varying, varying)]
+            if pairs:  # to the pair values v (run.initial_inverse_mass)
+                g = np.asarray(to_theta(jnp.asarray(init[subject_site(s)][:, p]),
+                                        jnp.asarray([log_a[p] for _, _, log_a in pairs])))
+                f_vv = g.T @ f_vv @ g
+            prec[np.ix_(idx, idx)] += f_vv
         cov = with_toe_block(np.linalg.inv(prec), init, s)
         out[subject_block(s, init)] = 0.5 * (cov + cov.T)
     return out

@@ -18,10 +18,19 @@ How each is sampled is fixed by the experimental design before the data are fitt
   funnels open a little, so a parameter the design sees weakly but a cohort's truth makes visible (or the
   reverse) still samples.
 
+- two elements of one kind whose natural-unit effects on the design's outputs are nearly collinear (the
+  forefoot and toe pads' springs, and their dampers, on the thesis's design) form an additive pair
+  (:func:`additive_pairs`): the data see e^(θ_i) + a·e^(θ_j), and each subject's pair is sampled as the log of
+  that sum and the weaker element's own value (:func:`bayesfoot.inference.hierarchical.theta_from_pair_values`).
+  In log coordinates the sum is a curved ridge whose slope grows with e^(θ_j); in these it is straight to
+  second order in the weaker element's share. The model is unchanged.
+
 Two cohorts measured on the same design therefore get the same layout, whatever their fits look like.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -33,6 +42,8 @@ from bayesfoot.models import get_model
 
 #: σ₀: nominal measurement noise of a transmissibility or normalised apparent mass per real or imaginary part
 NOMINAL_NOISE_SD = 0.03
+#: the natural-unit cosine from which two elements of one kind are sampled as their sum (:func:`additive_pairs`)
+ADDITIVE_COSINE = 0.7
 #: the median of a HalfNormal(1) distribution, √2·erf⁻¹(½)
 HALFNORMAL_MEDIAN = 0.6744897501960817
 
@@ -42,10 +53,11 @@ def design_body_mass_kg() -> float:
     return float(thesis()["cohort"]["mass_kg"]["mean"])
 
 
-def design_subject_sd(model: str, posture: str, freqs: np.ndarray, freqs_am: np.ndarray, area_mask: np.ndarray,
-                      tau_scale: float) -> np.ndarray:
-    """(P,) design sd of one subject's log-parameters (module docstring); ``freqs_am`` empty without a per-subject
-    apparent mass."""
+def design_jacobian(model: str, posture: str, freqs: np.ndarray, freqs_am: np.ndarray,
+                    area_mask: np.ndarray) -> np.ndarray:
+    """(N, P) Jacobian of one subject's outputs (the fitted areas' transmissibility and, with ``freqs_am``
+    non-empty, its apparent mass; real then imaginary parts) with respect to the log-parameters at the prior's
+    centre, for the design body mass (module docstring)."""
     m = get_model(model)
     fn = m.response_function(posture)
     fitted = np.flatnonzero(np.asarray(area_mask) > 0)
@@ -58,9 +70,45 @@ def design_subject_sd(model: str, posture: str, freqs: np.ndarray, freqs_am: np.
         x = jnp.concatenate([t[:n_t, fitted].ravel(), am[n_t:]])
         return jnp.concatenate([x.real, x.imag])
 
-    jac = np.asarray(jax.jacfwd(outputs)(jnp.asarray(m.default_log_params(posture))))
-    info = jac.T @ jac / NOMINAL_NOISE_SD**2 + np.eye(m.n_params) / tau_scale**2
+    return np.asarray(jax.jacfwd(outputs)(jnp.asarray(m.default_log_params(posture))))
+
+
+def design_subject_sd(model: str, posture: str, freqs: np.ndarray, freqs_am: np.ndarray, area_mask: np.ndarray,
+                      tau_scale: float) -> np.ndarray:
+    """(P,) design sd of one subject's log-parameters (module docstring); ``freqs_am`` empty without a per-subject
+    apparent mass."""
+    return design_sd_from_jacobian(design_jacobian(model, posture, freqs, freqs_am, area_mask), tau_scale)
+
+
+def design_sd_from_jacobian(jac: np.ndarray, tau_scale: float) -> np.ndarray:
+    """(P,) √((JᵀJ/σ₀² + I/s²)⁻¹)_jj for the (N, P) :func:`design_jacobian` J and the τ prior's scale s."""
+    info = jac.T @ jac / NOMINAL_NOISE_SD**2 + np.eye(jac.shape[1]) / tau_scale**2
     return np.sqrt(np.diag(np.linalg.inv(info)))
+
+
+def additive_pairs(jac: np.ndarray, log_params: np.ndarray, names: tuple[str, ...],
+                   min_cosine: float = ADDITIVE_COSINE) -> tuple[tuple[int, int, float], ...]:
+    """Pairs (i, j, log a) of elements of one kind whose effects on the design's outputs add in natural units.
+
+    In natural units the columns are n_j = J_j / e^(θ_j) (J the :func:`design_jacobian` at log-values θ). Two
+    springs (or two dampers) i and j form a pair when cos(n_i, n_j) ≥ ``min_cosine`` and a = n_i·n_j / |n_i|² > 0:
+    the data then see mostly e^(θ_i) + a·e^(θ_j). i is the one whose log-value the data see more (larger |J_i|),
+    j the other. Pairs are taken by decreasing cosine, each parameter in one pair at most.
+    """
+    nat = np.asarray(jac, float) / np.exp(np.asarray(log_params, float))
+    norm = np.linalg.norm(nat, axis=0)
+    cosine = (nat.T @ nat) / np.maximum(np.outer(norm, norm), 1e-300)
+    log_norm = np.linalg.norm(jac, axis=0)
+    candidates = sorted(((cosine[i, j], i, j) for i in range(len(names)) for j in range(i + 1, len(names))
+                         if names[i][0] == names[j][0] and cosine[i, j] >= min_cosine), reverse=True)
+    pairs, used = [], set()
+    for _, i, j in candidates:
+        if i in used or j in used:
+            continue
+        strong, weak = (i, j) if log_norm[i] >= log_norm[j] else (j, i)
+        pairs.append((strong, weak, float(np.log(nat[:, weak] @ nat[:, strong] / norm[strong] ** 2))))
+        used.update((i, j))
+    return tuple(pairs)
 
 
 def centring_by_design(sd: np.ndarray, tau_scale: float) -> np.ndarray:
@@ -81,3 +129,35 @@ def random_effect_layout(centring: np.ndarray, pooled: np.ndarray) -> tuple[np.n
     """(indices of the subject-varying parameters, their centring c: 1 centred, 0 non-centred)."""
     varying = np.flatnonzero(~np.asarray(pooled, bool))
     return varying, np.asarray(centring, float)[varying]
+
+
+def varying_pairs(pairs: tuple[tuple[int, int, float], ...], varying: np.ndarray) -> tuple[tuple[int, int, float], ...]:
+    """The additive pairs whose two parameters both vary between subjects, as positions in ``varying``."""
+    where = {int(p): k for k, p in enumerate(np.asarray(varying).tolist())}
+    return tuple((where[i], where[j], log_a) for i, j, log_a in pairs if i in where and j in where)
+
+
+class DesignLayout(NamedTuple):
+    """The random-effect layout fixed by the design (module docstring)."""
+
+    design_sd: np.ndarray  # (P,) one subject's design sd of each log-value (the smallest over the postures)
+    centring: np.ndarray  # (P,) c of each parameter: 1 centred, 0 non-centred
+    varying: np.ndarray  # (V,) indices of the parameters that vary between subjects
+    centred: np.ndarray  # (V,) their centring
+    pairs: tuple  # per posture, its additive pairs (i, j, log a) as positions in ``varying`` (the same (i, j) in each)
+
+
+def design_layout(model: str, postures: tuple[str, ...], designs: list[tuple[np.ndarray, np.ndarray]],
+                  area_mask: np.ndarray, tau_scale: float, pooled: tuple[str, ...]) -> DesignLayout:
+    """The layout of a run on ``designs`` (each posture's transmissibility frequencies and its per-subject
+    apparent-mass frequencies, empty without one) [Hz]. A parameter shared by postures is centred as much as
+    the posture that sees it best allows; the pairs are those every posture has."""
+    m = get_model(model)
+    jacs = [design_jacobian(model, p, f, f_am, area_mask) for p, (f, f_am) in zip(postures, designs, strict=True)]
+    design_sd = np.min([design_sd_from_jacobian(j, tau_scale) for j in jacs], axis=0)
+    centring = centring_by_design(design_sd, tau_scale)
+    varying, centred = random_effect_layout(centring, pooled_mask(m.param_names, pooled))
+    per_posture = [additive_pairs(j, m.default_log_params(p), m.param_names) for j, p in zip(jacs, postures)]
+    common = set.intersection(*[{(i, j) for i, j, _ in pp} for pp in per_posture])
+    pairs = tuple(varying_pairs(tuple(q for q in pp if q[:2] in common), varying) for pp in per_posture)
+    return DesignLayout(design_sd, centring, varying, centred, pairs)

@@ -29,13 +29,15 @@ from bayesfoot.inference.hierarchical import (
     estimator_nodes,
     make_numpyro_model,
     model_inputs,
+    pair_values_from_theta,
     subject_site,
+    theta_from_pair_values,
     through_estimator,
     tilde_from_theta,
     toe_subject_site,
     transmissibility_noise_scale,
 )
-from bayesfoot.inference.layout import centring_by_design, design_subject_sd, pooled_mask, random_effect_layout
+from bayesfoot.inference.layout import DesignLayout, design_layout
 from bayesfoot.inference.lsq import LsqResult, fit_lsq
 from bayesfoot.inference.observations import (
     Observations,
@@ -103,23 +105,23 @@ def population_informed(lsq: LsqResult | None, prior_scale: np.ndarray,
     return np.median(sd, axis=0) / np.sqrt(sd.shape[0]) < ratio * np.asarray(prior_scale)
 
 
-def design_layout_sd(obs: Observations, cfg: RunConfig, area_mask: np.ndarray, use_am: bool) -> np.ndarray:
-    """(P,) design sd of one subject's log-parameters on this run's frequencies and fitted areas (:mod:`.layout`);
-    the apparent mass counts where it is measured per subject."""
+def run_layout(obs: Observations, cfg: RunConfig, area_mask: np.ndarray, use_am: bool) -> DesignLayout:
+    """The design's layout (:mod:`.layout`) on this run's frequencies and fitted areas; the apparent mass counts
+    where it is measured per subject."""
     freqs_am = obs.freqs_am if use_am and obs.am_per_subject else np.zeros(0)
-    return design_subject_sd(cfg.model, cfg.posture, obs.freqs, freqs_am, area_mask, cfg.tau_scale)
+    return design_layout(cfg.model, (cfg.posture,), [(obs.freqs, freqs_am)], area_mask, cfg.tau_scale, cfg.pooled)
 
 
 def initial_values(
     lsq: LsqResult, prior: PopulationPrior, varying: np.ndarray, centred: np.ndarray, discrepancy: str = "none",
-    toe_resonance: bool = False, am_basis: int = 0,
+    toe_resonance: bool = False, am_basis: int = 0, pairs: tuple = (),
 ) -> dict:
     """Start every chain near the least-squares fits (subject values, their mean and spread)."""
     theta = np.array([f.theta for f in lsq.subjects])
     eps = np.array([f.epsilon_noise for f in lsq.subjects])
     am_eps = np.array([f.epsilon_am for f in lsq.subjects])
     return start_from_fits(theta, eps, am_eps, prior, varying, centred, discrepancy, toe_resonance, am_basis,
-                           lsq_toe_values(lsq))
+                           lsq_toe_values(lsq), pairs)
 
 
 def lsq_toe_values(lsq: LsqResult) -> np.ndarray | None:
@@ -154,7 +156,7 @@ def with_toe_block(cov: np.ndarray, init: dict, s: int) -> np.ndarray:
 def start_from_fits(
     theta: np.ndarray, eps: np.ndarray, am_eps: np.ndarray, prior: PopulationPrior, varying: np.ndarray,
     centred: np.ndarray, discrepancy: str = "none", toe_resonance: bool = False, am_basis: int = 0,
-    toe_start: np.ndarray | None = None,
+    toe_start: np.ndarray | None = None, pairs: tuple = (),
 ) -> dict:
     """Initial values from per-subject fits: θ (S, P); errors ε (..., S, A) in the likelihood's noise units
     (LsqFit.epsilon_noise) and ε_am (..., S).
@@ -162,11 +164,13 @@ def start_from_fits(
     Leading axes of ε and ε_am (postures of a joint model) give noise scales per posture.
     ``am_basis``: basis functions of the apparent-mass discrepancy (0 without it), started at δ = 0.
     ``toe_start`` (..., S, 2): the fits' log f_r and log ζ of the toes, whose medians over subjects start
-    the toe resonance (without them: the prior medians).
+    the toe resonance (without them: the prior medians). ``pairs``: the additive pairs among the varying
+    parameters, whose sites hold their values v (:func:`~.hierarchical.theta_from_pair_values`).
     """
     mu = theta.mean(axis=0)
     tau = np.clip(theta[:, varying].std(axis=0), 0.05, 2 * prior.tau_scale[varying])
-    tilde = np.asarray(tilde_from_theta(theta[:, varying], mu[varying], tau, centred))
+    values = pair_values_from_theta(theta[:, varying], pairs)
+    tilde = np.asarray(tilde_from_theta(values, mu[varying], tau, centred))
     sigma_t = np.clip(eps.mean(axis=-2) / np.sqrt(2), 1e-3, None)
     init = {"mu": mu, "tau_re": tau, "sigma_t": sigma_t}
     for s in range(theta.shape[0]):
@@ -206,7 +210,7 @@ TOE_START_VARIANCE = 0.01
 
 def initial_inverse_mass(
     fisher: np.ndarray, init: dict, varying: np.ndarray, centred: np.ndarray, prior: PopulationPrior, n_obs: int,
-    delta_var_varying: np.ndarray | None = None,
+    delta_var_varying: np.ndarray | None = None, pairs: tuple = (),
 ) -> dict[tuple[str, ...], np.ndarray]:
     """Starting inverse mass matrix (approximate posterior covariance) from the LSQ fits.
 
@@ -216,14 +220,20 @@ def initial_inverse_mass(
     scale for τ and the noise scales; posture offsets δ of a joint model get twice
     the variance of μ, or ``delta_var_varying`` (V,) for the varying parameters). ``fisher``: (S, P, P)
     per-subject information (summed over postures for a joint model). Warm-up adaptation refines all of it; a
-    good start shortens the early, costly trees.
+    good start shortens the early, costly trees. With additive ``pairs`` F is taken to the pairs' values v,
+    GᵀFG with G = ∂θ/∂v at the start.
     """
     tau = init["tau_re"]
     d = tau ** (1 - centred)
     out: dict[tuple[str, ...], np.ndarray] = {}
     n_sub = fisher.shape[0]
+    to_theta = jax.jacfwd(lambda v: theta_from_pair_values(v, pairs))
     for s in range(n_sub):
         f_vv = fisher[s][np.ix_(varying, varying)]
+        if pairs:
+            mu_v = np.asarray(init["mu"])[varying]
+            g = np.asarray(to_theta(jnp.asarray(mu_v + d * (init[subject_site(s)] - centred * mu_v))))
+            f_vv = g.T @ f_vv @ g
         prec = d[:, None] * f_vv * d[None, :] + np.diag(tau ** (-2 * centred))
         cov = with_toe_block(np.linalg.inv(prec), init, s)  # the block holds the toe values too (sampling.mass_blocks)
         out[subject_block(s, init)] = 0.5 * (cov + cov.T)
@@ -389,6 +399,7 @@ class SamplerSetup(NamedTuple):
     area_mask: np.ndarray  # (A,) 1.0 for the areas the likelihood fits
     mu_informed: np.ndarray | None = None  # (P,) or per posture (n_post, P): population_informed
     inputs: ModelInputs | None = None  # what ``model_fn`` closes over (one posture), for a float32 sampler process
+    pairs: tuple = ()  # additive pairs (i, j, log a), positions in ``varying`` (hierarchical.theta_from_pair_values)
 
 
 def prepare_sampler(
@@ -416,17 +427,15 @@ def prepare_sampler(
                       area_mask=area_mask, toe_factor=cfg.toe_resonance, noise_passes=lsq_noise_passes(cfg),
                       relative_noise=cfg.noise_scale == "relative")
     lsq_seconds = time.perf_counter() - t0
-    design_sd = design_layout_sd(obs, cfg, area_mask, use_am)
-    centring = centring_by_design(design_sd, cfg.tau_scale)
-    varying, centred = random_effect_layout(centring, pooled_mask(m.param_names, cfg.pooled))
-    inputs = model_inputs(obs, cfg, centred, varying)
+    design_sd, centring, varying, centred, (pairs,) = run_layout(obs, cfg, area_mask, use_am)
+    inputs = model_inputs(obs, cfg, centred, varying, pairs)
     if cfg.am_discrepancy_subject and use_am and not obs.am_per_subject:
         log("note: --am-discrepancy-subject changes nothing here: the data hold the cohort-mean apparent mass only")
     model_fn = make_numpyro_model(m.response_function(cfg.posture), prior, inputs, cfg)
     init = None
     if lsq is not None:
         init = initial_values(lsq, prior, varying, centred, cfg.discrepancy, cfg.toe_resonance,
-                              cfg.am_discrepancy_basis if cfg.am_discrepancy else 0)
+                              cfg.am_discrepancy_basis if cfg.am_discrepancy else 0, inputs.pairs)
         if cfg.toe_resonance_per_subject:
             init = with_subject_toe_start(init, len(obs.subjects), lsq_toe_values(lsq))
         if inputs.am_subject_basis is not None:
@@ -442,10 +451,10 @@ def prepare_sampler(
     if init is not None and cfg.dense_mass and not cfg.mass_covariate:
         n_obs = 2 * obs.t.shape[0] * obs.t.shape[1]
         fisher = np.array([f.fisher for f in lsq.subjects])
-        inv_mass = initial_inverse_mass(fisher, init, varying, centred, prior, n_obs=n_obs)
+        inv_mass = initial_inverse_mass(fisher, init, varying, centred, prior, n_obs=n_obs, pairs=inputs.pairs)
         inv_mass = with_toe_start(inv_mass, None if shear is None else shear.toe_variance)  # the mode's
     return SamplerSetup(obs, prior, model_fn, init, inv_mass, lsq, design_sd, centring, varying, use_am, lsq_seconds,
-                        area_mask, population_informed(lsq, prior.scale), inputs)
+                        area_mask, population_informed(lsq, prior.scale), inputs, inputs.pairs)
 
 
 #: posterior variables written to the run file, with their dimensions after (chain, draw)
@@ -481,6 +490,17 @@ def coherence_array(obs: Observations) -> xr.DataArray:
                         coords={"subject": list(obs.subjects), "frequency": obs.freqs, "area": list(obs.areas)})
 
 
+def pair_arrays(setup: SamplerSetup, per_parameter: Callable) -> dict:
+    """The additive pairs as per-parameter arrays: on each pair's stronger element, the weaker one's index
+    (``additive_pair_partner``, −1 elsewhere) and a (``additive_pair_a``, averaged over postures; 0 elsewhere)."""
+    partner = np.full(len(setup.design_sd), -1)
+    weight = np.zeros(len(setup.design_sd))
+    for i, j, log_a in setup.pairs:
+        partner[setup.varying[i]] = setup.varying[j]
+        weight[setup.varying[i]] = np.exp(np.mean(log_a))
+    return {"additive_pair_partner": per_parameter(partner), "additive_pair_a": per_parameter(weight)}
+
+
 def constant_group(obs: Observations, setup: SamplerSetup, names: list[str]) -> xr.Dataset:
     """Inputs a report needs besides the draws: body masses, coherence, priors, random-effect layout."""
     subjects = list(obs.subjects)
@@ -498,6 +518,7 @@ def constant_group(obs: Observations, setup: SamplerSetup, names: list[str]) -> 
         "design_sd": per_parameter(setup.design_sd),
         "centring": per_parameter(setup.centring),
         "random_effect": per_parameter(np.isin(np.arange(len(names)), setup.varying).astype(int)),
+        **pair_arrays(setup, per_parameter),
         "area_fitted": xr.DataArray(setup.area_mask.astype(int), dims=["area"], coords={"area": list(obs.areas)}),
     }
     return xr.Dataset(out)
@@ -527,6 +548,11 @@ def log_layout(m, setup: SamplerSetup, cfg: RunConfig, n_subjects: int, log: Cal
     log("subject random effects (centring c: 1 centred, 0 non-centred): "
         + ", ".join(f"{m.param_names[j]} {c[j]:.2f}" for j in setup.varying)
         + f"; pooled (--pool): {', '.join(pooled) or 'none'}")
+    if setup.pairs:
+        names = [m.param_names[setup.varying[i]] for i, _, _ in setup.pairs]
+        log("sampled as the sums the design sees (each with the weaker element's own value): "
+            + ", ".join(f"{names[k]} + {np.exp(np.mean(log_a)):.2f}·{m.param_names[setup.varying[j]]}"
+                        for k, (_, j, log_a) in enumerate(setup.pairs)))
     if setup.mu_informed is not None and not np.all(setup.mu_informed):
         flat = np.any(~np.atleast_2d(setup.mu_informed), axis=0)
         where = " (in at least one posture)" if setup.mu_informed.ndim == 2 else ""

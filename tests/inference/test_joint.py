@@ -12,7 +12,7 @@ from bayesfoot.cli import main
 from bayesfoot.design.population import load_run_posterior
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import RunConfig, diagnose, write_run
-from bayesfoot.inference.hierarchical import new_subject_spread, subject_site
+from bayesfoot.inference.hierarchical import new_subject_spread, subject_site, theta_from_pair_values
 from bayesfoot.inference.joint import (
     joint_postures,
     posture_deviation_inverse_mass,
@@ -149,6 +149,8 @@ def test_cli_sample_all_end_to_end(joint_cli_run_file):
 def test_posture_deviation_prior_integrates_the_shared_effect(joint_data):
     """Each subject site's density is ∫ N(b; 0, τ) Π_p N(θ_p − μ_p − b; 0, ω) db, the shared effect b integrated
     out (here by quadrature, independently of the model's closed-form covariance τ²J + ω²I)."""
+    import jax.numpy as jnp
+
     ds, _ = joint_data
     cfg = RunConfig(posture="all", init="prior", posture_deviation=True, **TINY)
     setup, postures, _ = prepare_joint_sampler(ds, cfg, source="test", log=lambda s: None)
@@ -166,7 +168,9 @@ def test_posture_deviation_prior_integrates_the_shared_effect(joint_data):
         value, _ = quad(integrand, -12 * scale, 12 * scale, points=[float(np.mean(x[v] - mu_p[:, v]))], limit=200)
         np.testing.assert_allclose(got[v], np.log(value), rtol=1e-6)
     theta = np.asarray(tr["theta"]["value"])
-    np.testing.assert_allclose(theta[:, 1, setup.varying], x.T)
+    assert setup.pairs  # the site holds the additive pairs' values: θ = θ(v) (hierarchical.theta_from_pair_values)
+    np.testing.assert_allclose(theta[:, 1, setup.varying],
+                               np.asarray(theta_from_pair_values(jnp.asarray(x.T), setup.pairs)))
     dev = theta - np.asarray(tr["mu_posture"]["value"])[:, None, :]
     assert np.abs(dev[1] - dev[0])[:, setup.varying].min() > 0  # no longer shared exactly
 

@@ -8,11 +8,14 @@ from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.layout import (
     HALFNORMAL_MEDIAN,
     NOMINAL_NOISE_SD,
+    additive_pairs,
     centring_by_design,
     design_body_mass_kg,
+    design_jacobian,
     design_subject_sd,
     pooled_mask,
     random_effect_layout,
+    varying_pairs,
 )
 from bayesfoot.inference.observations import fitted_area_mask, observations_from_dataset
 from bayesfoot.models import get_model
@@ -87,8 +90,9 @@ def test_design_centres_what_one_subject_pins_down():
 
 
 def test_two_cohorts_on_one_design_get_one_layout(dataset_factory):
-    """The layout depends on the design (frequencies, areas, apparent mass), not on the cohort's values."""
-    from bayesfoot.inference.run import design_layout_sd
+    """The layout (centring and additive pairs) depends on the design (frequencies, areas, apparent mass), not on
+    the cohort's values."""
+    from bayesfoot.inference.run import run_layout
 
     m = get_model("fas8")
     cfg = RunConfig()
@@ -96,10 +100,95 @@ def test_two_cohorts_on_one_design_get_one_layout(dataset_factory):
     for seed, noise in ((0, 0.01), (7, 0.05)):
         ds, truth = dataset_factory(n_subjects=3, noise=noise, seed=seed)
         obs = observations_from_dataset(ds, "backward", cfg.band_hz, m.outputs, stride=cfg.frequency_stride)
-        sd = design_layout_sd(obs, cfg, fitted_area_mask(obs.areas, ()), use_am=True)
-        layouts.append(random_effect_layout(centring_by_design(sd, cfg.tau_scale),
-                                            pooled_mask(m.param_names, cfg.pooled)))
+        layouts.append(run_layout(obs, cfg, fitted_area_mask(obs.areas, ()), use_am=True))
     assert not np.allclose(*[dataset_factory(n_subjects=3, seed=s)[1] for s in (0, 7)])
-    np.testing.assert_array_equal(layouts[0][0], np.arange(m.n_params))
+    np.testing.assert_array_equal(layouts[0].varying, np.arange(m.n_params))
+    assert len(layouts[0].pairs[0]) == 2
     for a, b in zip(*layouts):
-        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(np.array(a, dtype=object), np.array(b, dtype=object))
+
+
+def test_additive_pairs_are_the_sole_pads():
+    """On the backward design the forefoot and toe pads' springs, and their dampers, act as one element each: the
+    stronger of each pair first, a close to 1 (both pads carry the plate's motion to the forefoot)."""
+    m = get_model("fas8")
+    names = m.param_names
+    jac = design_jacobian("fas8", "backward", FREQS, np.zeros(0), np.ones(5))
+    pairs = additive_pairs(jac, m.default_log_params("backward"), names)
+    assert {(names[i], names[j]) for i, j, _ in pairs} == {("k_f", "k_g"), ("c_g", "c_f")}
+    assert all(0.5 < np.exp(log_a) < 1.5 for _, _, log_a in pairs)
+    pooled = np.array([n != "c_f" for n in names])  # c_f pooled: its pair goes, the springs' stays
+    varying = np.flatnonzero(pooled)
+    assert [(varying[i], varying[j]) for i, j, _ in varying_pairs(pairs, varying)] == [
+        (names.index("k_f"), names.index("k_g"))]
+
+
+def test_additive_pairs_rule():
+    """Collinear natural-unit columns of one kind pair with a = their ratio; opposite effects, two kinds, or
+    a cosine below the threshold do not."""
+    rng = np.random.default_rng(3)
+    base, other = rng.standard_normal(40), rng.standard_normal(40)
+    log_params = np.log([2.0, 1.0, 7.0, 3.0])  # |J_0| = 2|n_0| > |J_1| ≈ 0.4|n_0|: 0 is the stronger
+    nat = np.column_stack([base, 0.4 * base + 0.05 * other, -base, base])  # n_1 ≈ 0.4 n_0, n_2 = −n_0
+    jac = nat * np.exp(log_params)
+    pairs = additive_pairs(jac, log_params, ("k_a", "k_b", "k_c", "c_a"))
+    assert len(pairs) == 1 and pairs[0][:2] == (0, 1)
+    np.testing.assert_allclose(np.exp(pairs[0][2]), (nat[:, 1] @ nat[:, 0]) / (nat[:, 0] @ nat[:, 0]))
+    assert additive_pairs(jac, log_params, ("k_a", "k_b", "k_c", "c_a"), min_cosine=0.999) == ()
+
+
+def test_pair_values_map():
+    """θ(v) is one-to-one, keeps the weaker element's value, and e^(v_i) = e^(θ_i) + a·e^(θ_j) to second order in
+    its share; its log-Jacobian is what the model adds."""
+    import jax
+    import jax.numpy as jnp
+
+    from bayesfoot.inference.hierarchical import pair_log_jacobian, pair_values_from_theta, theta_from_pair_values
+
+    pairs = ((2, 0, float(np.log(0.8))),)
+    v = np.random.default_rng(5).normal(scale=2.0, size=(6, 3))
+    theta = np.asarray(theta_from_pair_values(jnp.asarray(v), pairs))
+    np.testing.assert_allclose(pair_values_from_theta(theta, pairs), v, atol=1e-10)
+    np.testing.assert_array_equal(theta[:, :2], v[:, :2])
+    for share in (1e-2, 1e-3):  # the sum's error falls as the square of the weaker element's share
+        v_small = np.array([np.log(share / 0.8), 0.0, 0.0])
+        t = np.asarray(theta_from_pair_values(jnp.asarray(v_small), pairs))
+        assert abs(np.exp(t[2]) + 0.8 * np.exp(t[0]) - 1.0) < share**2
+    for row in v:
+        sign, logdet = jnp.linalg.slogdet(jax.jacfwd(lambda x: theta_from_pair_values(x, pairs))(jnp.asarray(row)))
+        assert sign == 1
+        np.testing.assert_allclose(float(logdet), float(pair_log_jacobian(jnp.asarray(row), pairs)), rtol=1e-12)
+
+
+def test_pairs_leave_the_model_unchanged(small_dataset):
+    """The same θ, μ, τ and noise scales have the same density with and without the additive pairs, up to the
+    change of coordinates: log p_pairs(θ̃′) − log p_plain(θ̃) = Σ_s log |∂θ_s/∂v_s|."""
+    import jax.numpy as jnp
+    from numpyro import handlers
+    from numpyro.infer.util import log_density
+
+    from bayesfoot.inference.hierarchical import make_numpyro_model, pair_log_jacobian, subject_site, tilde_from_theta
+    from bayesfoot.inference.run import prepare_sampler
+
+    ds, _ = small_dataset
+    cfg = RunConfig(chains=1, warmup=5, draws=5)
+    setup = prepare_sampler(ds, cfg, source="test", log=lambda s: None)
+    pairs = setup.inputs.pairs
+    assert len(pairs) == 2
+    init = {k: jnp.asarray(v) for k, v in setup.init.items()}
+    init["tau_re"] = init["tau_re"] * 1.7  # away from the start's own τ, so the prior terms differ
+    trace = handlers.trace(handlers.substitute(setup.model_fn, init)).get_trace()
+    theta = np.asarray(trace["theta"]["value"])
+    plain = make_numpyro_model(get_model("fas8").response_function("backward"), setup.prior,
+                               setup.inputs._replace(pairs=()), cfg)
+    mu, tau, c = np.asarray(init["mu"])[setup.varying], np.asarray(init["tau_re"]), np.asarray(setup.inputs.centred)
+    plain_init = dict(init)
+    values = []
+    for s in range(theta.shape[0]):
+        plain_init[subject_site(s)] = jnp.asarray(tilde_from_theta(theta[s, setup.varying], mu, tau, c))
+        values.append(mu + tau ** (1 - c) * (np.asarray(init[subject_site(s)]) - c * mu))
+    lp_pairs, _ = log_density(setup.model_fn, (), {}, init)
+    lp_plain, _ = log_density(plain, (), {}, plain_init)
+    jac = float(jnp.sum(pair_log_jacobian(jnp.asarray(np.array(values)), pairs)))
+    assert abs(jac) > 1e-4
+    np.testing.assert_allclose(float(lp_pairs) - float(lp_plain), jac, rtol=1e-8, atol=1e-8)
