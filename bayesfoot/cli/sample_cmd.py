@@ -44,8 +44,7 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                         "(default: on for --posture all)")
     p.add_argument("--chains", type=int, default=4, metavar="N", help="NUTS chains, run in parallel")
     p.add_argument("--warmup", type=int, default=500, metavar="N", help="warm-up (adaptation) steps per chain")
-    p.add_argument("--draws", type=int, default=None, metavar="N",
-                   help="draws per chain after the warm-up (default: 500; 1000 for --posture all)")
+    p.add_argument("--draws", type=int, default=1000, metavar="N", help="draws per chain after the warm-up")
     p.add_argument("--seed", type=int, default=0, help="random seed of the chains' starts and NUTS")
     p.add_argument("--frequency-stride", type=int, default=None, metavar="N",
                    help="fit every N-th transmissibility frequency of the band (default: 2)")

@@ -171,7 +171,7 @@ class RunConfig:
     use_apparent_mass: bool = True
     chains: int = 4
     warmup: int = 500
-    draws: int | None = None  # None: 500 for one posture, 1000 for "all" (BENCHMARKS.md §2b, run G)
+    draws: int = 1000
     seed: int = 0
     target_accept: float | None = None  # None: one posture 0.7 in float32, 0.9 in float64; 0.85 for "all"
     max_tree_depth: int = 8
@@ -209,7 +209,6 @@ class RunConfig:
                 defaulted.add(name)
 
         use_default("posture_deviation", not single)
-        use_default("draws", 500 if single else 1000)
         # the joint model's toe factor, shear and apparent-mass discrepancy need its posture deviations (docstring)
         extras = single or self.posture_deviation
         use_default("discrepancy", "none" if self.likelihood != "normal" or self.coherence_weighting else "gain")

@@ -74,7 +74,7 @@ def test_the_joint_model_defaults():
     assert RunConfig(posture="all", pooled=("k_c",)).shear  # the shear follows pooled parameters
     assert joint.lsq_weighting == "noise" == RunConfig().lsq_weighting
     assert joint.target_accept == 0.85 and RunConfig().target_accept == 0.9
-    assert joint.draws == 1000 and RunConfig().draws == 500 and RunConfig(posture="all", draws=20).draws == 20
+    assert joint.draws == 1000 and RunConfig().draws == 1000 and RunConfig(posture="all", draws=20).draws == 20
     assert joint.frequency_stride == 2 == RunConfig().frequency_stride
     assert joint.precision == "float64" and joint.dense_mass and not joint.dense_population
     assert joint.regularize_mass and not RunConfig().regularize_mass
