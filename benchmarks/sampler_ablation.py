@@ -34,7 +34,7 @@ if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", "")
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4").strip()
 
 import bayesfoot._jax  # noqa: E402, F401  (float64 in JAX)
-import bayesfoot.inference.run as run  # noqa: E402
+import bayesfoot.inference.layout as layout  # noqa: E402
 import bayesfoot.inference.sampling as sampling  # noqa: E402
 from bayesfoot.data.generators import FAMILY, simulate  # noqa: E402
 from bayesfoot.data.synthetic import load_default_cohort  # noqa: E402
@@ -56,18 +56,18 @@ def cohort(variant: str, seed: int):
 def fit(ds, model: str, posture: str, seed: int, mode: str = "default", draws: int | None = None) -> dict:
     """One default fit (``draws`` per chain, default the package's), or without the part ``mode`` names (module
     docstring); its diagnostics and timings."""
-    original_chunked, original_pairs = sampling.run_chunked, run.additive_pairs
+    original_chunked, original_pairs = sampling.run_chunked, layout.additive_pairs
     if mode == "per-chain":
         sampling.run_chunked = functools.partial(original_chunked, pool=False)
     elif mode == "no-pairs":
-        run.additive_pairs = lambda *args, **kwargs: ()
+        layout.additive_pairs = lambda *args, **kwargs: ()
     try:
         t0 = time.perf_counter()
         cfg = RunConfig(model=model, posture=posture, seed=seed, **({} if draws is None else {"draws": draws}))
         idata = calibrate(ds, cfg, progress=False, log=lambda _: None)
         wall = time.perf_counter() - t0
     finally:
-        sampling.run_chunked, run.additive_pairs = original_chunked, original_pairs
+        sampling.run_chunked, layout.additive_pairs = original_chunked, original_pairs
     diag = json.loads(idata.sample_stats.attrs["diagnostics"])
     return diag | {"sampling_s": float(idata.posterior.attrs["sampling_seconds"]), "wall_s": wall,
                    "mean_steps": float(idata.sample_stats["n_steps"].mean())}
