@@ -255,6 +255,17 @@ def pair_log_jacobian(values, pairs):
     return sum(jnp.log1p(jnp.exp(log_a + values[..., j] - values[..., i])) for i, j, log_a in pairs)
 
 
+def pair_jacobian(values: np.ndarray, pairs) -> np.ndarray:
+    """(V, V) ∂θ/∂v of :func:`theta_from_pair_values` at one subject's values v (V,) (numpy): the identity but, per
+    pair, ∂θ_i/∂v_i = 1 + r and ∂θ_i/∂v_j = −r, r = a·e^(v_j − v_i)."""
+    values = np.asarray(values, dtype=float)
+    jac = np.eye(values.shape[-1])
+    for i, j, log_a in pairs:
+        r = np.exp(log_a + values[j] - values[i])
+        jac[i, i], jac[i, j] = 1.0 + r, -r
+    return jac
+
+
 def pair_values_from_theta(theta: np.ndarray, pairs) -> np.ndarray:
     """Inverse of :func:`theta_from_pair_values` (numpy): v_j = θ_j, v_i = θ_i + w with w·e^w = a·e^(θ_j − θ_i)
     (Lambert's W)."""

@@ -16,8 +16,6 @@ import time
 from collections.abc import Callable
 
 import arviz as az
-import jax
-import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 import scipy.linalg
@@ -31,10 +29,10 @@ from bayesfoot.inference.hierarchical import (
     make_joint_model,
     model_inputs,
     new_subject_spread,
+    pair_jacobian,
     pair_values_from_theta,
     stack_posture_pairs,
     subject_site,
-    theta_from_pair_values,
     transmissibility_noise_scale,
 )
 from bayesfoot.inference.layout import design_layout
@@ -208,16 +206,13 @@ def posture_deviation_inverse_mass(
     prior_prec = np.linalg.inv(tau[:, None, None] ** 2 * np.ones((n_post, n_post))
                                + omega[:, None, None] ** 2 * np.eye(n_post))  # (V, n_post, n_post)
     prec_prior = scipy.linalg.block_diag(*prior_prec)  # row-major (v, p): one (n_post, n_post) block per v
-    to_theta = jax.jacfwd(lambda v, log_a: theta_from_pair_values(
-        v, tuple((i, j, log_a[k]) for k, (i, j, _) in enumerate(pairs))))
     for s in range(n_sub):
         prec = prec_prior.copy()
         for p in range(n_post):
             idx = np.arange(n_var) * n_post + p
             f_vv = fisher[p, s][np.ix_(varying, varying)]
             if pairs:  # to the pair values v (run.initial_inverse_mass)
-                g = np.asarray(to_theta(jnp.asarray(init[subject_site(s)][:, p]),
-                                        jnp.asarray([log_a[p] for _, _, log_a in pairs])))
+                g = pair_jacobian(init[subject_site(s)][:, p], [(i, j, log_a[p]) for i, j, log_a in pairs])
                 f_vv = g.T @ f_vv @ g
             prec[np.ix_(idx, idx)] += f_vv
         cov = with_toe_block(np.linalg.inv(prec), init, s)

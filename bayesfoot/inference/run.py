@@ -29,9 +29,9 @@ from bayesfoot.inference.hierarchical import (
     estimator_nodes,
     make_numpyro_model,
     model_inputs,
+    pair_jacobian,
     pair_values_from_theta,
     subject_site,
-    theta_from_pair_values,
     through_estimator,
     tilde_from_theta,
     toe_subject_site,
@@ -227,12 +227,11 @@ def initial_inverse_mass(
     d = tau ** (1 - centred)
     out: dict[tuple[str, ...], np.ndarray] = {}
     n_sub = fisher.shape[0]
-    to_theta = jax.jacfwd(lambda v: theta_from_pair_values(v, pairs))
     for s in range(n_sub):
         f_vv = fisher[s][np.ix_(varying, varying)]
         if pairs:
             mu_v = np.asarray(init["mu"])[varying]
-            g = np.asarray(to_theta(jnp.asarray(mu_v + d * (init[subject_site(s)] - centred * mu_v))))
+            g = pair_jacobian(mu_v + d * (init[subject_site(s)] - centred * mu_v), pairs)
             f_vv = g.T @ f_vv @ g
         prec = d[:, None] * f_vv * d[None, :] + np.diag(tau ** (-2 * centred))
         cov = with_toe_block(np.linalg.inv(prec), init, s)  # the block holds the toe values too (sampling.mass_blocks)

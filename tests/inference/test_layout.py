@@ -143,7 +143,12 @@ def test_pair_values_map():
     import jax
     import jax.numpy as jnp
 
-    from bayesfoot.inference.hierarchical import pair_log_jacobian, pair_values_from_theta, theta_from_pair_values
+    from bayesfoot.inference.hierarchical import (
+        pair_jacobian,
+        pair_log_jacobian,
+        pair_values_from_theta,
+        theta_from_pair_values,
+    )
 
     pairs = ((2, 0, float(np.log(0.8))),)
     v = np.random.default_rng(5).normal(scale=2.0, size=(6, 3))
@@ -155,7 +160,9 @@ def test_pair_values_map():
         t = np.asarray(theta_from_pair_values(jnp.asarray(v_small), pairs))
         assert abs(np.exp(t[2]) + 0.8 * np.exp(t[0]) - 1.0) < share**2
     for row in v:
-        sign, logdet = jnp.linalg.slogdet(jax.jacfwd(lambda x: theta_from_pair_values(x, pairs))(jnp.asarray(row)))
+        jac = jax.jacfwd(lambda x: theta_from_pair_values(x, pairs))(jnp.asarray(row))
+        np.testing.assert_allclose(pair_jacobian(row, pairs), np.asarray(jac), rtol=1e-12, atol=1e-15)
+        sign, logdet = jnp.linalg.slogdet(jac)
         assert sign == 1
         np.testing.assert_allclose(float(logdet), float(pair_log_jacobian(jnp.asarray(row), pairs)), rtol=1e-12)
 
