@@ -1,10 +1,14 @@
-"""The hierarchical NumPyro model: population μ, τ; partially centred subject effects; likelihood.
+"""The hierarchical NumPyro model: population μ, τ; subject effects in shrinkage coordinates; likelihood.
 
 θ_s = μ + τ ⊙ z_s (+ β·log(M_s / M̄) with the mass covariate), z_s ~ N(0, I), for every
-parameter but those the user pools (one value for all subjects). Each parameter j is sampled with
-its own centring c_j ∈ [0, 1] (:mod:`.layout`): θ̃ ~ N(c·μ, τ^c), θ = μ + τ^(1−c)·(θ̃ − c·μ),
-which gives θ ~ N(μ, τ) exactly for every c.
-Each subject's θ̃ is its own sample site, so NUTS can adapt a dense mass block
+parameter but those the user pools (one value for all subjects). Each subject's varying parameters are
+sampled as u ~ N(c*(μ − loc)/s, τ/s), θ = μ + s·u − c*·(μ − loc), with s = (τ⁻² + sd⁻²)^(−½) and
+c* = τ²/(τ² + sd²) functions of τ and of one subject's design sd (:mod:`.layout`), loc the prior's centre
+(:func:`theta_from_whitened`). That is θ ~ N(μ, τ) exactly for every sd; in the normal hierarchy u given τ has
+unit sd and does not move with μ, non-centred as τ → 0 and centred as τ ≫ sd. A fixed partial centring
+c ∈ [0, 1], θ̃ ~ N(c·μ, τ^c), θ = μ + τ^(1−c)·(θ̃ − c·μ), remains for the joint model's posture deviations and
+for tests.
+Each subject's site is its own, so NUTS can adapt a dense mass block
 per subject (``dense_mass``).
 
 Where the data give the H1 estimator's kernel moments and ``frf_correction`` is on, the model's
@@ -42,6 +46,14 @@ from bayesfoot.inference.priors import PopulationPrior, toe_resonance_prior, toe
 from bayesfoot.models.soft_tissue import with_soft_tissue
 
 
+class Whitening(NamedTuple):
+    """Subject sites in shrinkage coordinates (:func:`theta_from_whitened`): for the varying parameters, one
+    subject's design sd of each log-value and the reference the sites are measured from (the prior's centre)."""
+
+    sd: np.ndarray  # (V,) design sd (layout.design_layout)
+    loc: np.ndarray  # (V,) reference log-values
+
+
 class ModelInputs(NamedTuple):
     """Arrays the model closes over (built once per run)."""
 
@@ -67,6 +79,7 @@ class ModelInputs(NamedTuple):
     t_stencil: jnp.ndarray | None = None  # (F, E) complex: the model at E nodes -> the H1 estimate's expectation
     t_log_jacobian: jnp.ndarray | float = 0.0  # (S, A) Σ_f 2 log t_scale: real and imaginary part per datum
     pairs: tuple = ()  # ((i, j, log a), ...) additive pairs, i and j positions in ``varying`` (theta_from_pair_values)
+    whiten: Whitening | None = None  # the subject sites' shrinkage coordinates; None: the fixed centring ``centred``
 
 
 SUBJECT_SITE_PREFIX = "theta_tilde_"
@@ -78,7 +91,7 @@ def subject_site(s: int) -> str:
 
 
 def model_inputs(obs: Observations, cfg: RunConfig, centred: np.ndarray, varying: np.ndarray,
-                 pairs: tuple = ()) -> ModelInputs:
+                 pairs: tuple = (), whiten: Whitening | None = None) -> ModelInputs:
     use_am = cfg.use_apparent_mass and obs.am is not None
     scale = transmissibility_noise_scale(obs, cfg)
     t_nodes, stencil = estimator_nodes(obs, cfg)
@@ -103,6 +116,7 @@ def model_inputs(obs: Observations, cfg: RunConfig, centred: np.ndarray, varying
         t_stencil=None if stencil is None else jnp.asarray(stencil),
         t_log_jacobian=jnp.asarray(2.0 * np.log(scale).sum(axis=1)),
         pairs=tuple(pairs),
+        whiten=whiten,
     )
 
 
@@ -231,6 +245,35 @@ def gain_marginal_loglik(resid, model_t, sigma, gain_sd, slope_sd, x):
     return -n_f * jnp.log(jnp.pi) - logdet - quad
 
 
+def shrinkage(tau, sd):
+    """(s, c*) of the normal hierarchy θ ~ N(μ, τ²) with one subject's data worth N(θ̂, sd²): the conditional sd
+    s = (τ⁻² + sd⁻²)^(−½) and the weight c* = τ²/(τ² + sd²) of the subject's own data."""
+    r2 = tau**2 + sd**2
+    return tau * sd / r2**0.5, tau**2 / r2
+
+
+def whitened_prior(mu, tau, sd, loc):
+    """The prior of the shrinkage coordinate u (:func:`theta_from_whitened`): N(c*(μ − loc)/s, τ/s)."""
+    s, c = shrinkage(tau, sd)
+    return dist.Normal(c * (mu - loc) / s, tau / s)
+
+
+def theta_from_whitened(u, mu, tau, sd, loc):
+    """θ = μ + s·u − c*·(μ − loc) (:func:`shrinkage`), which is N(μ, τ²) under :func:`whitened_prior` for any sd.
+
+    In the normal hierarchy with the design's sd, u given τ is N(c*(θ̂ − loc)/s, 1) whatever μ: unit width at every
+    τ (no funnel as τ → 0, where u → (θ − μ)/τ, the non-centred coordinate, nor as τ ≫ sd, where
+    u → (θ − loc)/sd, the centred one) and free of μ."""
+    s, c = shrinkage(tau, sd)
+    return mu + s * u - c * (mu - loc)
+
+
+def whitened_from_theta(theta, mu, tau, sd, loc):
+    """Inverse of :func:`theta_from_whitened`: u = (θ − μ + c*(μ − loc))/s."""
+    s, c = shrinkage(tau, sd)
+    return (theta - mu + c * (mu - loc)) / s
+
+
 def tilde_from_theta(theta, mu, tau, centred):
     """Inverse of the partial centring: θ̃ = c·μ + (θ − μ)/τ^(1−c)."""
     return centred * mu + (theta - mu) / tau ** (1 - centred)
@@ -309,7 +352,7 @@ def new_subject_spread(tau, omega=None):
 
 
 def sample_subject_effects(mu, c, idx: np.ndarray, tau_scale, n_sub: int, shear=None, shear_ref=None,
-                           pairs: tuple = ()):
+                           pairs: tuple = (), whiten: Whitening | None = None):
     """Sample τ of the varying parameters and each subject's site; return θ (S, P).
 
     Pooled parameters equal μ for every subject; the deterministic full-length
@@ -318,19 +361,26 @@ def sample_subject_effects(mu, c, idx: np.ndarray, tau_scale, n_sub: int, shear=
     is θ̃_s's at u_s + h_s: the same model in coordinates that follow the ridge (:mod:`.shear`).
     With ``pairs`` ((i, j, log a), positions among the varying parameters) the partially centred values are the
     pairs' v (:func:`theta_from_pair_values`), and the factor ``additive_pairs`` turns their density
-    N(v; μ, τ) into N(θ(v); μ, τ)·|∂θ/∂v|, θ's: the same model again.
+    N(v; μ, τ) into N(θ(v); μ, τ)·|∂θ/∂v|, θ's: the same model again. With ``whiten`` each site is the shrinkage
+    coordinate u (:func:`theta_from_whitened`), else the partially centred θ̃ of the fixed centring ``c``.
     """
     n_par = mu.shape[-1]
     tau_re = sample_spread("tau", tau_scale, idx, n_par)
     mu_v = mu[idx]
-    prior_v = dist.Normal(c * mu_v, tau_re**c)
+    if whiten is None:
+        prior_v = dist.Normal(c * mu_v, tau_re**c)
+    else:
+        prior_v = whitened_prior(mu_v, tau_re, jnp.asarray(whiten.sd), jnp.asarray(whiten.loc))
     if shear is None:
         tilde = jnp.stack([numpyro.sample(subject_site(s), prior_v) for s in range(n_sub)])
     else:
         shift = shear_shift(shear, mu[np.setdiff1d(np.arange(n_par), idx)], shear_ref)
         tilde = jnp.stack([numpyro.sample(subject_site(s), dist.Normal(prior_v.loc - shift[s], prior_v.scale))
                            + shift[s] for s in range(n_sub)])
-    theta_v = mu_v + tau_re ** (1 - c) * (tilde - c * mu_v)
+    if whiten is None:
+        theta_v = mu_v + tau_re ** (1 - c) * (tilde - c * mu_v)
+    else:
+        theta_v = theta_from_whitened(tilde, mu_v, tau_re, jnp.asarray(whiten.sd), jnp.asarray(whiten.loc))
     if pairs:
         values, theta_v = theta_v, theta_from_pair_values(theta_v, pairs)
         pos = np.array([i for i, _, _ in pairs])
@@ -534,7 +584,7 @@ def make_numpyro_model(response_fn, prior: PopulationPrior, inputs: ModelInputs,
     def model():
         mu = numpyro.sample("mu", dist.Normal(jnp.asarray(prior.loc), jnp.asarray(prior.scale)))
         theta = sample_subject_effects(mu, inputs.centred, inputs.varying, prior.tau_scale, n_sub, inputs.shear,
-                                       inputs.shear_ref, inputs.pairs)
+                                       inputs.shear_ref, inputs.pairs, inputs.whiten)
         if cfg.mass_covariate:
             beta = numpyro.sample("beta_mass", dist.Normal(jnp.zeros(n_par), 0.5))
             theta = theta + beta * inputs.log_mass_ratio[:, None]
@@ -594,7 +644,7 @@ def make_joint_model(
                                                    ref.shear_ref, values_scale, posture_pairs)
         else:
             theta = sample_subject_effects(mu, ref.centred, ref.varying, prior.tau_scale, n_sub, ref.shear,
-                                           ref.shear_ref, ref.pairs)[None] + offsets[:, None, :]
+                                           ref.shear_ref, ref.pairs, ref.whiten)[None] + offsets[:, None, :]
         if cfg.mass_covariate:
             beta = numpyro.sample("beta_mass", dist.Normal(jnp.zeros(n_par), 0.5))
             theta = theta + beta * ref.log_mass_ratio[:, None]

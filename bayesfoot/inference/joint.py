@@ -25,6 +25,7 @@ from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import am_discrepancy
 from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.hierarchical import (
+    Whitening,
     estimator_nodes,
     make_joint_model,
     model_inputs,
@@ -54,8 +55,10 @@ from bayesfoot.inference.run import (
     constant_group,
     initial_inverse_mass,
     log_layout,
+    lsq_errors,
     lsq_noise_passes,
     lsq_toe_values,
+    noise_level,
     observed_group,
     population_informed,
     posterior_predictive,
@@ -123,11 +126,14 @@ def prepare_joint_sampler(
                                noise_passes=lsq_noise_passes(cfg), relative_noise=cfg.noise_scale == "relative"))
     lsq_seconds = time.perf_counter() - t0
     # a shared subject effect is sampled centred when the design of any posture pins it down
+    noise = ([noise_level(*lsq_errors(r), transmissibility_noise_scale(o, cfg)) for r, o in zip(lsq, obs)]
+             if lsq else None)
     design_sd, centring, varying, centred, pairs = design_layout(
         cfg.model, postures, [(o.freqs, o.freqs_am if use_am and o.am_per_subject else np.zeros(0)) for o in obs],
-        area_mask, cfg.tau_scale, cfg.pooled)
+        area_mask, cfg.tau_scale, cfg.pooled, noise)
     cfg_inputs = cfg if use_am else _without_am(cfg)
-    inputs = [model_inputs(o, cfg_inputs, centred, varying, pp) for o, pp in zip(obs, pairs)]
+    whiten = Whitening(design_sd[varying], prior.loc[varying])
+    inputs = [model_inputs(o, cfg_inputs, centred, varying, pp, whiten) for o, pp in zip(obs, pairs)]
     posture_pairs = stack_posture_pairs([i.pairs for i in inputs])
     model_fn = make_joint_model([m.response_function(p) for p in postures], prior, inputs, cfg,
                                 cfg.posture_effect_scale)
@@ -141,7 +147,7 @@ def prepare_joint_sampler(
         toe = [lsq_toe_values(r) for r in lsq]
         init = start_from_fits(theta_ref, eps, am_eps, prior, varying, centred, cfg.discrepancy, cfg.toe_resonance,
                                cfg.am_discrepancy_basis if cfg.am_discrepancy else 0,
-                               None if toe[0] is None else np.array(toe), inputs[0].pairs)
+                               None if toe[0] is None else np.array(toe), inputs[0].pairs, whiten)
         init["delta"] = mu_p[1:] - mu_p[0]
         if cfg.toe_resonance_per_subject:
             init = with_subject_toe_start(init, len(obs[0].subjects), np.array(toe))
@@ -153,7 +159,7 @@ def prepare_joint_sampler(
             inv_mass = (posture_deviation_inverse_mass(fisher, init, varying, prior, n_obs, posture_pairs)
                         if cfg.posture_deviation
                         else initial_inverse_mass(fisher.sum(axis=0), init, varying, centred, prior, n_obs=n_obs,
-                                                  pairs=inputs[0].pairs))
+                                                  pairs=inputs[0].pairs, whiten=whiten))
     if cfg.shear:  # after the dense-mass start, which it puts in the sheared sites' units (with the deviations)
         model_fn, init, shear = apply_shear(
             model_fn, lambda sh: make_joint_model([m.response_function(p) for p in postures], prior,

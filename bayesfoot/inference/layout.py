@@ -3,20 +3,22 @@
 Every log-parameter varies between subjects, θ_s = μ + τ ⊙ z_s, unless the user pools it (``RunConfig.pooled``).
 How each is sampled is fixed by the experimental design before the data are fitted:
 
-- the design information of one subject is F = JᵀJ / σ₀², J the Jacobian of the model's transmissibility (real
+- the design information of one subject is F = Jᵀ W J, J the Jacobian of the model's transmissibility (real
   and imaginary parts, fitted areas, the run's frequencies) and, where it is measured per subject, of its
   apparent mass, with respect to the log-parameters at the prior's centre (thesis Table 17, the cohort's mean body
-  mass of the thesis) and a nominal noise sd σ₀ = :data:`NOMINAL_NOISE_SD` per real or imaginary part;
+  mass of the thesis), and W = diag(σ⁻²) the noise precision of each row: the data's own noise level
+  (:func:`noise_rows`, from the least-squares residuals that also start σ) or, without it, a nominal
+  σ₀ = :data:`NOMINAL_NOISE_SD` per real or imaginary part;
 - the design sd of parameter j is √((F + I/s²)⁻¹)_jj with s the τ prior's scale, what one subject's data alone
   would leave of its log-value;
 - each parameter is sampled partially centred (Papaspiliopoulos, Roberts & Sköld 2007, Statist. Sci. 22:59):
-  θ̃_s ~ N(c·μ, τ^c), θ_s = μ + τ^(1−c)·(θ̃_s − c·μ), which gives θ_s ~ N(μ, τ) for any c ∈ [0, 1], with
-  c = τ₀²/(τ₀² + sd²), τ₀ the τ prior's median (:data:`HALFNORMAL_MEDIAN` × its scale): near 1 (centred)
-  where one subject's data pin its value down, near 0 (non-centred) where they leave it to the population. For
-  the normal hierarchy this c makes the conditional spread of θ̃_s independent of τ at τ = τ₀; its conditional
-  mean still moves with μ, at the rate c·(1 − τ₀^(c−1)) (zero only at c = 0 or 1). A value between keeps both
-  funnels open a little, so a parameter the design sees weakly but a cohort's truth makes visible (or the
-  reverse) still samples.
+  θ̃_s ~ N(c·μ, τ^c), θ_s = μ + τ^(1−c)·(θ̃_s − c·μ), which gives θ_s ~ N(μ, τ) for any c ∈ [0, 1]. In the
+  normal hierarchy θ̃_s's conditional sd given τ is s(τ)·τ^(c−1), s(τ) = (τ⁻² + sd⁻²)^(−½), whose slope in
+  log τ is c − c*(τ), c*(τ) = τ²/(τ² + sd²): no one c keeps it constant for every τ. c is the mean of c*(τ)
+  over log τ between the τ prior's quantiles :data:`TAU_RANGE_QUANTILES` (:func:`centring_by_design`), under
+  which that sd is the same at both ends of the range and varies least between: near 1 (centred) where one
+  subject's data pin its value down, near 0 (non-centred) where they leave it to the population, between
+  where the cohort's spread decides which funnel a fixed c would meet.
 
 - two elements of one kind whose natural-unit effects on the design's outputs are nearly collinear (the
   forefoot and toe pads' springs, and their dampers, on the thesis's design) form an additive pair
@@ -25,7 +27,8 @@ How each is sampled is fixed by the experimental design before the data are fitt
   In log coordinates the sum is a curved ridge whose slope grows with e^(θ_j); in these it is straight to
   second order in the weaker element's share. The model is unchanged.
 
-Two cohorts measured on the same design therefore get the same layout, whatever their fits look like.
+Two cohorts measured on the same design get the same varying parameters and pairs whatever their values, and
+the same centring where their noise levels agree; none of it depends on the fitted parameter values.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+import scipy.stats
 
 from bayesfoot._reference import thesis
 from bayesfoot.errors import BayesfootError
@@ -44,8 +48,8 @@ from bayesfoot.models import get_model
 NOMINAL_NOISE_SD = 0.03
 #: the natural-unit cosine from which two elements of one kind are sampled as their sum (:func:`additive_pairs`)
 ADDITIVE_COSINE = 0.7
-#: the median of a HalfNormal(1) distribution, √2·erf⁻¹(½)
-HALFNORMAL_MEDIAN = 0.6744897501960817
+#: the τ prior's quantiles between which the centring balances the two funnels (:func:`centring_by_design`)
+TAU_RANGE_QUANTILES = (0.05, 0.95)
 
 
 def design_body_mass_kg() -> float:
@@ -74,16 +78,30 @@ def design_jacobian(model: str, posture: str, freqs: np.ndarray, freqs_am: np.nd
 
 
 def design_subject_sd(model: str, posture: str, freqs: np.ndarray, freqs_am: np.ndarray, area_mask: np.ndarray,
-                      tau_scale: float) -> np.ndarray:
+                      tau_scale: float, noise_sd: np.ndarray | float = NOMINAL_NOISE_SD) -> np.ndarray:
     """(P,) design sd of one subject's log-parameters (module docstring); ``freqs_am`` empty without a per-subject
-    apparent mass."""
-    return design_sd_from_jacobian(design_jacobian(model, posture, freqs, freqs_am, area_mask), tau_scale)
+    apparent mass; ``noise_sd`` per row of the Jacobian (:func:`noise_rows`) or one value for all."""
+    return design_sd_from_jacobian(design_jacobian(model, posture, freqs, freqs_am, area_mask), tau_scale, noise_sd)
 
 
-def design_sd_from_jacobian(jac: np.ndarray, tau_scale: float) -> np.ndarray:
-    """(P,) √((JᵀJ/σ₀² + I/s²)⁻¹)_jj for the (N, P) :func:`design_jacobian` J and the τ prior's scale s."""
-    info = jac.T @ jac / NOMINAL_NOISE_SD**2 + np.eye(jac.shape[1]) / tau_scale**2
+def design_sd_from_jacobian(jac: np.ndarray, tau_scale: float,
+                            noise_sd: np.ndarray | float = NOMINAL_NOISE_SD) -> np.ndarray:
+    """(P,) √((Jᵀ diag(σ⁻²) J + I/s²)⁻¹)_jj for the (N, P) :func:`design_jacobian` J, the noise sd σ of each row
+    (or one for all) and the τ prior's scale s."""
+    jac_w = np.asarray(jac, float) / np.broadcast_to(np.asarray(noise_sd, float), (len(jac),))[:, None]
+    info = jac_w.T @ jac_w + np.eye(jac_w.shape[1]) / tau_scale**2
     return np.sqrt(np.diag(np.linalg.inv(info)))
+
+
+def noise_rows(sigma_t: np.ndarray, n_freqs: int, area_mask: np.ndarray, sigma_am: float | None = None,
+               n_freqs_am: int = 0) -> np.ndarray:
+    """(N,) noise sd of each row of :func:`design_jacobian`: σ_t of the row's area (``sigma_t`` (A,), per real or
+    imaginary part) for the transmissibility, ``sigma_am`` for the apparent mass; real parts, then imaginary."""
+    fitted = np.flatnonzero(np.asarray(area_mask) > 0)
+    t_rows = np.tile(np.asarray(sigma_t, float)[fitted], n_freqs)  # frequency-major, as design_jacobian
+    am_rows = np.full(n_freqs_am, np.nan if sigma_am is None else float(sigma_am))
+    part = np.concatenate([t_rows, am_rows])
+    return np.concatenate([part, part])
 
 
 def additive_pairs(jac: np.ndarray, log_params: np.ndarray, names: tuple[str, ...],
@@ -112,9 +130,13 @@ def additive_pairs(jac: np.ndarray, log_params: np.ndarray, names: tuple[str, ..
 
 
 def centring_by_design(sd: np.ndarray, tau_scale: float) -> np.ndarray:
-    """(P,) centring c = τ₀²/(τ₀² + sd²) of each parameter, τ₀ the median of HalfNormal(``tau_scale``)."""
-    tau0 = HALFNORMAL_MEDIAN * tau_scale
-    return tau0**2 / (tau0**2 + np.asarray(sd, float) ** 2)
+    """(P,) centring c: the mean of c*(τ) = τ²/(τ² + sd²) over log τ ∈ [log τ_lo, log τ_hi], τ_lo and τ_hi the
+    HalfNormal(``tau_scale``) quantiles :data:`TAU_RANGE_QUANTILES`; in closed form
+    c = [softplus(2 log(τ_hi/sd)) − softplus(2 log(τ_lo/sd))] / (2 log(τ_hi/τ_lo))."""
+    lo, hi = scipy.stats.halfnorm.ppf(TAU_RANGE_QUANTILES, scale=tau_scale)
+    log_sd = np.log(np.maximum(np.asarray(sd, float), 1e-300))
+    return (np.logaddexp(0.0, 2 * (np.log(hi) - log_sd)) - np.logaddexp(0.0, 2 * (np.log(lo) - log_sd))) / (
+        2 * np.log(hi / lo))
 
 
 def pooled_mask(names: tuple[str, ...], pooled: tuple[str, ...]) -> np.ndarray:
@@ -148,13 +170,18 @@ class DesignLayout(NamedTuple):
 
 
 def design_layout(model: str, postures: tuple[str, ...], designs: list[tuple[np.ndarray, np.ndarray]],
-                  area_mask: np.ndarray, tau_scale: float, pooled: tuple[str, ...]) -> DesignLayout:
+                  area_mask: np.ndarray, tau_scale: float, pooled: tuple[str, ...],
+                  noise: list[tuple[np.ndarray, float | None]] | None = None) -> DesignLayout:
     """The layout of a run on ``designs`` (each posture's transmissibility frequencies and its per-subject
-    apparent-mass frequencies, empty without one) [Hz]. A parameter shared by postures is centred as much as
-    the posture that sees it best allows; the pairs are those every posture has."""
+    apparent-mass frequencies, empty without one) [Hz], with each posture's noise level ``noise`` (σ_t (A,) per
+    area and σ_am, per real or imaginary part; :func:`noise_rows`) or, when None, the nominal one. A parameter
+    shared by postures is centred as much as the posture that sees it best allows; the pairs are those every
+    posture has (they depend on the design alone)."""
     m = get_model(model)
     jacs = [design_jacobian(model, p, f, f_am, area_mask) for p, (f, f_am) in zip(postures, designs, strict=True)]
-    design_sd = np.min([design_sd_from_jacobian(j, tau_scale) for j in jacs], axis=0)
+    rows = ([NOMINAL_NOISE_SD] * len(postures) if noise is None else
+            [noise_rows(s_t, len(f), area_mask, s_am, len(f_am)) for (f, f_am), (s_t, s_am) in zip(designs, noise)])
+    design_sd = np.min([design_sd_from_jacobian(j, tau_scale, r) for j, r in zip(jacs, rows)], axis=0)
     centring = centring_by_design(design_sd, tau_scale)
     varying, centred = random_effect_layout(centring, pooled_mask(m.param_names, pooled))
     per_posture = [additive_pairs(j, m.default_log_params(p), m.param_names) for j, p in zip(jacs, postures)]

@@ -33,7 +33,11 @@ from bayesfoot.inference.hierarchical import (
     pair_values_from_theta,
     subject_site,
     through_estimator,
+    Whitening,
+    shrinkage,
+    theta_from_whitened,
     tilde_from_theta,
+    whitened_from_theta,
     toe_subject_site,
     transmissibility_noise_scale,
 )
@@ -105,23 +109,48 @@ def population_informed(lsq: LsqResult | None, prior_scale: np.ndarray,
     return np.median(sd, axis=0) / np.sqrt(sd.shape[0]) < ratio * np.asarray(prior_scale)
 
 
-def run_layout(obs: Observations, cfg: RunConfig, area_mask: np.ndarray, use_am: bool) -> DesignLayout:
-    """The design's layout (:mod:`.layout`) on this run's frequencies and fitted areas; the apparent mass counts
+def run_layout(obs: Observations, cfg: RunConfig, area_mask: np.ndarray, use_am: bool,
+               lsq: LsqResult | None = None) -> DesignLayout:
+    """The design's layout (:mod:`.layout`) on this run's frequencies and fitted areas, at the noise level of the
+    least-squares residuals (:func:`noise_level`; the nominal one without ``lsq``); the apparent mass counts
     where it is measured per subject."""
     freqs_am = obs.freqs_am if use_am and obs.am_per_subject else np.zeros(0)
-    return design_layout(cfg.model, (cfg.posture,), [(obs.freqs, freqs_am)], area_mask, cfg.tau_scale, cfg.pooled)
+    noise = None if lsq is None else [noise_level(*lsq_errors(lsq), transmissibility_noise_scale(obs, cfg))]
+    return design_layout(cfg.model, (cfg.posture,), [(obs.freqs, freqs_am)], area_mask, cfg.tau_scale, cfg.pooled,
+                         noise)
+
+
+def lsq_errors(lsq: LsqResult) -> tuple[np.ndarray, np.ndarray]:
+    """The fits' errors ε (S, A) in the likelihood's noise units and ε_am (S,) (LsqFit.epsilon_noise, epsilon_am)."""
+    return (np.array([f.epsilon_noise for f in lsq.subjects]), np.array([f.epsilon_am for f in lsq.subjects]))
+
+
+def noise_start(eps: np.ndarray, am_eps: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """σ_t (..., A) and σ_am (...) (None where ε_am is not finite) per real or imaginary part, in the likelihood's
+    noise units, from the fits' r.m.s. errors ε (..., S, A) and ε_am (..., S) of complex values: mean over
+    subjects / √2, floored at 10⁻³."""
+    sigma_t = np.clip(eps.mean(axis=-2) / np.sqrt(2), 1e-3, None)
+    sigma_am = np.clip(am_eps.mean(axis=-1) / np.sqrt(2), 1e-3, None) if np.all(np.isfinite(am_eps)) else None
+    return sigma_t, sigma_am
+
+
+def noise_level(eps: np.ndarray, am_eps: np.ndarray, t_scale: np.ndarray) -> tuple[np.ndarray, float | None]:
+    """One posture's noise sd per real or imaginary part, (σ_t (A,) per area, σ_am or None), in data units: the
+    :func:`noise_start` of the fits' errors ε (S, A), ε_am (S,), times each area's median ``t_scale``
+    (S, F, A; hierarchical.transmissibility_noise_scale)."""
+    sigma_t, sigma_am = noise_start(eps, am_eps)
+    return sigma_t * np.median(t_scale, axis=(0, 1)), None if sigma_am is None else float(sigma_am)
 
 
 def initial_values(
     lsq: LsqResult, prior: PopulationPrior, varying: np.ndarray, centred: np.ndarray, discrepancy: str = "none",
-    toe_resonance: bool = False, am_basis: int = 0, pairs: tuple = (),
+    toe_resonance: bool = False, am_basis: int = 0, pairs: tuple = (), whiten: Whitening | None = None,
 ) -> dict:
     """Start every chain near the least-squares fits (subject values, their mean and spread)."""
     theta = np.array([f.theta for f in lsq.subjects])
-    eps = np.array([f.epsilon_noise for f in lsq.subjects])
-    am_eps = np.array([f.epsilon_am for f in lsq.subjects])
+    eps, am_eps = lsq_errors(lsq)
     return start_from_fits(theta, eps, am_eps, prior, varying, centred, discrepancy, toe_resonance, am_basis,
-                           lsq_toe_values(lsq), pairs)
+                           lsq_toe_values(lsq), pairs, whiten)
 
 
 def lsq_toe_values(lsq: LsqResult) -> np.ndarray | None:
@@ -156,7 +185,7 @@ def with_toe_block(cov: np.ndarray, init: dict, s: int) -> np.ndarray:
 def start_from_fits(
     theta: np.ndarray, eps: np.ndarray, am_eps: np.ndarray, prior: PopulationPrior, varying: np.ndarray,
     centred: np.ndarray, discrepancy: str = "none", toe_resonance: bool = False, am_basis: int = 0,
-    toe_start: np.ndarray | None = None, pairs: tuple = (),
+    toe_start: np.ndarray | None = None, pairs: tuple = (), whiten: Whitening | None = None,
 ) -> dict:
     """Initial values from per-subject fits: θ (S, P); errors ε (..., S, A) in the likelihood's noise units
     (LsqFit.epsilon_noise) and ε_am (..., S).
@@ -165,18 +194,20 @@ def start_from_fits(
     ``am_basis``: basis functions of the apparent-mass discrepancy (0 without it), started at δ = 0.
     ``toe_start`` (..., S, 2): the fits' log f_r and log ζ of the toes, whose medians over subjects start
     the toe resonance (without them: the prior medians). ``pairs``: the additive pairs among the varying
-    parameters, whose sites hold their values v (:func:`~.hierarchical.theta_from_pair_values`).
+    parameters, whose sites hold their values v (:func:`~.hierarchical.theta_from_pair_values`). ``whiten``: the
+    sites' shrinkage coordinates (:func:`~.hierarchical.theta_from_whitened`); None: the fixed centring ``centred``.
     """
     mu = theta.mean(axis=0)
     tau = np.clip(theta[:, varying].std(axis=0), 0.05, 2 * prior.tau_scale[varying])
     values = pair_values_from_theta(theta[:, varying], pairs)
-    tilde = np.asarray(tilde_from_theta(values, mu[varying], tau, centred))
-    sigma_t = np.clip(eps.mean(axis=-2) / np.sqrt(2), 1e-3, None)
+    tilde = np.asarray(tilde_from_theta(values, mu[varying], tau, centred) if whiten is None
+                       else whitened_from_theta(values, mu[varying], tau, whiten.sd, whiten.loc))
+    sigma_t, sigma_am = noise_start(eps, am_eps)
     init = {"mu": mu, "tau_re": tau, "sigma_t": sigma_t}
     for s in range(theta.shape[0]):
         init[subject_site(s)] = tilde[s]
-    if np.all(np.isfinite(am_eps)):
-        init["sigma_am"] = np.clip(am_eps.mean(axis=-1) / np.sqrt(2), 1e-3, None)
+    if sigma_am is not None:
+        init["sigma_am"] = sigma_am
     if discrepancy == "gain":
         init["gain_sd"] = np.full(sigma_t.shape, 0.05)
         init["gain_slope_sd"] = np.full(sigma_t.shape, 0.05)
@@ -210,7 +241,7 @@ TOE_START_VARIANCE = 0.01
 
 def initial_inverse_mass(
     fisher: np.ndarray, init: dict, varying: np.ndarray, centred: np.ndarray, prior: PopulationPrior, n_obs: int,
-    delta_var_varying: np.ndarray | None = None, pairs: tuple = (),
+    delta_var_varying: np.ndarray | None = None, pairs: tuple = (), whiten: Whitening | None = None,
 ) -> dict[tuple[str, ...], np.ndarray]:
     """Starting inverse mass matrix (approximate posterior covariance) from the LSQ fits.
 
@@ -221,19 +252,27 @@ def initial_inverse_mass(
     the variance of μ, or ``delta_var_varying`` (V,) for the varying parameters). ``fisher``: (S, P, P)
     per-subject information (summed over postures for a joint model). Warm-up adaptation refines all of it; a
     good start shortens the early, costly trees. With additive ``pairs`` F is taken to the pairs' values v,
-    GᵀFG with G = ∂θ/∂v at the start.
+    GᵀFG with G = ∂θ/∂v at the start. With ``whiten`` the sites are the shrinkage coordinates u: D = diag(s) and
+    the prior precision (s/τ)² (:func:`~.hierarchical.theta_from_whitened`), and a parameter counts as centred
+    where c* > ½ at the start's τ.
     """
     tau = init["tau_re"]
-    d = tau ** (1 - centred)
+    mu_v = np.asarray(init["mu"])[varying]
+    if whiten is None:
+        d, prior_prec = tau ** (1 - centred), tau ** (-2 * centred)
+        values_of = lambda site: mu_v + d * (site - centred * mu_v)  # noqa: E731
+    else:
+        d, centred = (np.asarray(x) for x in shrinkage(tau, whiten.sd))
+        prior_prec = (d / tau) ** 2
+        values_of = lambda site: np.asarray(theta_from_whitened(site, mu_v, tau, whiten.sd, whiten.loc))  # noqa: E731
     out: dict[tuple[str, ...], np.ndarray] = {}
     n_sub = fisher.shape[0]
     for s in range(n_sub):
         f_vv = fisher[s][np.ix_(varying, varying)]
         if pairs:
-            mu_v = np.asarray(init["mu"])[varying]
-            g = pair_jacobian(mu_v + d * (init[subject_site(s)] - centred * mu_v), pairs)
+            g = pair_jacobian(values_of(init[subject_site(s)]), pairs)
             f_vv = g.T @ f_vv @ g
-        prec = d[:, None] * f_vv * d[None, :] + np.diag(tau ** (-2 * centred))
+        prec = d[:, None] * f_vv * d[None, :] + np.diag(prior_prec)
         cov = with_toe_block(np.linalg.inv(prec), init, s)  # the block holds the toe values too (sampling.mass_blocks)
         out[subject_block(s, init)] = 0.5 * (cov + cov.T)
     pooled_info = np.einsum("sjj->j", fisher) + prior.scale**-2
@@ -426,15 +465,16 @@ def prepare_sampler(
                       area_mask=area_mask, toe_factor=cfg.toe_resonance, noise_passes=lsq_noise_passes(cfg),
                       relative_noise=cfg.noise_scale == "relative")
     lsq_seconds = time.perf_counter() - t0
-    design_sd, centring, varying, centred, (pairs,) = run_layout(obs, cfg, area_mask, use_am)
-    inputs = model_inputs(obs, cfg, centred, varying, pairs)
+    design_sd, centring, varying, centred, (pairs,) = run_layout(obs, cfg, area_mask, use_am, lsq)
+    whiten = Whitening(design_sd[varying], prior.loc[varying])
+    inputs = model_inputs(obs, cfg, centred, varying, pairs, whiten)
     if cfg.am_discrepancy_subject and use_am and not obs.am_per_subject:
         log("note: --am-discrepancy-subject changes nothing here: the data hold the cohort-mean apparent mass only")
     model_fn = make_numpyro_model(m.response_function(cfg.posture), prior, inputs, cfg)
     init = None
     if lsq is not None:
         init = initial_values(lsq, prior, varying, centred, cfg.discrepancy, cfg.toe_resonance,
-                              cfg.am_discrepancy_basis if cfg.am_discrepancy else 0, inputs.pairs)
+                              cfg.am_discrepancy_basis if cfg.am_discrepancy else 0, inputs.pairs, whiten)
         if cfg.toe_resonance_per_subject:
             init = with_subject_toe_start(init, len(obs.subjects), lsq_toe_values(lsq))
         if inputs.am_subject_basis is not None:
@@ -450,7 +490,8 @@ def prepare_sampler(
     if init is not None and cfg.dense_mass and not cfg.mass_covariate:
         n_obs = 2 * obs.t.shape[0] * obs.t.shape[1]
         fisher = np.array([f.fisher for f in lsq.subjects])
-        inv_mass = initial_inverse_mass(fisher, init, varying, centred, prior, n_obs=n_obs, pairs=inputs.pairs)
+        inv_mass = initial_inverse_mass(fisher, init, varying, centred, prior, n_obs=n_obs, pairs=inputs.pairs,
+                                        whiten=whiten)
         inv_mass = with_toe_start(inv_mass, None if shear is None else shear.toe_variance)  # the mode's
     return SamplerSetup(obs, prior, model_fn, init, inv_mass, lsq, design_sd, centring, varying, use_am, lsq_seconds,
                         area_mask, population_informed(lsq, prior.scale), inputs, inputs.pairs)
@@ -543,9 +584,9 @@ def run_attributes(cfg: RunConfig, ds: xr.Dataset, source: str, data_sha256: str
 def log_layout(m, setup: SamplerSetup, cfg: RunConfig, n_subjects: int, log: Callable[[str], None]) -> None:
     varying = set(setup.varying.tolist())
     pooled = [m.param_names[j] for j in range(m.n_params) if j not in varying]
-    c = setup.centring
-    log("subject random effects (centring c: 1 centred, 0 non-centred): "
-        + ", ".join(f"{m.param_names[j]} {c[j]:.2f}" for j in setup.varying)
+    sd = setup.design_sd
+    log("subject random effects in shrinkage coordinates, by one subject's design sd of each log-value: "
+        + ", ".join(f"{m.param_names[j]} {sd[j]:.2g}" for j in setup.varying)
         + f"; pooled (--pool): {', '.join(pooled) or 'none'}")
     if setup.pairs:
         names = [m.param_names[setup.varying[i]] for i, _, _ in setup.pairs]

@@ -6,13 +6,14 @@ import pytest
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.layout import (
-    HALFNORMAL_MEDIAN,
     NOMINAL_NOISE_SD,
+    TAU_RANGE_QUANTILES,
     additive_pairs,
     centring_by_design,
     design_body_mass_kg,
     design_jacobian,
     design_subject_sd,
+    noise_rows,
     pooled_mask,
     random_effect_layout,
     varying_pairs,
@@ -32,7 +33,7 @@ def test_layout_varies_every_parameter_but_the_pooled_ones():
 
 
 def test_partial_centring_keeps_the_subject_distribution():
-    """θ = μ + τ^(1−c)(θ̃ − cμ) with θ̃ ~ N(cμ, τ^c) is N(μ, τ) for every c; c = τ₀²/(τ₀² + sd²)."""
+    """θ = μ + τ^(1−c)(θ̃ − cμ) with θ̃ ~ N(cμ, τ^c) is N(μ, τ) for every c."""
     from bayesfoot.inference.hierarchical import tilde_from_theta
 
     rng = np.random.default_rng(1)
@@ -42,9 +43,24 @@ def test_partial_centring_keeps_the_subject_distribution():
         theta = mu + tau ** (1 - c) * (tilde - c * mu)
         assert abs(theta.mean() - mu) < 0.003 and abs(theta.std() - tau) < 0.002
         np.testing.assert_allclose(np.asarray(tilde_from_theta(theta, mu, tau, c)), tilde, atol=1e-9)
-    tau0 = HALFNORMAL_MEDIAN * 0.5
-    np.testing.assert_allclose(centring_by_design(np.array([0.0, tau0, 1e6]), 0.5), [1.0, 0.5, 0.0], atol=1e-9)
-    assert abs(HALFNORMAL_MEDIAN - np.median(np.abs(rng.standard_normal(400_000)))) < 0.005
+
+
+def test_centring_balances_the_funnels_over_the_tau_range():
+    """c is the mean of τ²/(τ² + sd²) over log τ between the τ prior's 5 % and 95 % quantiles (quadrature here),
+    so θ̃'s conditional sd s(τ)·τ^(c−1), s = (τ⁻² + sd⁻²)^(−½), is the same at both quantiles; 1 where sd → 0,
+    0 where sd → ∞."""
+    import scipy.stats
+
+    tau_scale = 0.3
+    lo, hi = scipy.stats.halfnorm.ppf(TAU_RANGE_QUANTILES, scale=tau_scale)
+    log_tau = np.linspace(np.log(lo), np.log(hi), 20_001)
+    sd = np.array([0.003, 0.05, 0.3, 2.0])
+    c = centring_by_design(sd, tau_scale)
+    c_star = np.exp(2 * log_tau)[:, None] / (np.exp(2 * log_tau)[:, None] + sd**2)
+    np.testing.assert_allclose(c, np.trapezoid(c_star, log_tau, axis=0) / (log_tau[-1] - log_tau[0]), atol=1e-8)
+    cond_sd = (np.array([lo, hi])[:, None] ** -2.0 + sd**-2.0) ** -0.5 * np.array([lo, hi])[:, None] ** (c - 1)
+    np.testing.assert_allclose(cond_sd[0], cond_sd[1], rtol=1e-9)
+    np.testing.assert_allclose(centring_by_design(np.array([1e-9, 1e9]), tau_scale), [1.0, 0.0], atol=1e-9)
 
 
 def test_pool_names_must_be_model_parameters():
@@ -83,29 +99,62 @@ def test_design_centres_what_one_subject_pins_down():
     tau_scale = RunConfig().tau_scale
     sd = design_subject_sd("fas8", "backward", FREQS, np.arange(0.5, 20.01, 0.5), np.ones(5), tau_scale)
     c = centring_by_design(sd, tau_scale)
-    assert c[m.param_index("k_heel_pad")] > 0.95
+    assert c[m.param_index("k_heel_pad")] > 0.9
     weakest = {m.param_names[j] for j in np.argsort(c)[:4]}
     assert weakest == {"k_c", "k_d", "k_g", "c_f"}, weakest
-    assert np.all(np.sort(c)[:4] < 0.7) and np.all(np.sort(c)[4:] > 0.8) and c.min() > 0.2
+    assert np.all(np.sort(c)[:4] < 0.4) and np.all(np.sort(c)[4:] > 0.6) and c.min() > 0.15
+
+
+def test_the_design_information_weights_each_row_by_its_noise():
+    """noise_rows puts each area's σ_t on its transmissibility rows (frequency-major, real then imaginary) and σ_am
+    on the apparent mass's: the design sd equals the information summed area by area, computed here; less noise
+    centres every parameter more."""
+    m = get_model("fas8")
+    freqs_am = np.arange(0.5, 20.01, 0.5)
+    mask = np.array([1.0, 1.0, 0.0, 1.0, 1.0])
+    sigma_t, sigma_am = np.array([0.01, 0.02, 9.0, 0.04, 0.005]), 0.07
+    jac = design_jacobian("fas8", "backward", FREQS, freqs_am, mask)
+    n_t = len(FREQS) * 4
+    part = len(jac) // 2
+    info = np.eye(m.n_params) / 0.3**2
+    for rows in (slice(0, part), slice(part, 2 * part)):
+        j = jac[rows]
+        for k, a in enumerate(np.flatnonzero(mask)):
+            ja = j[:n_t][k::4]
+            info += ja.T @ ja / sigma_t[a] ** 2
+        info += j[n_t:].T @ j[n_t:] / sigma_am**2
+    rows = noise_rows(sigma_t, len(FREQS), mask, sigma_am, len(freqs_am))
+    got = design_subject_sd("fas8", "backward", FREQS, freqs_am, mask, 0.3, rows)
+    np.testing.assert_allclose(got, np.sqrt(np.diag(np.linalg.inv(info))), rtol=1e-9)
+    c_quiet, c_noisy = (centring_by_design(design_subject_sd("fas8", "backward", FREQS, freqs_am, mask, 0.3, sd), 0.3)
+                        for sd in (0.005, 0.03))
+    assert np.all(c_quiet >= c_noisy) and np.all(c_quiet[c_noisy > 0.6] > 0.9)
 
 
 def test_two_cohorts_on_one_design_get_one_layout(dataset_factory):
-    """The layout (centring and additive pairs) depends on the design (frequencies, areas, apparent mass), not on
-    the cohort's values."""
+    """The varying parameters and the additive pairs depend on the design (frequencies, areas, apparent mass), not
+    on the cohort; the centring also on the noise level alone: two cohorts with different values and one noise
+    level get one layout, and a noisier cohort is centred less."""
+    from bayesfoot.inference.lsq import fit_lsq
     from bayesfoot.inference.run import run_layout
 
     m = get_model("fas8")
     cfg = RunConfig()
     layouts = []
-    for seed, noise in ((0, 0.01), (7, 0.05)):
+    for seed, noise in ((0, 0.01), (7, 0.01), (7, 0.05)):
         ds, truth = dataset_factory(n_subjects=3, noise=noise, seed=seed)
         obs = observations_from_dataset(ds, "backward", cfg.band_hz, m.outputs, stride=cfg.frequency_stride)
-        layouts.append(run_layout(obs, cfg, fitted_area_mask(obs.areas, ()), use_am=True))
+        mask = fitted_area_mask(obs.areas, ())
+        lsq = fit_lsq(obs, cfg.model, cfg.posture, area_mask=mask)
+        layouts.append(run_layout(obs, cfg, mask, use_am=True, lsq=lsq))
     assert not np.allclose(*[dataset_factory(n_subjects=3, seed=s)[1] for s in (0, 7)])
-    np.testing.assert_array_equal(layouts[0].varying, np.arange(m.n_params))
-    assert len(layouts[0].pairs[0]) == 2
-    for a, b in zip(*layouts):
-        np.testing.assert_array_equal(np.array(a, dtype=object), np.array(b, dtype=object))
+    same, other, noisy = layouts
+    np.testing.assert_array_equal(same.varying, np.arange(m.n_params))
+    assert len(same.pairs[0]) == 2
+    assert same.pairs == other.pairs == noisy.pairs
+    np.testing.assert_array_equal(same.varying, noisy.varying)
+    np.testing.assert_allclose(same.centring, other.centring, atol=0.02)
+    assert np.all(noisy.centring <= same.centring + 1e-9) and np.any(noisy.centring < same.centring - 0.05)
 
 
 def test_additive_pairs_are_the_sole_pads():
@@ -174,7 +223,13 @@ def test_pairs_leave_the_model_unchanged(small_dataset):
     from numpyro import handlers
     from numpyro.infer.util import log_density
 
-    from bayesfoot.inference.hierarchical import make_numpyro_model, pair_log_jacobian, subject_site, tilde_from_theta
+    from bayesfoot.inference.hierarchical import (
+        make_numpyro_model,
+        pair_log_jacobian,
+        subject_site,
+        theta_from_whitened,
+        whitened_from_theta,
+    )
     from bayesfoot.inference.run import prepare_sampler
 
     ds, _ = small_dataset
@@ -188,12 +243,12 @@ def test_pairs_leave_the_model_unchanged(small_dataset):
     theta = np.asarray(trace["theta"]["value"])
     plain = make_numpyro_model(get_model("fas8").response_function("backward"), setup.prior,
                                setup.inputs._replace(pairs=()), cfg)
-    mu, tau, c = np.asarray(init["mu"])[setup.varying], np.asarray(init["tau_re"]), np.asarray(setup.inputs.centred)
+    mu, tau, (sd, loc) = np.asarray(init["mu"])[setup.varying], np.asarray(init["tau_re"]), setup.inputs.whiten
     plain_init = dict(init)
     values = []
     for s in range(theta.shape[0]):
-        plain_init[subject_site(s)] = jnp.asarray(tilde_from_theta(theta[s, setup.varying], mu, tau, c))
-        values.append(mu + tau ** (1 - c) * (np.asarray(init[subject_site(s)]) - c * mu))
+        plain_init[subject_site(s)] = jnp.asarray(whitened_from_theta(theta[s, setup.varying], mu, tau, sd, loc))
+        values.append(np.asarray(theta_from_whitened(np.asarray(init[subject_site(s)]), mu, tau, sd, loc)))
     lp_pairs, _ = log_density(setup.model_fn, (), {}, init)
     lp_plain, _ = log_density(plain, (), {}, plain_init)
     jac = float(jnp.sum(pair_log_jacobian(jnp.asarray(np.array(values)), pairs)))
