@@ -25,21 +25,21 @@ from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.hierarchical import (
     TOE_SUBJECT_SITES,
     ModelInputs,
+    Whitening,
     ar1_complex_noise,
     estimator_nodes,
     make_numpyro_model,
     model_inputs,
     pair_jacobian,
     pair_values_from_theta,
-    subject_site,
-    through_estimator,
-    Whitening,
     shrinkage,
+    subject_site,
     theta_from_whitened,
+    through_estimator,
     tilde_from_theta,
-    whitened_from_theta,
     toe_subject_site,
     transmissibility_noise_scale,
+    whitened_from_theta,
 )
 from bayesfoot.inference.layout import DesignLayout, design_layout
 from bayesfoot.inference.lsq import LsqResult, fit_lsq
