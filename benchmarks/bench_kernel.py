@@ -70,8 +70,8 @@ def build_model(state: dict, solver: str):
     """The NumPyro model of the default run, with the default or a dense solve, from host arrays."""
     cfg = state["cfg"]
     m = get_model(cfg.model)
-    centred = state["centring"]
-    inputs = model_inputs(state["obs"], cfg, centred, state["varying"])  # as prepare_sampler builds them
+    inputs = model_inputs(state["obs"], cfg, state["centring"], state["varying"], state["pairs"],
+                          state["whiten"])  # as prepare_sampler builds them
     response = m.response_function(cfg.posture) if solver == "default" else dense_response(
         m.linear_model(cfg.posture))
     return make_numpyro_model(response, state["prior"], inputs, cfg)
@@ -165,7 +165,8 @@ def main(argv=None) -> int:
           "point (2 points) after a compile call")
 
     centring = setup.centring[setup.varying]
-    state = {"cfg": cfg, "obs": setup.obs, "centring": centring, "varying": setup.varying,
+    state = {"cfg": cfg, "obs": setup.obs, "centring": centring, "varying": setup.varying, "pairs": setup.pairs,
+             "whiten": setup.inputs.whiten,
              "prior": jax.tree.map(np.asarray, setup.prior), "init": jax.tree.map(np.asarray, setup.init),
              "inverse_mass": jax.tree.map(np.asarray, setup.inverse_mass)}
     start, _ = ravel_pytree(initialize_start(setup))

@@ -1,7 +1,7 @@
 """The random-effect layout: which log-parameters vary between subjects, and how each is sampled.
 
 Every log-parameter varies between subjects, θ_s = μ + τ ⊙ z_s, unless the user pools it (``RunConfig.pooled``).
-How each is sampled is fixed by the experimental design before the data are fitted:
+How each is sampled is fixed by the experimental design and the noise level of the data, not by the fitted values:
 
 - the design information of one subject is F = Jᵀ W J, J the Jacobian of the model's transmissibility (real
   and imaginary parts, fitted areas, the run's frequencies) and, where it is measured per subject, of its
@@ -11,14 +11,13 @@ How each is sampled is fixed by the experimental design before the data are fitt
   σ₀ = :data:`NOMINAL_NOISE_SD` per real or imaginary part;
 - the design sd of parameter j is √((F + I/s²)⁻¹)_jj with s the τ prior's scale, what one subject's data alone
   would leave of its log-value;
-- each parameter is sampled partially centred (Papaspiliopoulos, Roberts & Sköld 2007, Statist. Sci. 22:59):
-  θ̃_s ~ N(c·μ, τ^c), θ_s = μ + τ^(1−c)·(θ̃_s − c·μ), which gives θ_s ~ N(μ, τ) for any c ∈ [0, 1]. In the
-  normal hierarchy θ̃_s's conditional sd given τ is s(τ)·τ^(c−1), s(τ) = (τ⁻² + sd⁻²)^(−½), whose slope in
-  log τ is c − c*(τ), c*(τ) = τ²/(τ² + sd²): no one c keeps it constant for every τ. c is the mean of c*(τ)
-  over log τ between the τ prior's quantiles :data:`TAU_RANGE_QUANTILES` (:func:`centring_by_design`), under
-  which that sd is the same at both ends of the range and varies least between: near 1 (centred) where one
-  subject's data pin its value down, near 0 (non-centred) where they leave it to the population, between
-  where the cohort's spread decides which funnel a fixed c would meet.
+- each subject's varying parameters are sampled in shrinkage coordinates built on that sd
+  (:func:`bayesfoot.inference.hierarchical.theta_from_whitened`): in the normal hierarchy they have unit
+  conditional sd at every τ and do not move with μ, non-centred (Papaspiliopoulos, Roberts & Sköld 2007,
+  Statist. Sci. 22:59) where τ is small against the sd, centred where it is large. The layout reports, as the
+  centring c, how centred that is over the τ prior's range: the mean of c*(τ) = τ²/(τ² + sd²) over log τ
+  between the prior's quantiles :data:`TAU_RANGE_QUANTILES` (:func:`centring_by_design`), 1 where one
+  subject's data pin its value down, 0 where they leave it to the population.
 
 - two elements of one kind whose natural-unit effects on the design's outputs are nearly collinear (the
   forefoot and toe pads' springs, and their dampers, on the thesis's design) form an additive pair

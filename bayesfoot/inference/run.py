@@ -257,7 +257,7 @@ def initial_inverse_mass(
     where c* > ½ at the start's τ.
     """
     tau = init["tau_re"]
-    mu_v = np.asarray(init["mu"])[varying]
+    mu_v = np.asarray(init["mu"])[varying] if "mu" in init else None  # used only with pairs or ``whiten``
     if whiten is None:
         d, prior_prec = tau ** (1 - centred), tau ** (-2 * centred)
         values_of = lambda site: mu_v + d * (site - centred * mu_v)  # noqa: E731

@@ -254,3 +254,61 @@ def test_pairs_leave_the_model_unchanged(small_dataset):
     jac = float(jnp.sum(pair_log_jacobian(jnp.asarray(np.array(values)), pairs)))
     assert abs(jac) > 1e-4
     np.testing.assert_allclose(float(lp_pairs) - float(lp_plain), jac, rtol=1e-8, atol=1e-8)
+
+
+def test_shrinkage_coordinates_keep_the_subject_distribution():
+    """u ~ N(c*(μ − loc)/s, τ/s) and θ = μ + s·u − c*(μ − loc) give θ ~ N(μ, τ) for any design sd; the maps are
+    inverse; u is the non-centred (θ − μ)/τ as τ → 0 and the centred (θ − loc)/sd as τ ≫ sd."""
+    from bayesfoot.inference.hierarchical import theta_from_whitened, whitened_from_theta, whitened_prior
+
+    rng = np.random.default_rng(5)
+    mu, loc = 1.3, 0.9
+    for tau, sd in ((0.2, 0.01), (0.05, 0.3), (0.3, 0.3)):
+        prior = whitened_prior(mu, tau, sd, loc)
+        u = float(prior.loc) + float(prior.scale) * rng.standard_normal(200_000)
+        theta = np.asarray(theta_from_whitened(u, mu, tau, sd, loc))
+        assert abs(theta.mean() - mu) < 0.003 and abs(theta.std() / tau - 1) < 0.01
+        np.testing.assert_allclose(np.asarray(whitened_from_theta(theta, mu, tau, sd, loc)), u, atol=1e-9)
+    theta = np.array([1.0, 1.6])
+    np.testing.assert_allclose(whitened_from_theta(theta, mu, 1e-6, 0.1, loc), (theta - mu) / 1e-6, rtol=1e-6)
+    np.testing.assert_allclose(whitened_from_theta(theta, mu, 1e3, 0.1, loc), (theta - loc) / 0.1, rtol=1e-6)
+
+
+def test_shrinkage_coordinates_whiten_the_normal_hierarchy():
+    """With one subject's data worth N(θ̂, sd²), θ given (μ, τ) is N(c*θ̂ + (1 − c*)μ, s²); in u that is
+    N(c*(θ̂ − loc)/s, 1) at every τ and μ: no funnel in τ and no coupling to μ. Centred or non-centred, θ̃'s sd
+    s·τ^(c−1) changes more than fivefold between these τ."""
+    from bayesfoot.inference.hierarchical import shrinkage, whitened_from_theta
+
+    sd, loc, theta_hat = 0.05, 0.0, 0.4
+    for tau in (0.002, 0.05, 0.6):
+        s, c = shrinkage(tau, sd)
+        for mu in (-0.5, 0.0, 0.7):
+            mean = c * theta_hat + (1 - c) * mu
+            lo, hi = (whitened_from_theta(x, mu, tau, sd, loc) for x in (mean - s, mean + s))
+            np.testing.assert_allclose((hi - lo) / 2, 1.0, rtol=1e-12)
+            np.testing.assert_allclose((hi + lo) / 2, c * (theta_hat - loc) / s, rtol=1e-10, atol=1e-12)
+    for c_fixed in (0.0, 1.0):
+        small, large = (shrinkage(t, sd)[0] * t ** (c_fixed - 1) for t in (0.002, 0.6))
+        assert not 0.2 < small / large < 5
+
+
+def test_the_starting_mass_is_the_normal_hierarchys_posterior_in_shrinkage_coordinates():
+    """For information F = diag(sd⁻²) (the design's) the subject blocks of the starting inverse mass are the
+    identity in u at the start's τ."""
+    from bayesfoot.inference.hierarchical import Whitening, subject_site
+    from bayesfoot.inference.priors import population_prior
+    from bayesfoot.inference.run import initial_inverse_mass
+
+    prior = population_prior("fas8", "backward", 3.0, 0.3)
+    sd = np.linspace(0.01, 0.4, 16)
+    init = {"mu": prior.loc.copy(), "tau_re": np.full(16, 0.15), "sigma_t": np.full(5, 0.02)}
+    for s in range(3):
+        init[subject_site(s)] = np.zeros(16)
+    fisher = np.broadcast_to(np.diag(sd**-2.0), (3, 16, 16))
+    inv = initial_inverse_mass(fisher, init, np.arange(16), np.ones(16), prior, n_obs=100,
+                               whiten=Whitening(sd, prior.loc))
+    blocks = [v for k, v in inv.items() if k[0].startswith(subject_site(0)[:-1])]
+    assert len(blocks) == 3
+    for b in blocks:
+        np.testing.assert_allclose(b, np.eye(16), atol=1e-10)
