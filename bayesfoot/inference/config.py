@@ -45,7 +45,8 @@ class RunConfig:
     τ_j ~ HalfNormal(tau_scale) on the log scale, 0.3: thesis Table 13's single-subject SDs are 2–70 %, and a
     spread of 70 % (0.53 log units) lies at the prior's 92nd percentile.
     Random effects: every log-parameter varies between subjects except those named in ``pooled``; each is
-    sampled partially centred by a rule of the design and the noise level, not of the fitted values (inference.layout).
+    sampled in shrinkage coordinates set by the design and the noise level, not by the fitted values
+    (inference.layout, hierarchical.theta_from_whitened).
     Discrepancy (``discrepancy``, default "gain"; "none" with the Student-t likelihood or coherence weighting,
     which it cannot be combined with): each subject's area transmissibility is the model's times
     1 + g0 + g1·x_f, a complex gain/phase error g0 constant over the band and a linear drift g1 (x_f the band

@@ -95,10 +95,11 @@ def design_sd_from_jacobian(jac: np.ndarray, tau_scale: float,
 def noise_rows(sigma_t: np.ndarray, n_freqs: int, area_mask: np.ndarray, sigma_am: float | None = None,
                n_freqs_am: int = 0) -> np.ndarray:
     """(N,) noise sd of each row of :func:`design_jacobian`: σ_t of the row's area (``sigma_t`` (A,), per real or
-    imaginary part) for the transmissibility, ``sigma_am`` for the apparent mass; real parts, then imaginary."""
+    imaginary part) for the transmissibility, ``sigma_am`` (the nominal σ₀ if None) for the apparent mass; real
+    parts, then imaginary."""
     fitted = np.flatnonzero(np.asarray(area_mask) > 0)
     t_rows = np.tile(np.asarray(sigma_t, float)[fitted], n_freqs)  # frequency-major, as design_jacobian
-    am_rows = np.full(n_freqs_am, np.nan if sigma_am is None else float(sigma_am))
+    am_rows = np.full(n_freqs_am, NOMINAL_NOISE_SD if sigma_am is None else float(sigma_am))
     part = np.concatenate([t_rows, am_rows])
     return np.concatenate([part, part])
 
