@@ -53,7 +53,6 @@ from bayesfoot.inference.run import (
     assemble,
     coherence_array,
     constant_group,
-    fitted_subject_sd,
     initial_inverse_mass,
     log_layout,
     lsq_errors,
@@ -133,9 +132,7 @@ def prepare_joint_sampler(
         cfg.model, postures, [(o.freqs, o.freqs_am if use_am and o.am_per_subject else np.zeros(0)) for o in obs],
         area_mask, cfg.tau_scale, cfg.pooled, noise)
     cfg_inputs = cfg if use_am else _without_am(cfg)
-    site_sd = (np.min([fitted_subject_sd(r, varying, pp, cfg.tau_scale) for r, pp in zip(lsq, pairs)], axis=0)
-               if lsq else design_sd[varying])  # as centred as the posture that sees it best allows
-    whiten = Whitening(site_sd, prior.loc[varying])
+    whiten = Whitening(design_sd[varying], prior.loc[varying])
     inputs = [model_inputs(o, cfg_inputs, centred, varying, pp, whiten) for o, pp in zip(obs, pairs)]
     posture_pairs = stack_posture_pairs([i.pairs for i in inputs])
     model_fn = make_joint_model([m.response_function(p) for p in postures], prior, inputs, cfg,

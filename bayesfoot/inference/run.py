@@ -109,23 +109,6 @@ def population_informed(lsq: LsqResult | None, prior_scale: np.ndarray,
     return np.median(sd, axis=0) / np.sqrt(sd.shape[0]) < ratio * np.asarray(prior_scale)
 
 
-def fitted_subject_sd(lsq: LsqResult, varying: np.ndarray, pairs: tuple, tau_scale: float) -> np.ndarray:
-    """(V,) the median over subjects of what each subject's own data leave of its sampled values v (the varying
-    log-parameters, the additive pairs' values in place of their θ; :func:`~.hierarchical.pair_values_from_theta`):
-    √(H (F_s + I/s²)⁻¹ Hᵀ)_jj, F_s the subject's least-squares information of θ, s the τ prior's scale and
-    H = ∂v/∂θ at the subject's fit. The median, not each subject's own, so that a fit whose local curvature
-    overstates what the data hold (a parameter bounded on one side) sets no site's coordinates."""
-    sds = []
-    for fit in lsq.subjects:
-        cov = np.linalg.inv(np.asarray(fit.fisher, float) + np.eye(len(fit.theta)) / tau_scale**2)
-        cov_v = cov[np.ix_(varying, varying)]
-        if pairs:
-            h = np.linalg.inv(pair_jacobian(pair_values_from_theta(np.asarray(fit.theta)[varying], pairs), pairs))
-            cov_v = h @ cov_v @ h.T
-        sds.append(np.sqrt(np.diag(cov_v)))
-    return np.median(np.array(sds), axis=0)
-
-
 def run_layout(obs: Observations, cfg: RunConfig, area_mask: np.ndarray, use_am: bool,
                lsq: LsqResult | None = None) -> DesignLayout:
     """The design's layout (:mod:`.layout`) on this run's frequencies and fitted areas, at the noise level of the
@@ -483,8 +466,7 @@ def prepare_sampler(
                       relative_noise=cfg.noise_scale == "relative")
     lsq_seconds = time.perf_counter() - t0
     design_sd, centring, varying, centred, (pairs,) = run_layout(obs, cfg, area_mask, use_am, lsq)
-    site_sd = design_sd[varying] if lsq is None else fitted_subject_sd(lsq, varying, pairs, cfg.tau_scale)
-    whiten = Whitening(site_sd, prior.loc[varying])
+    whiten = Whitening(design_sd[varying], prior.loc[varying])
     inputs = model_inputs(obs, cfg, centred, varying, pairs, whiten)
     if cfg.am_discrepancy_subject and use_am and not obs.am_per_subject:
         log("note: --am-discrepancy-subject changes nothing here: the data hold the cohort-mean apparent mass only")
@@ -559,17 +541,6 @@ def pair_arrays(setup: SamplerSetup, per_parameter: Callable) -> dict:
     return {"additive_pair_partner": per_parameter(partner), "additive_pair_a": per_parameter(weight)}
 
 
-def site_sd_array(setup: SamplerSetup, per_parameter: Callable) -> dict:
-    """The sd that sets each varying parameter's shrinkage coordinates (``site_sd``; nan for the pooled ones), where
-    the subjects are sampled in them."""
-    whiten = setup.inputs.whiten if setup.inputs is not None else None
-    if whiten is None:
-        return {}
-    site_sd = np.full(len(setup.design_sd), np.nan)
-    site_sd[setup.varying] = np.asarray(whiten.sd)
-    return {"site_sd": per_parameter(site_sd)}
-
-
 def constant_group(obs: Observations, setup: SamplerSetup, names: list[str]) -> xr.Dataset:
     """Inputs a report needs besides the draws: body masses, coherence, priors, random-effect layout."""
     subjects = list(obs.subjects)
@@ -585,7 +556,6 @@ def constant_group(obs: Observations, setup: SamplerSetup, names: list[str]) -> 
         "prior_mu_scale": per_parameter(setup.prior.scale),
         "prior_tau_scale": per_parameter(setup.prior.tau_scale),
         "design_sd": per_parameter(setup.design_sd),
-        **site_sd_array(setup, per_parameter),
         "centring": per_parameter(setup.centring),
         "random_effect": per_parameter(np.isin(np.arange(len(names)), setup.varying).astype(int)),
         **pair_arrays(setup, per_parameter),
@@ -614,9 +584,9 @@ def run_attributes(cfg: RunConfig, ds: xr.Dataset, source: str, data_sha256: str
 def log_layout(m, setup: SamplerSetup, cfg: RunConfig, n_subjects: int, log: Callable[[str], None]) -> None:
     varying = set(setup.varying.tolist())
     pooled = [m.param_names[j] for j in range(m.n_params) if j not in varying]
-    sd = np.asarray(setup.inputs.whiten.sd) if setup.inputs.whiten is not None else setup.design_sd[setup.varying]
-    log("subject random effects in shrinkage coordinates, by the sd one subject's data leave of each sampled value: "
-        + ", ".join(f"{m.param_names[j]} {sd[k]:.2g}" for k, j in enumerate(setup.varying))
+    sd = setup.design_sd
+    log("subject random effects in shrinkage coordinates, by one subject's design sd of each log-value: "
+        + ", ".join(f"{m.param_names[j]} {sd[j]:.2g}" for j in setup.varying)
         + f"; pooled (--pool): {', '.join(pooled) or 'none'}")
     if setup.pairs:
         names = [m.param_names[setup.varying[i]] for i, _, _ in setup.pairs]

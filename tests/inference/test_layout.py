@@ -312,38 +312,3 @@ def test_the_starting_mass_is_the_normal_hierarchys_posterior_in_shrinkage_coord
     assert len(blocks) == 3
     for b in blocks:
         np.testing.assert_allclose(b, np.eye(16), atol=1e-10)
-
-
-def test_the_sites_sd_is_the_subjects_median_information_in_the_sampled_values():
-    """fitted_subject_sd: without pairs, the median over subjects of √((F_s + I/s²)⁻¹)_jj; with a pair, the sd of
-    the pair's values v by the delta method, ∂v/∂θ taken by finite differences of pair_values_from_theta."""
-    from types import SimpleNamespace
-
-    from bayesfoot.inference.hierarchical import pair_values_from_theta
-    from bayesfoot.inference.run import fitted_subject_sd
-
-    rng = np.random.default_rng(11)
-    n_par, tau_scale = 4, 0.3
-    fits = []
-    for _ in range(5):
-        a = rng.standard_normal((n_par, n_par))
-        fits.append(SimpleNamespace(fisher=a @ a.T * 50 + np.eye(n_par), theta=rng.normal(1.0, 0.5, n_par)))
-    lsq = SimpleNamespace(subjects=fits)
-    varying = np.arange(n_par)
-    covs = [np.linalg.inv(f.fisher + np.eye(n_par) / tau_scale**2) for f in fits]
-    np.testing.assert_allclose(fitted_subject_sd(lsq, varying, (), tau_scale),
-                               np.median([np.sqrt(np.diag(c)) for c in covs], axis=0), rtol=1e-12)
-    pairs = ((0, 2, -0.2),)
-    expected = []
-    for f, cov in zip(fits, covs):
-        h = np.empty((n_par, n_par))
-        for k in range(n_par):
-            step = np.zeros(n_par)
-            step[k] = 1e-6
-            up, down = (pair_values_from_theta(f.theta + x, pairs) for x in (step, -step))
-            h[:, k] = (up - down) / 2e-6
-        expected.append(np.sqrt(np.diag(h @ cov @ h.T)))
-    np.testing.assert_allclose(fitted_subject_sd(lsq, varying, pairs, tau_scale), np.median(expected, axis=0),
-                               rtol=1e-6)
-    assert not np.allclose(fitted_subject_sd(lsq, varying, pairs, tau_scale)[0],
-                           fitted_subject_sd(lsq, varying, (), tau_scale)[0], rtol=1e-3)
