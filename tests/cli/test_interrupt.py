@@ -17,6 +17,12 @@ from bayesfoot.data.io import atomic_write
 pytestmark = pytest.mark.timeout(300)
 
 
+def _default_sigint() -> None:
+    """In the child before it starts: SIGINT's default action, which a shell's background job (``nohup … &``)
+    would otherwise pass on as ignored."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _wait_for(proc: subprocess.Popen, text: str, timeout_s: float) -> tuple[str, str]:
     """Read ``proc``'s stdout and stderr until stdout holds ``text``; returns (stdout, stderr) so far."""
     seen = {proc.stdout.fileno(): "", proc.stderr.fileno(): ""}
@@ -42,7 +48,7 @@ def test_sigint_during_sample_exits_130_with_one_line_and_no_file(tmp_path):
     # no persistent compilation cache: XLA logs a line to stderr for every program it loads from one
     env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
     env["BAYESFOOT_NO_COMPILE_CACHE"] = "1"
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, preexec_fn=_default_sigint)
     try:
         _, err = _wait_for(proc, "least-squares start", timeout_s=120)
         proc.send_signal(signal.SIGINT)
@@ -88,7 +94,7 @@ print("not reached", flush=True)
 def test_a_hanging_stop_is_ended_within_the_grace(tmp_path):
     part = tmp_path / ".run.nc.partial.tmp"
     proc = subprocess.Popen([sys.executable, "-u", "-c", _HANGING_STOP.format(part=part)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, preexec_fn=_default_sigint)
     try:
         _, err = _wait_for(proc, "working", timeout_s=60)
         t0 = time.monotonic()
