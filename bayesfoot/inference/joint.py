@@ -130,7 +130,7 @@ def prepare_joint_sampler(
              if lsq else None)
     design_sd, centring, varying, centred, pairs = design_layout(
         cfg.model, postures, [(o.freqs, o.freqs_am if use_am and o.am_per_subject else np.zeros(0)) for o in obs],
-        area_mask, cfg.tau_scale, cfg.pooled, noise)
+        area_mask, cfg.tau_scale, cfg.pooled, noise, cfg.discrepancy == "gain")
     cfg_inputs = cfg if use_am else _without_am(cfg)
     whiten = Whitening(design_sd[varying], prior.loc[varying])
     inputs = [model_inputs(o, cfg_inputs, centred, varying, pp, whiten) for o, pp in zip(obs, pairs)]

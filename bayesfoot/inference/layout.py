@@ -3,12 +3,14 @@
 Every log-parameter varies between subjects, θ_s = μ + τ ⊙ z_s, unless the user pools it (``RunConfig.pooled``).
 How each is sampled is fixed by the experimental design and the noise level of the data, not by the fitted values:
 
-- the design information of one subject is F = Jᵀ W J, J the Jacobian of the model's transmissibility (real
+- the design information of one subject is F = Jᵀ Σ⁻¹ J, J the Jacobian of the model's transmissibility (real
   and imaginary parts, fitted areas, the run's frequencies) and, where it is measured per subject, of its
   apparent mass, with respect to the log-parameters at the prior's centre (thesis Table 17, the cohort's mean body
-  mass of the thesis), and W = diag(σ⁻²) the noise precision of each row: the data's own noise level
-  (:func:`noise_rows`, from the least-squares residuals that also start σ) or, without it, a nominal
-  σ₀ = :data:`NOMINAL_NOISE_SD` per real or imaginary part;
+  mass of the thesis), and Σ the covariance of the rows that the likelihood has: diag(σ²), σ the data's own noise
+  level (:func:`noise_rows`, from the least-squares residuals that also start σ) or, without it, a nominal
+  σ₀ = :data:`NOMINAL_NOISE_SD` per real or imaginary part, plus, with the gain discrepancy, the covariance of
+  the gain error the likelihood integrates out (:func:`gain_directions`, at the prior median of its sd,
+  :data:`GAIN_DESIGN_SD`), so that what a per-area gain error could explain does not count as information;
 - the design sd of parameter j is √((F + I/s²)⁻¹)_jj with s the τ prior's scale, what one subject's data alone
   would leave of its log-value;
 - each subject's varying parameters are sampled in shrinkage coordinates built on that sd
@@ -41,6 +43,7 @@ import scipy.stats
 
 from bayesfoot._reference import thesis
 from bayesfoot.errors import BayesfootError
+from bayesfoot.inference.config import GAIN_PRIOR_SCALE
 from bayesfoot.models import get_model
 
 #: σ₀: nominal measurement noise of a transmissibility or normalised apparent mass per real or imaginary part
@@ -49,6 +52,8 @@ NOMINAL_NOISE_SD = 0.03
 ADDITIVE_COSINE = 0.7
 #: the τ prior's quantiles between which the centring balances the two funnels (:func:`centring_by_design`)
 TAU_RANGE_QUANTILES = (0.05, 0.95)
+#: g: the gain error's sd in the design information, the median of its HalfNormal(GAIN_PRIOR_SCALE) prior
+GAIN_DESIGN_SD = float(scipy.stats.halfnorm.median(scale=GAIN_PRIOR_SCALE))
 
 
 def design_body_mass_kg() -> float:
@@ -56,11 +61,11 @@ def design_body_mass_kg() -> float:
     return float(thesis()["cohort"]["mass_kg"]["mean"])
 
 
-def design_jacobian(model: str, posture: str, freqs: np.ndarray, freqs_am: np.ndarray,
-                    area_mask: np.ndarray) -> np.ndarray:
-    """(N, P) Jacobian of one subject's outputs (the fitted areas' transmissibility and, with ``freqs_am``
-    non-empty, its apparent mass; real then imaginary parts) with respect to the log-parameters at the prior's
-    centre, for the design body mass (module docstring)."""
+def design_response(model: str, posture: str, freqs: np.ndarray, freqs_am: np.ndarray,
+                    area_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One subject's outputs x (N,) at the prior's centre for the design body mass (the fitted areas'
+    transmissibility, frequency-major, then, with ``freqs_am`` non-empty, its apparent mass; real then imaginary
+    parts) and their (N, P) Jacobian with respect to the log-parameters (module docstring)."""
     m = get_model(model)
     fn = m.response_function(posture)
     fitted = np.flatnonzero(np.asarray(area_mask) > 0)
@@ -73,7 +78,32 @@ def design_jacobian(model: str, posture: str, freqs: np.ndarray, freqs_am: np.nd
         x = jnp.concatenate([t[:n_t, fitted].ravel(), am[n_t:]])
         return jnp.concatenate([x.real, x.imag])
 
-    return np.asarray(jax.jacfwd(outputs)(jnp.asarray(m.default_log_params(posture))))
+    theta0 = jnp.asarray(m.default_log_params(posture))
+    return np.asarray(outputs(theta0)), np.asarray(jax.jacfwd(outputs)(theta0))
+
+
+def design_jacobian(model: str, posture: str, freqs: np.ndarray, freqs_am: np.ndarray,
+                    area_mask: np.ndarray) -> np.ndarray:
+    """(N, P) Jacobian of :func:`design_response`'s outputs with respect to the log-parameters."""
+    return design_response(model, posture, freqs, freqs_am, area_mask)[1]
+
+
+def gain_directions(outputs: np.ndarray, freqs: np.ndarray, n_areas: int) -> np.ndarray:
+    """(N, 4·A) directions in which a complex gain error 1 + g0 + g1·x_f of each fitted area moves the
+    :func:`design_response` outputs (``n_areas`` fitted areas over ``freqs``, frequency-major, then any apparent
+    mass): per area, T and i·T (g0's real and imaginary parts) and x_f·T, i·x_f·T (g1's), x_f the band
+    frequencies scaled to [−½, ½] as in the likelihood (hierarchical.gain_marginal_loglik)."""
+    n = len(outputs) // 2
+    n_f = len(freqs)
+    t = (outputs[:n] + 1j * outputs[n:])[:n_f * n_areas].reshape(n_f, n_areas)
+    x_f = (np.asarray(freqs, float) - np.mean(freqs)) / max(np.ptp(freqs), 1e-12)
+    cols = []
+    for a in range(n_areas):
+        for z in (t[:, a], 1j * t[:, a], x_f * t[:, a], 1j * x_f * t[:, a]):
+            full = np.zeros(n, complex)
+            full[a:n_f * n_areas:n_areas] = z
+            cols.append(np.concatenate([full.real, full.imag]))
+    return np.stack(cols, axis=1)
 
 
 def design_subject_sd(model: str, posture: str, freqs: np.ndarray, freqs_am: np.ndarray, area_mask: np.ndarray,
@@ -84,11 +114,21 @@ def design_subject_sd(model: str, posture: str, freqs: np.ndarray, freqs_am: np.
 
 
 def design_sd_from_jacobian(jac: np.ndarray, tau_scale: float,
-                            noise_sd: np.ndarray | float = NOMINAL_NOISE_SD) -> np.ndarray:
-    """(P,) √((Jᵀ diag(σ⁻²) J + I/s²)⁻¹)_jj for the (N, P) :func:`design_jacobian` J, the noise sd σ of each row
-    (or one for all) and the τ prior's scale s."""
-    jac_w = np.asarray(jac, float) / np.broadcast_to(np.asarray(noise_sd, float), (len(jac),))[:, None]
-    info = jac_w.T @ jac_w + np.eye(jac_w.shape[1]) / tau_scale**2
+                            noise_sd: np.ndarray | float = NOMINAL_NOISE_SD,
+                            gain: np.ndarray | None = None, gain_sd: float = GAIN_DESIGN_SD) -> np.ndarray:
+    """(P,) √((Jᵀ Σ⁻¹ J + I/s²)⁻¹)_jj for the (N, P) :func:`design_jacobian` J and the τ prior's scale s, with
+    Σ = diag(σ²) (σ the noise sd of each row, or one for all) plus, where ``gain`` holds the (N, K)
+    :func:`gain_directions` U, the gain error's g²/2·U Uᵀ (each real or imaginary part of g0, g1 ~ N(0, g²/2),
+    g = ``gain_sd``): the information the data keep once the likelihood integrates the gain error out."""
+    w = 1.0 / np.broadcast_to(np.asarray(noise_sd, float), (len(jac),))
+    jac_w = np.asarray(jac, float) * w[:, None]
+    info = jac_w.T @ jac_w
+    if gain is not None:
+        u_w = np.asarray(gain, float) * w[:, None]
+        inner = np.eye(u_w.shape[1]) * 2.0 / gain_sd**2 + u_w.T @ u_w
+        proj = u_w.T @ jac_w
+        info = info - proj.T @ np.linalg.solve(inner, proj)
+    info = info + np.eye(jac_w.shape[1]) / tau_scale**2
     return np.sqrt(np.diag(np.linalg.inv(info)))
 
 
@@ -171,17 +211,22 @@ class DesignLayout(NamedTuple):
 
 def design_layout(model: str, postures: tuple[str, ...], designs: list[tuple[np.ndarray, np.ndarray]],
                   area_mask: np.ndarray, tau_scale: float, pooled: tuple[str, ...],
-                  noise: list[tuple[np.ndarray, float | None]] | None = None) -> DesignLayout:
+                  noise: list[tuple[np.ndarray, float | None]] | None = None, gain: bool = False) -> DesignLayout:
     """The layout of a run on ``designs`` (each posture's transmissibility frequencies and its per-subject
     apparent-mass frequencies, empty without one) [Hz], with each posture's noise level ``noise`` (σ_t (A,) per
-    area and σ_am, per real or imaginary part; :func:`noise_rows`) or, when None, the nominal one. A parameter
+    area and σ_am, per real or imaginary part; :func:`noise_rows`) or, when None, the nominal one; with ``gain``
+    the likelihood integrates each area's gain error out (``discrepancy`` "gain"). A parameter
     shared by postures is centred as much as the posture that sees it best allows; the pairs are those every
     posture has (they depend on the design alone)."""
     m = get_model(model)
-    jacs = [design_jacobian(model, p, f, f_am, area_mask) for p, (f, f_am) in zip(postures, designs, strict=True)]
+    responses = [design_response(model, p, f, f_am, area_mask)
+                 for p, (f, f_am) in zip(postures, designs, strict=True)]
+    jacs = [jac for _, jac in responses]
+    n_areas = int(np.sum(np.asarray(area_mask) > 0))
+    gains = [gain_directions(x, f, n_areas) if gain else None for (x, _), (f, _) in zip(responses, designs)]
     rows = ([NOMINAL_NOISE_SD] * len(postures) if noise is None else
             [noise_rows(s_t, len(f), area_mask, s_am, len(f_am)) for (f, f_am), (s_t, s_am) in zip(designs, noise)])
-    design_sd = np.min([design_sd_from_jacobian(j, tau_scale, r) for j, r in zip(jacs, rows)], axis=0)
+    design_sd = np.min([design_sd_from_jacobian(j, tau_scale, r, u) for j, r, u in zip(jacs, rows, gains)], axis=0)
     centring = centring_by_design(design_sd, tau_scale)
     varying, centred = random_effect_layout(centring, pooled_mask(m.param_names, pooled))
     per_posture = [additive_pairs(j, m.default_log_params(p), m.param_names) for j, p in zip(jacs, postures)]

@@ -117,7 +117,7 @@ def run_layout(obs: Observations, cfg: RunConfig, area_mask: np.ndarray, use_am:
     freqs_am = obs.freqs_am if use_am and obs.am_per_subject else np.zeros(0)
     noise = None if lsq is None else [noise_level(*lsq_errors(lsq), transmissibility_noise_scale(obs, cfg))]
     return design_layout(cfg.model, (cfg.posture,), [(obs.freqs, freqs_am)], area_mask, cfg.tau_scale, cfg.pooled,
-                         noise)
+                         noise, cfg.discrepancy == "gain")
 
 
 def lsq_errors(lsq: LsqResult) -> tuple[np.ndarray, np.ndarray]:

@@ -312,3 +312,35 @@ def test_the_starting_mass_is_the_normal_hierarchys_posterior_in_shrinkage_coord
     assert len(blocks) == 3
     for b in blocks:
         np.testing.assert_allclose(b, np.eye(16), atol=1e-10)
+
+
+def test_the_design_information_leaves_out_what_the_gain_error_takes():
+    """With the gain error integrated out, the design sd is that of Jᵀ Σ⁻¹ J with Σ the residual covariance
+    built here from the complex one: per area C = g²(T Tᴴ + (x⊙T)(x⊙T)ᴴ), so that its real and imaginary parts have
+    ½[[Re C, −Im C], [Im C, Re C]], plus diag(σ²); it never narrows a parameter, and g → 0 gives the white one."""
+    from bayesfoot.inference.layout import design_response, design_sd_from_jacobian, gain_directions
+
+    m = get_model("fas8")
+    mask = np.array([1.0, 1.0, 0.0, 1.0, 1.0])
+    fitted = np.flatnonzero(mask)
+    sigma_t, g = np.array([0.01, 0.02, 9.0, 0.04, 0.005]), 0.05
+    x_out, jac = design_response("fas8", "backward", FREQS, np.zeros(0), mask)
+    t, _ = m.response_function("backward")(m.default_log_params("backward"), design_body_mass_kg(), FREQS)
+    t = np.asarray(t)[:, fitted]  # (F, 4)
+    n = t.size
+    np.testing.assert_allclose(x_out[:n] + 1j * x_out[n:], t.ravel(), rtol=1e-12)
+    x = (FREQS - FREQS.mean()) / np.ptp(FREQS)
+    cov_c = np.zeros((n, n), complex)
+    for k in range(len(fitted)):
+        idx = np.arange(k, n, len(fitted))
+        for u in (t[:, k], x * t[:, k]):
+            cov_c[np.ix_(idx, idx)] += g**2 * np.outer(u, u.conj())
+    rows = noise_rows(sigma_t, len(FREQS), mask)
+    cov = 0.5 * np.block([[cov_c.real, -cov_c.imag], [cov_c.imag, cov_c.real]]) + np.diag(rows**2)
+    info = jac.T @ np.linalg.solve(cov, jac) + np.eye(m.n_params) / 0.3**2
+    gain = gain_directions(x_out, FREQS, len(fitted))
+    got = design_sd_from_jacobian(jac, 0.3, rows, gain, g)
+    np.testing.assert_allclose(got, np.sqrt(np.diag(np.linalg.inv(info))), rtol=1e-8)
+    white = design_sd_from_jacobian(jac, 0.3, rows)
+    assert np.all(got >= white * (1 - 1e-12)) and np.any(got > 1.5 * white)
+    np.testing.assert_allclose(design_sd_from_jacobian(jac, 0.3, rows, gain, 1e-9), white, rtol=1e-9)
