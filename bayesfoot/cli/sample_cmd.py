@@ -55,10 +55,6 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                    help="transmissibility noise sd per area: one value for the band, or a fraction of |T|")
     p.add_argument("--likelihood", choices=("normal", "student"), default="normal",
                    help="residual distribution (student: Student-t, 4 d.o.f., robust to outliers)")
-    p.add_argument("--coherence-weighting", action="store_true",
-                   help="weight residuals by gamma^2/(1-gamma^2) (default: unweighted)")
-    p.add_argument("--mass-covariate", action="store_true",
-                   help="add a body-mass effect on every log-parameter (default: none)")
     p.add_argument("--target-accept", type=float, default=None, metavar="P",
                    help="NUTS target acceptance probability (default: 0.9; 0.7 in float32; 0.85 for --posture all)")
     p.add_argument("--max-tree-depth", type=int, default=8, metavar="D",
@@ -107,8 +103,7 @@ def run_config_from_args(args: argparse.Namespace, posture: str, band_hz: tuple[
         frf_correction=not args.no_frf_correction,
         noise_scale=args.noise_scale,
         prior_n=args.prior_n,
-        likelihood=args.likelihood, coherence_weighting=args.coherence_weighting,
-        mass_covariate=args.mass_covariate, use_apparent_mass=not args.no_apparent_mass,
+        likelihood=args.likelihood, use_apparent_mass=not args.no_apparent_mass,
         chains=args.chains, warmup=args.warmup, draws=args.draws, seed=args.seed,
         target_accept=args.target_accept, max_tree_depth=args.max_tree_depth,
         predictive_draws=args.predictive_draws, init=args.init, lsq_weighting=args.lsq_weighting,

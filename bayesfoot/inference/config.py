@@ -14,7 +14,8 @@ DISCREPANCIES = ("none", "gain", "ar1")
 #: HalfNormal scale of the gain discrepancy's sds per area, of the offset g0 and the drift g1 (``discrepancy`` "gain")
 GAIN_PRIOR_SCALE = 0.1
 #: options of earlier versions that no longer exist; a stored configuration that has them reads back without them
-REMOVED_OPTIONS = ("random_effects", "informed_threshold", "pool_threshold", "tau_scale_uninformed")
+REMOVED_OPTIONS = ("random_effects", "informed_threshold", "pool_threshold", "tau_scale_uninformed",
+                   "coherence_weighting", "mass_covariate")
 #: weighting of the least-squares start: by each block's estimated noise (as the likelihood), or every residual alike
 LSQ_WEIGHTINGS = ("noise", "equal")
 #: what a run made before these options existed did (read back by :meth:`RunConfig.from_json`)
@@ -167,8 +168,6 @@ class RunConfig:
     sigma_scale: float = 0.2
     likelihood: str = "normal"
     student_df: float = 4.0
-    coherence_weighting: bool = False
-    mass_covariate: bool = False
     use_apparent_mass: bool = True
     chains: int = 4
     warmup: int = 500
@@ -212,7 +211,7 @@ class RunConfig:
         use_default("posture_deviation", not single)
         # the joint model's toe factor, shear and apparent-mass discrepancy need its posture deviations (docstring)
         extras = single or self.posture_deviation
-        use_default("discrepancy", "none" if self.likelihood != "normal" or self.coherence_weighting else "gain")
+        use_default("discrepancy", "none" if self.likelihood != "normal" else "gain")
         for name, value in (("precision", "float64"), ("toe_resonance", False), ("am_discrepancy", False),
                             ("shear", bool(extras and self.pooled)),
                             ("lsq_weighting", "noise"), ("frequency_stride", 2)):
@@ -244,9 +243,9 @@ class RunConfig:
         if self.discrepancy not in DISCREPANCIES:
             raise BayesfootError(
                 f"discrepancy must be one of {', '.join(DISCREPANCIES)}, got {self.discrepancy!r}")
-        if self.discrepancy != "none" and (self.likelihood != "normal" or self.coherence_weighting):
+        if self.discrepancy != "none" and self.likelihood != "normal":
             raise BayesfootError(
-                f"the {self.discrepancy} discrepancy needs the normal likelihood without coherence weighting")
+                f"the {self.discrepancy} discrepancy needs the normal likelihood")
         if self.posture_effect_scale <= 0:
             raise BayesfootError(f"posture effect scale must be positive, got {self.posture_effect_scale}")
         if len(set(self.exclude_areas)) != len(self.exclude_areas):

@@ -63,7 +63,6 @@ class ModelInputs(NamedTuple):
     t_scale: jnp.ndarray  # (S, F, A) noise sd per σ_t: |T_obs| (relative noise) over √(coherence weight), else 1
     am_obs: jnp.ndarray | None
     body_mass: jnp.ndarray  # (S,)
-    log_mass_ratio: jnp.ndarray  # (S,)
     centred: jnp.ndarray  # (V,) 1.0 centred, 0.0 non-centred, for the subject-varying parameters
     varying: np.ndarray  # (V,) indices of the parameters with a subject random effect
     x_band: jnp.ndarray  # (F,) band frequencies scaled to [−½, ½] (gain-drift regressor)
@@ -103,7 +102,6 @@ def model_inputs(obs: Observations, cfg: RunConfig, centred: np.ndarray, varying
         t_scale=jnp.asarray(scale),
         am_obs=jnp.asarray(obs.am) if use_am else None,
         body_mass=jnp.asarray(obs.body_mass),
-        log_mass_ratio=jnp.asarray(np.log(obs.body_mass / obs.body_mass.mean())),
         centred=jnp.asarray(centred, dtype=float),
         varying=np.asarray(varying, dtype=int),
         x_band=jnp.asarray((obs.freqs - obs.freqs.mean()) / max(np.ptp(obs.freqs), 1e-12)),
@@ -128,15 +126,9 @@ def transmissibility_noise_scale(obs: Observations, cfg: RunConfig) -> np.ndarra
     var ≈ (1 − γ²)/(2 n_d γ²)·|H|² (Bendat & Piersol, Random Data, 4th ed., §9.2.3), so at a constant
     coherence its sd is a fraction of |H|. On the SYNTHETIC cohort the error's r.m.s. over subjects follows
     |T| within ±15 % over 10–100 Hz while |T| itself falls fourfold (BENCHMARKS.md §2, "The subjects' own intervals").
-    "absolute": 1. With ``coherence_weighting`` either is divided by the
-    square root of the weight γ²/(1 − γ²), normalised to mean 1 per area.
+    "absolute": 1.
     """
-    scale = relative_noise_scale(obs.t) if cfg.noise_scale == "relative" else np.ones(obs.t.shape)
-    if cfg.coherence_weighting:
-        g2 = np.clip(obs.coherence, 0.05, 0.999)
-        w = g2 / (1 - g2)
-        scale = scale / np.sqrt(w / w.mean(axis=(0, 1), keepdims=True))
-    return scale
+    return relative_noise_scale(obs.t) if cfg.noise_scale == "relative" else np.ones(obs.t.shape)
 
 
 def estimator_nodes(obs: Observations, cfg: RunConfig) -> tuple[np.ndarray, np.ndarray | None]:
@@ -585,9 +577,6 @@ def make_numpyro_model(response_fn, prior: PopulationPrior, inputs: ModelInputs,
         mu = numpyro.sample("mu", dist.Normal(jnp.asarray(prior.loc), jnp.asarray(prior.scale)))
         theta = sample_subject_effects(mu, inputs.centred, inputs.varying, prior.tau_scale, n_sub, inputs.shear,
                                        inputs.shear_ref, inputs.pairs, inputs.whiten)
-        if cfg.mass_covariate:
-            beta = numpyro.sample("beta_mass", dist.Normal(jnp.zeros(n_par), 0.5))
-            theta = theta + beta * inputs.log_mass_ratio[:, None]
         numpyro.deterministic("theta", theta)
         noise = sample_noise_scales(cfg, (), n_area, inputs.am_obs is not None,
                                     am_subjects=inputs.am_subject_basis is not None)
@@ -645,9 +634,6 @@ def make_joint_model(
         else:
             theta = sample_subject_effects(mu, ref.centred, ref.varying, prior.tau_scale, n_sub, ref.shear,
                                            ref.shear_ref, ref.pairs, ref.whiten)[None] + offsets[:, None, :]
-        if cfg.mass_covariate:
-            beta = numpyro.sample("beta_mass", dist.Normal(jnp.zeros(n_par), 0.5))
-            theta = theta + beta * ref.log_mass_ratio[:, None]
         numpyro.deterministic("theta", theta)
         noise = sample_noise_scales(cfg, (n_post,), n_area, ref.am_obs is not None)
         if cfg.toe_resonance_per_subject:

@@ -153,13 +153,12 @@ def prepare_joint_sampler(
             init = with_subject_toe_start(init, len(obs[0].subjects), np.array(toe))
         if cfg.posture_deviation:
             init |= posture_deviation_start(theta, varying, posture_pairs)
-        if not cfg.mass_covariate:  # with a diagonal mass, the sampler starts at this one's diagonal
-            fisher = np.array([[f.fisher for f in r.subjects] for r in lsq])  # (n_post, S, P, P)
-            n_obs = 2 * sum(o.t.shape[0] * o.t.shape[1] for o in obs)
-            inv_mass = (posture_deviation_inverse_mass(fisher, init, varying, prior, n_obs, posture_pairs)
-                        if cfg.posture_deviation
-                        else initial_inverse_mass(fisher.sum(axis=0), init, varying, centred, prior, n_obs=n_obs,
-                                                  pairs=inputs[0].pairs, whiten=whiten))
+        fisher = np.array([[f.fisher for f in r.subjects] for r in lsq])  # (n_post, S, P, P)
+        n_obs = 2 * sum(o.t.shape[0] * o.t.shape[1] for o in obs)
+        inv_mass = (posture_deviation_inverse_mass(fisher, init, varying, prior, n_obs, posture_pairs)
+                    if cfg.posture_deviation
+                    else initial_inverse_mass(fisher.sum(axis=0), init, varying, centred, prior, n_obs=n_obs,
+                                              pairs=inputs[0].pairs, whiten=whiten))
     if cfg.shear:  # after the dense-mass start, which it puts in the sheared sites' units (with the deviations)
         model_fn, init, shear = apply_shear(
             model_fn, lambda sh: make_joint_model([m.response_function(p) for p in postures], prior,

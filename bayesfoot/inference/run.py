@@ -487,7 +487,7 @@ def prepare_sampler(
             init, varying, m.n_params, len(obs.subjects), log)
         inputs = inputs if shear is None else sheared_inputs(inputs, shear)
     inv_mass = None
-    if init is not None and cfg.dense_mass and not cfg.mass_covariate:
+    if init is not None and cfg.dense_mass:
         n_obs = 2 * obs.t.shape[0] * obs.t.shape[1]
         fisher = np.array([f.fisher for f in lsq.subjects])
         inv_mass = initial_inverse_mass(fisher, init, varying, centred, prior, n_obs=n_obs, pairs=inputs.pairs,
@@ -499,7 +499,7 @@ def prepare_sampler(
 
 #: posterior variables written to the run file, with their dimensions after (chain, draw)
 POSTERIOR_DIMS = {"mu": ["parameter"], "tau": ["parameter"], "omega": ["parameter"],
-                  "theta": ["subject", "parameter"], "sigma_t": ["area"], "sigma_am": [], "beta_mass": ["parameter"],
+                  "theta": ["subject", "parameter"], "sigma_t": ["area"], "sigma_am": [],
                   "gain_sd": ["area"], "gain_slope_sd": ["area"],
                   "rho_t": ["area"], "rho_am": [], "toe_fr_hz": [], "toe_zeta": [], "toe_fr_sd": [], "toe_zeta_sd": [],
                   "toe_fr_subject_hz": ["subject"], "toe_zeta_subject": ["subject"],

@@ -119,7 +119,6 @@ CONFIG_ROWS: tuple[Row, ...] = (
     ("model", "subjects' apparent-mass discrepancy", ("am_discrepancy_subject", "am_discrepancy_subject_basis"),
      _am_subject),
     ("model", "random effects", ("pooled",), _random_effects),
-    ("model", "body-mass covariate", ("mass_covariate",), lambda c: on_off(c.mass_covariate)),
     ("model", "posture deviation", ("posture_deviation",),
      lambda c: ("on: each subject's own deviation per posture" if c.posture_deviation else "off")
      if _joint(c) else None),
@@ -130,7 +129,6 @@ CONFIG_ROWS: tuple[Row, ...] = (
     ("likelihood", "residual discrepancy", ("discrepancy",), _discrepancy),
     ("likelihood", "FRF correction", ("frf_correction",),
      lambda c: "on: E[H1] of the model where the data give the H1 kernel moments" if c.frf_correction else "off"),
-    ("likelihood", "coherence weighting", ("coherence_weighting",), lambda c: on_off(c.coherence_weighting)),
     ("priors", "prior bound factor n", ("prior_n",), lambda c: f"{c.prior_n:g} (μ's 95 % interval V0/n … n·V0)"),
     ("priors", "subject spread τ prior", ("tau_scale",), lambda c: f"HalfNormal({c.tau_scale:g}) on log scale"),
     ("priors", "noise prior", ("sigma_scale",), lambda c: f"HalfNormal({c.sigma_scale:g})"),

@@ -40,15 +40,9 @@ def test_relative_scale_is_the_gain_with_a_floor():
     np.testing.assert_allclose(got[:, 1], [0.5, 2.0, 1.0])
 
 
-def test_noise_scale_absolute_is_one_and_coherence_divides(dataset_factory):
+def test_noise_scale_absolute_is_one(dataset_factory):
     obs = _obs(dataset_factory)
     np.testing.assert_array_equal(transmissibility_noise_scale(obs, RunConfig(**WHITE)), np.ones(obs.t.shape))
-    g2 = np.linspace(0.5, 0.98, obs.t.size).reshape(obs.t.shape)
-    w = g2 / (1 - g2)
-    w = w / w.mean(axis=(0, 1), keepdims=True)
-    got = transmissibility_noise_scale(obs._replace(coherence=g2),
-                                       RunConfig(noise_scale="relative", coherence_weighting=True, **WHITE))
-    np.testing.assert_allclose(got, np.abs(obs.t) / np.sqrt(w), rtol=1e-12)
 
 
 @pytest.mark.parametrize("scale", ["absolute", "relative"])
