@@ -3,7 +3,7 @@
 Two measurements, in one process:
   1. Compiling a standard-normal draw of one size laid out in several shapes, side by side:
      ``jax.random.normal(key, shape)`` against the same numbers drawn flat and reshaped (identical values,
-     checked). ``ar1_complex_noise`` (the posterior predictive's replicated noise) draws flat.
+     checked). ``white_complex_noise`` (the posterior predictive's replicated noise) draws flat.
   2. One tiny calibration (the tests' size by default: 3 SYNTHETIC subjects, 2 chains x (15 + 10), float64),
      timed per stage, with the XLA compile time and the number of compiled programs of each stage, from JAX's
      compile events and log.

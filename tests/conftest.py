@@ -73,7 +73,8 @@ def tiny_run_file() -> Path:
 
 @pytest.fixture(scope="session")
 def options_run_file() -> Path:
-    """``shared_runs.OPTIONS`` (each subject's toe resonance, AR(1) residuals) on the same 3 SYNTHETIC subjects."""
+    """``shared_runs.OPTIONS`` (each subject's toe resonance, the apparent-mass discrepancy) on the same 3
+    SYNTHETIC subjects."""
     return shared_run("options_run")
 
 

@@ -40,10 +40,10 @@ JOINT_ARGS = ["--chains", "1", "--warmup", "10", "--draws", "8", "--predictive-d
 #: the default gain discrepancy, and the toes left out of the likelihood
 CLI_ARGS = ["--chains", "2", "--warmup", "15", "--draws", "10", "--predictive-draws", "4", "--max-tree-depth", "5",
             "--exclude-areas", "toes", "--precision", "float32"]
-#: a run of the optional components, all off by default: AR(1) residuals, each subject's own toe resonance and the
-#: apparent-mass discrepancy
+#: a run of the optional components, off by default, with the default gain discrepancy: each subject's own toe
+#: resonance and the apparent-mass discrepancy
 OPTIONS = dict(chains=1, warmup=15, draws=10, predictive_draws=4, max_tree_depth=5, precision="float64",
-               toe_resonance=True, toe_resonance_per_subject=True, am_discrepancy=True, discrepancy="ar1")
+               toe_resonance=True, toe_resonance_per_subject=True, am_discrepancy=True, discrepancy="gain")
 
 
 def make_dataset(n_subjects=3, posture="backward", noise=0.02, seed=0, per_subject_am=True, postures=None):

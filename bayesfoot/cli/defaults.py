@@ -13,8 +13,6 @@ MODELS: tuple[str, ...] = ("fas7", "fas8")
 DEFAULT_MODEL = "fas8"
 #: bayesfoot.inference.config.PRECISIONS
 PRECISIONS: tuple[str, ...] = ("float64", "float32")
-#: bayesfoot.inference.config.LSQ_WEIGHTINGS
-LSQ_WEIGHTINGS: tuple[str, ...] = ("noise", "equal")
 #: bayesfoot.data.synthetic.DEFAULT_SEED and N_SUBJECTS (the shipped SYNTHETIC cohort)
 SYNTHETIC_SEED = 2018
 SYNTHETIC_SUBJECTS = 21

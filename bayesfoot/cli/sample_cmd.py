@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from bayesfoot.cli import FORCED_EXIT_CLEANUPS
-from bayesfoot.cli.defaults import DEFAULT_MODEL, LSQ_WEIGHTINGS, MODELS, POSTURES, PRECISIONS
+from bayesfoot.cli.defaults import DEFAULT_MODEL, MODELS, POSTURES, PRECISIONS
 
 #: exit code of a run that failed its convergence checks (README.md, "Exit codes")
 EXIT_UNCONVERGED = 3
@@ -51,8 +51,6 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-frf-correction", action="store_true",
                    help="compare the data with the model's FRF, not with its H1 estimate "
                         "(default: the H1 estimate where the data give its kernel moments)")
-    p.add_argument("--noise-scale", choices=("absolute", "relative"), default="absolute",
-                   help="transmissibility noise sd per area: one value for the band, or a fraction of |T|")
     p.add_argument("--likelihood", choices=("normal", "student"), default="normal",
                    help="residual distribution (student: Student-t, 4 d.o.f., robust to outliers)")
     p.add_argument("--target-accept", type=float, default=None, metavar="P",
@@ -65,8 +63,8 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                         "(default: off for dense subject blocks in float64 with --warmup >= 300, else on)")
     p.add_argument("--pool", nargs="+", default=(), metavar="PARAM",
                    help="parameters with one value for every subject, e.g. k_c c_f (default: every parameter varies)")
-    p.add_argument("--discrepancy", choices=("none", "gain", "ar1"), default=None,
-                   help="residual model: gain = gain/phase error and drift per subject and area; ar1 = AR(1) "
+    p.add_argument("--discrepancy", choices=("none", "gain"), default=None,
+                   help="residual model: gain = gain/phase error and drift per subject and area "
                         "(default: gain; none with --likelihood student)")
     p.add_argument("--exclude-areas", nargs="+", default=(), metavar="AREA",
                    help="areas left out of the likelihood but still predicted, e.g. toes (default: none)")
@@ -76,8 +74,6 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                    help="each subject its own toe resonance f_r and damping (default: on with the toe resonance)")
     p.add_argument("--am-discrepancy", action=argparse.BooleanOptionalAction, default=None,
                    help="smooth factor 1 + delta(f) on the model's apparent mass (default: chosen for the data by BIC)")
-    p.add_argument("--am-discrepancy-subject", action="store_true",
-                   help="experimental: each subject's apparent mass its own smooth discrepancy too (default: off)")
     p.add_argument("--shear", action=argparse.BooleanOptionalAction, default=None,
                    help="sample subjects in coordinates sheared along the pooled parameters (default: on with --pool)")
     p.add_argument("--dense-mass", nargs="?", const="all", choices=("all", "subjects", "diagonal"), default=None,
@@ -87,9 +83,6 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                    help="arithmetic of the NUTS run; float32 needs a diagonal mass matrix (default: float64)")
     p.add_argument("--init", choices=("lsq", "prior"), default="lsq",
                    help="start chains from per-subject least squares or from the prior centre")
-    p.add_argument("--lsq-weighting", choices=LSQ_WEIGHTINGS, default=None,
-                   help="residual weighting of the least-squares start: by estimated noise, or equal "
-                        "(default: noise)")
     p.add_argument("--predictive-draws", type=int, default=200, metavar="N",
                    help="thinned posterior draws kept for the predictive curves")
 
@@ -101,12 +94,11 @@ def run_config_from_args(args: argparse.Namespace, posture: str, band_hz: tuple[
     return RunConfig(
         model=args.model, posture=posture, band_hz=tuple(band_hz), frequency_stride=args.frequency_stride,
         frf_correction=not args.no_frf_correction,
-        noise_scale=args.noise_scale,
         prior_n=args.prior_n,
         likelihood=args.likelihood, use_apparent_mass=not args.no_apparent_mass,
         chains=args.chains, warmup=args.warmup, draws=args.draws, seed=args.seed,
         target_accept=args.target_accept, max_tree_depth=args.max_tree_depth,
-        predictive_draws=args.predictive_draws, init=args.init, lsq_weighting=args.lsq_weighting,
+        predictive_draws=args.predictive_draws, init=args.init,
         pooled=tuple(args.pool),
         discrepancy=args.discrepancy, posture_effect_scale=args.posture_effect_scale,
         posture_deviation=args.posture_deviation,
@@ -115,7 +107,7 @@ def run_config_from_args(args: argparse.Namespace, posture: str, band_hz: tuple[
         dense_mass=None if args.dense_mass is None else args.dense_mass != "diagonal",
         dense_population=None if args.dense_mass is None else args.dense_mass == "all",
         regularize_mass=args.regularize_mass,
-        am_discrepancy=args.am_discrepancy, am_discrepancy_subject=args.am_discrepancy_subject,
+        am_discrepancy=args.am_discrepancy,
         shear=args.shear, precision=args.precision,
     )
 

@@ -15,24 +15,11 @@ B_k cubic B-splines over the apparent-mass band (a partition of unity, so
 w_k is δ near knot k), w ~ Normal(0, prior_sd) per part, one δ per posture
 shared by all subjects: it absorbs the misfit common to the cohort, while
 the subjects' differences still inform their parameters.
-
-With ``am_discrepancy_subject`` each subject's curve has a discrepancy of its own as well,
-
-    m_obs,s(f) = m_s(f) · (1 + δ(f)) · (1 + δ_s(f)) + e,   δ_s = Σ_k B_k (v_s,k,re + i v_s,k,im),
-
-v ~ Normal(0, τ_δ) per part, τ_δ learned (site ``am_subject_sd``). δ_s is linear in v and Gaussian, so it is
-integrated out exactly (:func:`subject_marginal_loglik`): no subject gets more sampled dimensions. Where the
-subjects' apparent masses differ from the model's in ways their parameters cannot follow, τ_δ grows and their
-apparent mass informs their parameters less; where the model follows them, τ_δ → 0 and the likelihood is the
-white-noise one. On the SYNTHETIC cohort the subjects' apparent mass comes from model-2a parameters drawn
-independently of their foot-model parameters (DATA.md), so without δ_s it pulled each subject's body-chain
-parameters (a, h) off their truth (BENCHMARKS.md §2, "The subjects' own intervals").
 """
 
 from __future__ import annotations
 
 import jax.numpy as jnp
-import jax.scipy.linalg
 import numpy as np
 from scipy.interpolate import BSpline
 
@@ -40,8 +27,6 @@ from bayesfoot.errors import BayesfootError
 
 #: sample site of the spline weights, shape (..., n_basis, 2): real and imaginary parts
 SITE = "am_delta"
-#: sample site of τ_δ, the sd of each subject's own spline weights (``am_discrepancy_subject``)
-SUBJECT_SD_SITE = "am_subject_sd"
 DEGREE = 3
 
 
@@ -71,38 +56,3 @@ def factor(basis, weights):
     """1 + δ(f): basis (F, K), weights (..., K, 2) -> complex (..., F)."""
     w = weights[..., 0] + 1j * weights[..., 1]
     return 1.0 + jnp.einsum("fk,...k->...f", basis, w)
-
-
-def subject_marginal_loglik(resid, model_am, basis, sigma, subject_sd):
-    """(S,) log density of each subject's apparent-mass residuals with its own discrepancy δ_s integrated out.
-
-    ``resid`` = m_obs − m (S, F) and ``model_am`` = m (S, F), complex, m the model's curve with the shared factor;
-    ``basis`` (F, K); ``sigma`` the noise sd and ``subject_sd`` τ_δ, each per real or imaginary part. In real
-    coordinates r = [Re; Im] (2F) and v (2K): r = U v + e with U = [[Re u, −Im u], [Im u, Re u]], u = m ⊙ B, so
-    r ~ N(0, σ²I + τ_δ² U Uᵀ), evaluated with the Woodbury identity through the Cholesky factor of the (2K × 2K)
-    matrix M = (σ/τ_δ)² I + UᵀU.
-    """
-    u = model_am[:, :, None] * basis[None]  # (S, F, K)
-    ur = jnp.concatenate([jnp.concatenate([u.real, -u.imag], -1), jnp.concatenate([u.imag, u.real], -1)], 1)
-    r = jnp.concatenate([resid.real, resid.imag], -1)  # (S, 2F)
-    n, k = r.shape[-1], ur.shape[-1]
-    ratio = (sigma / subject_sd) ** 2
-    m = ratio * jnp.eye(k) + jnp.einsum("sfk,sfl->skl", ur, ur)
-    chol = jnp.linalg.cholesky(m)
-    y = jax.scipy.linalg.solve_triangular(chol, jnp.einsum("sfk,sf->sk", ur, r)[..., None], lower=True)[..., 0]
-    quad = (jnp.sum(r**2, -1) - jnp.sum(y**2, -1)) / sigma**2
-    logdet = (n * jnp.log(sigma**2) + 2.0 * jnp.sum(jnp.log(jnp.diagonal(chol, axis1=-2, axis2=-1)), -1)
-              - k * jnp.log(ratio))
-    return -0.5 * (n * jnp.log(2.0 * jnp.pi) + logdet + quad)
-
-
-def subject_start(am_obs: np.ndarray, am_model: np.ndarray, basis: np.ndarray) -> tuple[float, float]:
-    """Start (σ_am, τ_δ) of ``am_discrepancy_subject`` from the least-squares fits' curves ``am_model`` (S, F) and
-    the data ``am_obs`` (S, F): each subject's ratio to its fit, about the subjects' mean ratio, is fitted by
-    ``basis`` (F, K); σ_am is the r.m.s. per part of what that leaves, τ_δ that of the fitted weights."""
-    ratio = am_obs / am_model
-    shared = ratio.mean(axis=0)
-    coef, *_ = np.linalg.lstsq(basis.astype(complex), (ratio / shared - 1).T, rcond=None)  # (K, S)
-    resid = am_obs - am_model * shared * (1 + (basis @ coef).T)
-    return (max(float(np.sqrt(np.mean(np.abs(resid) ** 2) / 2)), 1e-3),
-            max(float(np.sqrt(np.mean(np.abs(coef) ** 2) / 2)), 1e-3))

@@ -67,7 +67,7 @@ def stored_choice(attrs: dict) -> ComponentChoice | None:
 def fit_loglik(fit: LsqFit, n_t: int, n_am: int, area_mask: np.ndarray) -> float:
     """Gaussian log-likelihood (up to a constant) at a fit, each fitted area's and the apparent mass's noise at its
     ML value: per block of n complex residuals with r.m.s. ε, −2n·ln(ε/√2)."""
-    eps = np.asarray(fit.epsilon_noise)[np.asarray(area_mask) > 0]
+    eps = np.asarray(fit.epsilon)[np.asarray(area_mask) > 0]
     ll = -2.0 * n_t * float(np.sum(np.log(eps / np.sqrt(2))))
     if n_am:
         ll -= 2.0 * n_am * float(np.log(fit.epsilon_am / np.sqrt(2)))
@@ -118,7 +118,7 @@ def choose_components(cfg: RunConfig, per_posture: list[tuple[str, Observations]
     if not (do_toe or do_am):
         return ComponentChoice(float("nan"), float("nan"), {}), None
     options = dict(bound_factor=cfg.prior_n, use_apparent_mass=use_am, area_mask=area_mask,
-                   noise_passes=noise_passes, relative_noise=cfg.noise_scale == "relative")
+                   noise_passes=noise_passes)
     def fits_of(toe_factor: bool) -> list[LsqResult]:
         return [fit_lsq(obs, cfg.model, posture, toe_factor=toe_factor, **options) for posture, obs in per_posture]
 

@@ -9,21 +9,18 @@ from dataclasses import dataclass, field
 from bayesfoot.errors import BayesfootError
 
 LIKELIHOODS = ("normal", "student")
-#: residual models beyond white noise: a complex gain error per subject and area, or AR(1) over frequency
-DISCREPANCIES = ("none", "gain", "ar1")
+#: residual models beyond white noise: a complex gain error per subject and area
+DISCREPANCIES = ("none", "gain")
 #: HalfNormal scale of the gain discrepancy's sds per area, of the offset g0 and the drift g1 (``discrepancy`` "gain")
 GAIN_PRIOR_SCALE = 0.1
 #: options of earlier versions that no longer exist; a stored configuration that has them reads back without them
 REMOVED_OPTIONS = ("random_effects", "informed_threshold", "pool_threshold", "tau_scale_uninformed",
-                   "coherence_weighting", "mass_covariate")
-#: weighting of the least-squares start: by each block's estimated noise (as the likelihood), or every residual alike
-LSQ_WEIGHTINGS = ("noise", "equal")
+                   "coherence_weighting", "mass_covariate", "noise_scale",
+                   "am_discrepancy_subject", "am_discrepancy_subject_basis", "lsq_weighting")
 #: what a run made before these options existed did (read back by :meth:`RunConfig.from_json`)
-BEFORE_OPTION = {"lsq_weighting": "equal", "target_accept": 0.85, "precision": "float64", "frequency_stride": 1,
+BEFORE_OPTION = {"target_accept": 0.85, "precision": "float64", "frequency_stride": 1,
                  "frf_correction": False,
                  "posture_deviation": False}
-#: the transmissibility's noise sd per area: σ_a itself, or σ_a times the datum's own gain |T_obs| (a relative error)
-NOISE_SCALES = ("relative", "absolute")
 #: the shortest warm-up measured to estimate the subjects' dense blocks without regularisation: 300 on the bundled
 #: SYNTHETIC cohort converged with 15 steps per draw, as 500 does (BENCHMARKS.md §5, "The mass matrix's
 #: regularisation"; §2, "The subjects' own intervals")
@@ -68,11 +65,7 @@ class RunConfig:
     and one fitted step either side (one bin where the kernel is skewed; observations.frf_stencil). On the
     synthetic cohort that removes 98 % of the estimator's bias, which every
     subject shares: up to 1.9 % in gain at the sweep's first bin, 0.1 % r.m.s. over the band (BENCHMARKS.md §2,
-    "The H1 estimator's bias"). Old run files read back as off. ``noise_scale`` "absolute" (the default): the
-    transmissibility residuals of an area have one sd σ_a over the band; "relative": σ_a·|T_obs| per datum, the H1
-    estimate's error model at constant coherence (hierarchical.transmissibility_noise_scale). On the SYNTHETIC
-    cohort the error follows |T|, yet the posterior was the same within a few percent (BENCHMARKS.md §2, "The subjects'
-    own intervals"), so the default stays. ``exclude_areas``: areas left out of the
+    "The H1 estimator's bias"). Old run files read back as off. ``exclude_areas``: areas left out of the
     likelihood (and the least-squares start), e.g. the toes, whose soft tissue
     resonates above 100 Hz in a way fas8 cannot represent; they are still predicted.
     ``toe_resonance``: multiply the toes' model response by a soft-tissue factor (bayesfoot.models.soft_tissue)
@@ -87,13 +80,6 @@ class RunConfig:
     Left unset, each of the two resolves to off here and :func:`bayesfoot.inference.calibrate` chooses it for the
     data (inference.components: on where the least-squares fits with it gain ΔBIC > 10); the joint model has them
     only with its posture deviations.
-    ``am_discrepancy_subject`` (off by default; one posture, with ``am_discrepancy``, the normal likelihood and no
-    AR(1) discrepancy; it applies where the data hold each subject's apparent mass): each subject's curve also has
-    a smooth factor 1 + δ_s(f) of its own (``am_discrepancy_subject_basis`` splines, weights ~ Normal(0, τ_δ),
-    τ_δ ~ HalfNormal(``am_discrepancy_sd``)), integrated out exactly (am_discrepancy.subject_marginal_loglik).
-    Experimental: on the bundled SYNTHETIC cohort it narrowed the gap in the subjects' own coverage only in part,
-    at 1.7 times the wall time, and on the cohort of seed 2019 its chains settled in two modes (R-hat 1.74), so it
-    is not the default (BENCHMARKS.md §2, "The subjects' own intervals").
     Joint model (posture "all"): posture log-changes δ ~ Normal(0, posture_effect_scale)
     relative to neutral; 0.5 makes a change beyond ×/÷2.7 a 5 % prior event, while
     thesis Table 17 changes reach 36 % (0.31 log units). Centred on no change, so
@@ -139,11 +125,8 @@ class RunConfig:
     The joint model keeps it on: with the posture deviations a subject's block holds 3·V values and its toe logs
     (42 on the bundled cohort), more than the 25 draws of the warm-up's first mass window, whose estimate is then
     singular (sampling.check_mass_windows refuses that).
-    ``lsq_weighting`` (default "noise"): the least-squares start weights each area and the
-    apparent mass by its estimated noise, as the likelihood does (inference.lsq). "equal" weights every
-    residual alike, as the thesis did: then the normalised apparent mass, whose misfit is tens of times the
-    transmissibilities' on the SYNTHETIC cohort, drives the fit, and the front-of-foot parameters go to their
-    bounds.
+    The least-squares start weights each area and the apparent mass by its estimated noise, as the likelihood
+    does (inference.lsq).
     ``target_accept`` (default for one posture 0.9 in float64, 0.7 in float32; 0.85 for "all"): with every
     parameter varying, the weakly informed ones' hyperparameters made 13 divergent transitions at 0.85 and 1 at 0.9
     on a 21-subject SYNTHETIC cohort of the calibration bench (docs/decisions.md).
@@ -162,7 +145,6 @@ class RunConfig:
     band_hz: tuple[float, float] = (10.0, 100.0)
     frequency_stride: int | None = None  # None: 2 (every second bin), for one posture and for "all"
     frf_correction: bool = True
-    noise_scale: str = "absolute"
     prior_n: float = 10.0
     tau_scale: float = 0.3
     sigma_scale: float = 0.2
@@ -180,7 +162,6 @@ class RunConfig:
     regularize_mass: bool | None = None  # NumPyro's shrinkage of the adapted covariance towards 1e-3 I (see above)
     predictive_draws: int = 200
     init: str = "lsq"
-    lsq_weighting: str | None = None  # None: "noise", for one posture and for "all"
     pooled: tuple[str, ...] = ()  # parameters the user pools (one value for every subject); the others vary
     discrepancy: str | None = None  # None: "gain", or "none" with the Student-t likelihood or coherence weighting
     posture_effect_scale: float = 0.5
@@ -189,9 +170,7 @@ class RunConfig:
     toe_resonance: bool | None = None  # None: chosen for the data by calibrate (inference.components)
     toe_resonance_per_subject: bool | None = None  # None: on with the toe resonance
     am_discrepancy: bool | None = None  # None: chosen for the data by calibrate (inference.components)
-    am_discrepancy_subject: bool = False
     am_discrepancy_basis: int = 10
-    am_discrepancy_subject_basis: int = 10
     am_discrepancy_sd: float = 0.25
     shear: bool | None = None  # None: on ("all": with posture deviations)
     precision: str | None = None  # None: "float64" (float32 only when asked for, and for one posture)
@@ -214,7 +193,7 @@ class RunConfig:
         use_default("discrepancy", "none" if self.likelihood != "normal" else "gain")
         for name, value in (("precision", "float64"), ("toe_resonance", False), ("am_discrepancy", False),
                             ("shear", bool(extras and self.pooled)),
-                            ("lsq_weighting", "noise"), ("frequency_stride", 2)):
+                            ("frequency_stride", 2)):
             use_default(name, value)
         use_default("toe_resonance_per_subject", self.toe_resonance)
         if self.dense_mass is None:  # the default's dense blocks are the subjects' own; float32 keeps the diagonal
@@ -258,18 +237,8 @@ class RunConfig:
         if self.am_discrepancy and not self.use_apparent_mass:
             raise BayesfootError("--am-discrepancy models the apparent mass: it cannot be combined with "
                                  "--no-apparent-mass")
-        if self.am_discrepancy_subject and not self.am_discrepancy:
-            raise BayesfootError("--am-discrepancy-subject needs the shared one: add --am-discrepancy")
         if self.posture_deviation and single:
             raise BayesfootError("--posture-deviation is available for --posture all, not one posture")
-        if self.am_discrepancy_subject and not single:
-            raise BayesfootError("--am-discrepancy-subject is available for one posture, not --posture all")
-        if self.am_discrepancy_subject and (self.likelihood != "normal" or self.discrepancy == "ar1"):
-            raise BayesfootError("--am-discrepancy-subject integrates each subject's discrepancy out under white "
-                                 "normal noise: it needs --likelihood normal and no --discrepancy ar1")
-        if self.am_discrepancy_subject and self.am_discrepancy_subject_basis < 4:
-            raise BayesfootError(f"the subjects' apparent-mass discrepancy needs at least 4 basis functions, got "
-                                 f"{self.am_discrepancy_subject_basis}")
         if self.am_discrepancy_basis < 4:
             raise BayesfootError(f"apparent-mass discrepancy needs at least 4 basis functions, got "
                                  f"{self.am_discrepancy_basis}")
@@ -280,11 +249,6 @@ class RunConfig:
                                  "every transition diverged on the synthetic cohort: BENCHMARKS.md section 5)")
         if not 0 < self.target_accept < 1:
             raise BayesfootError(f"--target-accept must lie between 0 and 1, got {self.target_accept:g}")
-        if self.lsq_weighting not in LSQ_WEIGHTINGS:
-            raise BayesfootError(f"lsq weighting must be one of {', '.join(LSQ_WEIGHTINGS)}, "
-                                 f"got {self.lsq_weighting!r}")
-        if self.noise_scale not in NOISE_SCALES:
-            raise BayesfootError(f"noise scale must be one of {', '.join(NOISE_SCALES)}, got {self.noise_scale!r}")
         if self.precision not in PRECISIONS:
             raise BayesfootError(f"precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
         if self.precision == "float32" and not single:

@@ -15,7 +15,7 @@ Where the data give the H1 estimator's kernel moments and ``frf_correction`` is 
 transmissibility is evaluated at the stencil's nodes and turned into what the estimator measures at the
 fitted frequencies (:func:`estimator_nodes`, ``ModelInputs.t_stencil``).
 Transmissibility residuals (real and imaginary parts) have one noise scale per
-area (with ``discrepancy="ar1"`` also a lag-one correlation over frequency); the
+area; the
 apparent mass is compared per subject when measured per subject, otherwise the
 cohort-mean curve is compared with the mean of the subjects' predicted curves.
 With ``toe_resonance`` the toes' model response is multiplied by a soft-tissue
@@ -41,7 +41,7 @@ import scipy.special
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import am_discrepancy
 from bayesfoot.inference.config import GAIN_PRIOR_SCALE, RunConfig
-from bayesfoot.inference.observations import Observations, fitted_area_mask, frf_stencil, relative_noise_scale
+from bayesfoot.inference.observations import Observations, fitted_area_mask, frf_stencil
 from bayesfoot.inference.priors import PopulationPrior, toe_resonance_prior, toe_spread_prior
 from bayesfoot.models.soft_tissue import with_soft_tissue
 
@@ -60,7 +60,6 @@ class ModelInputs(NamedTuple):
     freqs_all: jnp.ndarray  # the transmissibility's model frequencies, then the apparent mass's [Hz]
     n_t: int  # how many of freqs_all are the transmissibility's (E with t_stencil, else F)
     t_obs: jnp.ndarray  # (S, F, A) complex
-    t_scale: jnp.ndarray  # (S, F, A) noise sd per σ_t: |T_obs| (relative noise) over √(coherence weight), else 1
     am_obs: jnp.ndarray | None
     body_mass: jnp.ndarray  # (S,)
     centred: jnp.ndarray  # (V,) 1.0 centred, 0.0 non-centred, for the subject-varying parameters
@@ -69,14 +68,12 @@ class ModelInputs(NamedTuple):
     area_mask: jnp.ndarray  # (A,) 1.0 for the areas the likelihood fits, 0.0 for excluded ones
     toe_index: int  # index of the toes area (its soft-tissue factor with --toe-resonance), −1 if none
     am_basis: jnp.ndarray | None = None  # (F_am, K) spline basis of the apparent-mass discrepancy, if modelled
-    am_subject_basis: jnp.ndarray | None = None  # (F_am, K_s) the same of each subject's own (am_discrepancy_subject)
     shear: jnp.ndarray | None = None  # (S, V, Q) slopes of the subject sites on φ, the pooled μ;
     # with posture deviations (S, V·n_post, n_post·Q) on every posture's pooled μ_p (posture_shear_shift)
     shear_ref: jnp.ndarray | None = None  # (Q,) or (n_post·Q,): the φ at which the shear is zero
     shear_scale: jnp.ndarray | None = None  # (S, V·n_post [+ n_post·2]) posture-deviation shear: each subject's
     # values (then toe logs) are sampled in these units (posture_shear_shift, sample_subject_toe_resonance)
     t_stencil: jnp.ndarray | None = None  # (F, E) complex: the model at E nodes -> the H1 estimate's expectation
-    t_log_jacobian: jnp.ndarray | float = 0.0  # (S, A) Σ_f 2 log t_scale: real and imaginary part per datum
     pairs: tuple = ()  # ((i, j, log a), ...) additive pairs, i and j positions in ``varying`` (theta_from_pair_values)
     whiten: Whitening | None = None  # the subject sites' shrinkage coordinates; None: the fixed centring ``centred``
 
@@ -92,14 +89,12 @@ def subject_site(s: int) -> str:
 def model_inputs(obs: Observations, cfg: RunConfig, centred: np.ndarray, varying: np.ndarray,
                  pairs: tuple = (), whiten: Whitening | None = None) -> ModelInputs:
     use_am = cfg.use_apparent_mass and obs.am is not None
-    scale = transmissibility_noise_scale(obs, cfg)
     t_nodes, stencil = estimator_nodes(obs, cfg)
     freqs_all = np.concatenate([t_nodes, obs.freqs_am if use_am else np.zeros(0)])
     return ModelInputs(
         freqs_all=jnp.asarray(freqs_all),
         n_t=len(t_nodes),
         t_obs=jnp.asarray(obs.t),
-        t_scale=jnp.asarray(scale),
         am_obs=jnp.asarray(obs.am) if use_am else None,
         body_mass=jnp.asarray(obs.body_mass),
         centred=jnp.asarray(centred, dtype=float),
@@ -109,26 +104,10 @@ def model_inputs(obs: Observations, cfg: RunConfig, centred: np.ndarray, varying
         toe_index=toe_area_index(obs.areas, cfg),
         am_basis=(jnp.asarray(am_discrepancy.spline_basis(obs.freqs_am, cfg.am_discrepancy_basis))
                   if use_am and cfg.am_discrepancy else None),
-        am_subject_basis=(jnp.asarray(am_discrepancy.spline_basis(obs.freqs_am, cfg.am_discrepancy_subject_basis))
-                          if use_am and cfg.am_discrepancy_subject and obs.am_per_subject else None),
         t_stencil=None if stencil is None else jnp.asarray(stencil),
-        t_log_jacobian=jnp.asarray(2.0 * np.log(scale).sum(axis=1)),
         pairs=tuple(pairs),
         whiten=whiten,
     )
-
-
-def transmissibility_noise_scale(obs: Observations, cfg: RunConfig) -> np.ndarray:
-    """(S, F, A) each datum's noise sd in units of its area's σ_t.
-
-    ``noise_scale`` "relative": the datum's own gain |T_obs|, floored at a twentieth of its area's median
-    gain (observations.relative_noise_scale). An H1 estimate's error grows with the response,
-    var ≈ (1 − γ²)/(2 n_d γ²)·|H|² (Bendat & Piersol, Random Data, 4th ed., §9.2.3), so at a constant
-    coherence its sd is a fraction of |H|. On the SYNTHETIC cohort the error's r.m.s. over subjects follows
-    |T| within ±15 % over 10–100 Hz while |T| itself falls fourfold (BENCHMARKS.md §2, "The subjects' own intervals").
-    "absolute": 1.
-    """
-    return relative_noise_scale(obs.t) if cfg.noise_scale == "relative" else np.ones(obs.t.shape)
 
 
 def estimator_nodes(obs: Observations, cfg: RunConfig) -> tuple[np.ndarray, np.ndarray | None]:
@@ -167,41 +146,12 @@ def residual_loglik(resid, scale, cfg: RunConfig):
     return dist.Normal(0.0, scale).log_prob(parts).sum(0)
 
 
-def ar1_loglik(resid, sigma, rho, axis: int = 1):
-    """Log density of complex residuals whose real and imaginary parts are AR(1) over frequency.
-
-    Model misfit is smooth in frequency, so neighbouring residuals are correlated;
-    treating them as independent overstates the information in a dense grid. With
-    stationary sd σ and lag-one correlation ρ (per area, broadcast over ``axis``):
-    r_0 ~ N(0, σ), r_f − ρ·r_{f−1} ~ N(0, σ·√(1 − ρ²)). Returns the sum over ``axis``.
-    """
-    r = jnp.moveaxis(resid, axis, 0)
-    innov = r[1:] - rho * r[:-1]
-    sd_innov = sigma * jnp.sqrt(1.0 - rho**2)
-
-    def ll(x0, xi):
-        return dist.Normal(0.0, sigma).log_prob(x0) + dist.Normal(0.0, sd_innov).log_prob(xi).sum(0)
-
-    return ll(r[0].real, innov.real) + ll(r[0].imag, innov.imag)
-
-
-def ar1_complex_noise(key, shape: tuple[int, ...], sigma, rho, axis: int = 1):
-    """Draw complex noise whose real and imaginary parts are stationary AR(1) along ``axis``.
-
-    The generative counterpart of :func:`ar1_loglik` (ρ = 0 gives white noise).
-    """
+def white_complex_noise(key, shape: tuple[int, ...], sigma):
+    """Complex noise of ``shape`` whose real and imaginary parts are independent N(0, σ) (σ broadcast)."""
     # drawn flat and reshaped: the same numbers as a draw of shape (2, *shape), but XLA compiles the flat draw
-    # in a fraction of the time (0.34 s against 3.0 s on this CPU for (2, 3, 19, 5); BENCHMARKS.md §6)
-    w = jax.random.normal(key, (2 * math.prod(shape),)).reshape((2,) + tuple(shape))
-    w = jnp.moveaxis(w, axis + 1, 0)  # frequency first
-
-    def step(prev, wf):
-        cur = rho * prev + jnp.sqrt(1.0 - rho**2) * wf
-        return cur, cur
-
-    _, rest = jax.lax.scan(step, w[0], w[1:])
-    e = jnp.moveaxis(jnp.concatenate([w[:1], rest]), 0, axis + 1) * sigma
-    return e[0] + 1j * e[1]
+    # in a fraction of the time (BENCHMARKS.md §6)
+    w = jax.random.normal(key, (2 * math.prod(shape),)).reshape((2,) + tuple(shape)) * sigma
+    return w[0] + 1j * w[1]
 
 
 def gain_marginal_loglik(resid, model_t, sigma, gain_sd, slope_sd, x):
@@ -451,30 +401,21 @@ def sample_posture_subject_effects(mu_posture, idx: np.ndarray, tau_scale, n_sub
         jnp.transpose(values, (2, 0, 1)))
 
 
-def sample_noise_scales(cfg: RunConfig, shape: tuple[int, ...], n_area: int, with_am: bool,
-                        am_subjects: bool = False) -> dict:
-    """Noise (and optional gain-discrepancy) scales; ``shape`` is () for one posture, (n_postures,) jointly.
-    ``am_subjects``: the apparent mass is each subject's own (then ``am_discrepancy_subject`` applies)."""
+def sample_noise_scales(cfg: RunConfig, shape: tuple[int, ...], n_area: int, with_am: bool) -> dict:
+    """Noise (and optional gain-discrepancy) scales; ``shape`` is () for one posture, (n_postures,) jointly."""
     out = {"sigma_t": numpyro.sample("sigma_t", dist.HalfNormal(cfg.sigma_scale * jnp.ones(shape + (n_area,))))}
     if cfg.discrepancy == "gain":
         scale = GAIN_PRIOR_SCALE * jnp.ones(shape + (n_area,))
         out["gain_sd"] = numpyro.sample("gain_sd", dist.HalfNormal(scale))
         out["gain_slope_sd"] = numpyro.sample("gain_slope_sd", dist.HalfNormal(scale))
-    if cfg.discrepancy == "ar1":
-        out["rho_t"] = numpyro.sample("rho_t", dist.Uniform(jnp.zeros(shape + (n_area,)), 1.0))
     if cfg.toe_resonance:
         for site, (loc, scale) in toe_resonance_prior().items():
             out[site] = numpyro.sample(site, dist.LogNormal(loc * jnp.ones(shape), scale))
     if with_am:
         out["sigma_am"] = numpyro.sample("sigma_am", dist.HalfNormal(cfg.sigma_scale * jnp.ones(shape)))
-        if cfg.discrepancy == "ar1":
-            out["rho_am"] = numpyro.sample("rho_am", dist.Uniform(jnp.zeros(shape), 1.0))
         if cfg.am_discrepancy:
             out[am_discrepancy.SITE] = numpyro.sample(am_discrepancy.SITE, dist.Normal(
                 jnp.zeros(shape + (cfg.am_discrepancy_basis, 2)), cfg.am_discrepancy_sd))
-        if cfg.am_discrepancy_subject and am_subjects:
-            out[am_discrepancy.SUBJECT_SD_SITE] = numpyro.sample(
-                am_discrepancy.SUBJECT_SD_SITE, dist.HalfNormal(cfg.am_discrepancy_sd * jnp.ones(shape)))
     return out
 
 
@@ -524,16 +465,13 @@ def posture_loglik(batched, theta, inputs: ModelInputs, cfg: RunConfig, noise: d
                                   noise["toe_zeta"])
     if inputs.t_stencil is not None:
         t_band = through_estimator(inputs.t_stencil, t_band)
-    resid_t = (inputs.t_obs - t_band) / inputs.t_scale  # in units of σ_t
+    resid_t = inputs.t_obs - t_band
     if cfg.discrepancy == "gain":
         ll_area = gain_marginal_loglik(
-            resid_t, t_band / inputs.t_scale, noise["sigma_t"], noise["gain_sd"], noise["gain_slope_sd"],
+            resid_t, t_band, noise["sigma_t"], noise["gain_sd"], noise["gain_slope_sd"],
             inputs.x_band)
-    elif cfg.discrepancy == "ar1":
-        ll_area = ar1_loglik(resid_t, noise["sigma_t"], noise["rho_t"])
     else:
         ll_area = residual_loglik(resid_t, noise["sigma_t"], cfg).sum(1)  # (S, A)
-    ll_area = ll_area - inputs.t_log_jacobian  # the density of T_obs itself, not of the scaled residuals
     ll_subject = (ll_area * inputs.area_mask).sum(-1)
     total = ll_subject.sum()
     if inputs.am_obs is not None:
@@ -541,12 +479,7 @@ def posture_loglik(batched, theta, inputs: ModelInputs, cfg: RunConfig, noise: d
         if inputs.am_basis is not None:  # shared by the subjects, so it also multiplies their mean curve
             am_sub = am_sub * am_discrepancy.factor(inputs.am_basis, noise[am_discrepancy.SITE])
         if inputs.am_obs.ndim == 2:
-            if am_discrepancy.SUBJECT_SD_SITE in noise:
-                ll_am = am_discrepancy.subject_marginal_loglik(
-                    inputs.am_obs - am_sub, am_sub, inputs.am_subject_basis, noise["sigma_am"],
-                    noise[am_discrepancy.SUBJECT_SD_SITE])
-            else:
-                ll_am = _am_loglik(inputs.am_obs - am_sub, noise, cfg)
+            ll_am = _am_loglik(inputs.am_obs - am_sub, noise, cfg)
             ll_subject = ll_subject + ll_am
             total = total + ll_am.sum()
         else:
@@ -556,8 +489,6 @@ def posture_loglik(batched, theta, inputs: ModelInputs, cfg: RunConfig, noise: d
 
 def _am_loglik(resid, noise: dict, cfg: RunConfig):
     """Apparent-mass residuals (..., F_am) -> log density summed over frequency."""
-    if cfg.discrepancy == "ar1":
-        return ar1_loglik(resid, noise["sigma_am"], noise["rho_am"], axis=-1)
     return residual_loglik(resid, noise["sigma_am"], cfg).sum(-1)
 
 
@@ -569,7 +500,6 @@ def make_numpyro_model(response_fn, prior: PopulationPrior, inputs: ModelInputs,
     which is how the deterministic full-length ``tau`` records them.
     """
     n_sub = inputs.body_mass.shape[0]
-    n_par = prior.loc.shape[0]
     n_area = inputs.t_obs.shape[-1]
     batched = jax.vmap(response_fn, in_axes=(0, 0, None))
 
@@ -578,8 +508,7 @@ def make_numpyro_model(response_fn, prior: PopulationPrior, inputs: ModelInputs,
         theta = sample_subject_effects(mu, inputs.centred, inputs.varying, prior.tau_scale, n_sub, inputs.shear,
                                        inputs.shear_ref, inputs.pairs, inputs.whiten)
         numpyro.deterministic("theta", theta)
-        noise = sample_noise_scales(cfg, (), n_area, inputs.am_obs is not None,
-                                    am_subjects=inputs.am_subject_basis is not None)
+        noise = sample_noise_scales(cfg, (), n_area, inputs.am_obs is not None)
         if cfg.toe_resonance_per_subject:
             noise = sample_subject_toe_resonance(noise, n_sub)
         ll_subject, total = posture_loglik(batched, theta, inputs, cfg, noise)

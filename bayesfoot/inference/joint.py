@@ -34,7 +34,6 @@ from bayesfoot.inference.hierarchical import (
     pair_values_from_theta,
     stack_posture_pairs,
     subject_site,
-    transmissibility_noise_scale,
 )
 from bayesfoot.inference.layout import design_layout
 from bayesfoot.inference.lsq import fit_lsq
@@ -47,6 +46,7 @@ from bayesfoot.inference.observations import (
 from bayesfoot.inference.priors import PopulationPrior, population_prior
 from bayesfoot.inference.progress import say, stage
 from bayesfoot.inference.run import (
+    LSQ_NOISE_PASSES,
     POSTERIOR_DIMS,
     SamplerSetup,
     am_discrepancy_coords,
@@ -56,9 +56,8 @@ from bayesfoot.inference.run import (
     initial_inverse_mass,
     log_layout,
     lsq_errors,
-    lsq_noise_passes,
     lsq_toe_values,
-    noise_level,
+    noise_start,
     observed_group,
     population_informed,
     posterior_predictive,
@@ -74,7 +73,7 @@ from bayesfoot.inference.verdict import stamp_diagnostics
 from bayesfoot.models import POSTURES, get_model
 
 #: posterior variables that carry a posture dimension (after chain, draw) in a joint run
-PER_POSTURE = ("mu", "theta", "sigma_t", "sigma_am", "gain_sd", "gain_slope_sd", "rho_t", "rho_am", "toe_fr_hz",
+PER_POSTURE = ("mu", "theta", "sigma_t", "sigma_am", "gain_sd", "gain_slope_sd", "toe_fr_hz",
                "toe_zeta", "toe_fr_subject_hz", "toe_zeta_subject", am_discrepancy.SITE)
 #: posterior variables that every posture's predictive uses as they are (the subjects' toe spreads)
 SHARED_BY_POSTURES = ("toe_fr_sd", "toe_zeta_sd")
@@ -123,11 +122,10 @@ def prepare_joint_sampler(
             stage(log, f"least-squares start, {p} ({len(o.subjects)} subjects)")
             lsq.append(fit_lsq(o, cfg.model, p, bound_factor=cfg.prior_n, use_apparent_mass=use_am,
                                area_mask=area_mask, toe_factor=cfg.toe_resonance,
-                               noise_passes=lsq_noise_passes(cfg), relative_noise=cfg.noise_scale == "relative"))
+                               noise_passes=LSQ_NOISE_PASSES))
     lsq_seconds = time.perf_counter() - t0
     # a shared subject effect is sampled centred when the design of any posture pins it down
-    noise = ([noise_level(*lsq_errors(r), transmissibility_noise_scale(o, cfg)) for r, o in zip(lsq, obs)]
-             if lsq else None)
+    noise = [noise_start(*lsq_errors(r)) for r in lsq] if lsq else None
     design_sd, centring, varying, centred, pairs = design_layout(
         cfg.model, postures, [(o.freqs, o.freqs_am if use_am and o.am_per_subject else np.zeros(0)) for o in obs],
         area_mask, cfg.tau_scale, cfg.pooled, noise)
@@ -142,7 +140,7 @@ def prepare_joint_sampler(
         theta = np.array([[f.theta for f in r.subjects] for r in lsq])  # (n_post, S, P)
         mu_p = theta.mean(axis=1)
         theta_ref = mu_p[0] + (theta - mu_p[:, None, :]).mean(axis=0)  # shared deviations about the reference
-        eps = np.array([[f.epsilon_noise for f in r.subjects] for r in lsq])
+        eps = np.array([[f.epsilon for f in r.subjects] for r in lsq])
         am_eps = np.array([[f.epsilon_am for f in r.subjects] for r in lsq]) if use_am else np.array([np.nan])
         toe = [lsq_toe_values(r) for r in lsq]
         init = start_from_fits(theta_ref, eps, am_eps, prior, varying, centred, cfg.discrepancy, cfg.toe_resonance,
@@ -287,8 +285,7 @@ def calibrate_joint(
     spread = new_subject_spread(samples["tau"], samples.get("omega"))
     predictive = _stack([
         posterior_predictive(cfg.model, p, posture_samples(post, i) | {"tau": spread}, o, freqs_full,
-                             cfg.predictive_draws, cfg.seed + 7919 * i, setup.use_am,
-                             transmissibility_noise_scale(o, cfg), estimator_nodes(o, cfg))
+                             cfg.predictive_draws, cfg.seed + 7919 * i, setup.use_am, estimator_nodes(o, cfg))
         for i, (p, o) in enumerate(zip(postures, obs))], postures)
     observed = _stack([observed_group(o, setup.use_am) for o in obs], postures)
     timings = {"lsq_seconds": setup.lsq_seconds, "sampling_seconds": t_sample,

@@ -11,8 +11,7 @@ soft-tissue factor (``bayesfoot.models.soft_tissue``) with its own f_r and ζ, s
 the toes' data can be fitted and their information enters the Laplace sds.
 
 With ``noise_passes`` (the sampler's start) each area and the apparent mass is weighted by
-its estimated noise, as the likelihood weights them (with ``relative_noise``, each datum also by
-1/|T_obs|, as the likelihood's relative noise scale does). The thesis's fit (``bayesfoot fit``)
+its estimated noise, as the likelihood weights them. The thesis's fit (``bayesfoot fit``)
 weights every residual alike, so the block with the largest misfit in its own units
 dominates it: on the bundled SYNTHETIC cohort that is the normalised apparent mass, whose
 misfit is tens of times the transmissibilities' (BENCHMARKS.md §2).
@@ -27,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.optimize import least_squares
 
-from bayesfoot.inference.observations import Observations, relative_noise_scale
+from bayesfoot.inference.observations import Observations
 from bayesfoot.inference.priors import toe_resonance_prior
 from bayesfoot.models import get_model
 from bayesfoot.models.soft_tissue import with_soft_tissue
@@ -50,7 +49,6 @@ class LsqFit(NamedTuple):
     at_bound: tuple[str, ...]  # parameters that ended on a bound
     success: bool
     toe: np.ndarray = np.zeros(0)  # (log f_r, log ζ) of the toes' factor with ``toe_factor``, else empty
-    epsilon_noise: np.ndarray = np.zeros(0)  # (A,) ε of the residuals in noise units: over |T_obs| if relative, else ε
 
 
 class LsqResult(NamedTuple):
@@ -131,27 +129,23 @@ def block_noise(t_model: np.ndarray, t_obs: np.ndarray, am_model: np.ndarray, am
 
 
 def _one_fit(resid, jac, fn, theta0, lo, hi, names, mass, t_obs, am_obs, freqs, freqs_am, fitted,
-             am_weight: float = 1.0, noise_passes: int = 0, relative_noise: bool = False) -> LsqFit:
+             am_weight: float = 1.0, noise_passes: int = 0) -> LsqFit:
     """One bounded fit; ``theta0``, ``lo``, ``hi`` are (P,) or, with the toes' factor, (P + 2,).
 
     ``noise_passes`` = 0: every residual has weight 1 (the apparent mass ``am_weight``), the thesis's method.
     ``noise_passes`` = N > 0: the first fit is of the transmissibility alone; each of the N refits then weights
     every area and the apparent mass by 1/(its r.m.s. residual at the previous fit), the noise scales the
     sampler's likelihood estimates, so that no block outweighs the others by its units or its misfit.
-    ``relative_noise``: the noise passes' weights and ``epsilon_noise`` measure the transmissibility's residuals in
-    units of the datum's own gain |T_obs| (observations.relative_noise_scale), as the likelihood's relative noise
-    scale does.
     """
     n_t, n_par = len(freqs), len(names)
     f_all = jnp.asarray(np.concatenate([freqs, freqs_am]))
-    scale = relative_noise_scale(t_obs) if relative_noise else np.ones(t_obs.shape)
     w_area, w_am = np.ones((n_t, len(fitted))), (0.0 if noise_passes else am_weight)
     x = np.clip(theta0, lo + 1e-9, hi - 1e-9)
     for k in range(noise_passes + 1):
         if k:
             t, am = (np.asarray(v) for v in fn(x, mass, f_all))
-            sig_t, sig_am = block_noise(t[:n_t] / scale, t_obs / scale, am[n_t:], am_obs, fitted)
-            w_area = 1 / (scale[:, fitted] * np.maximum(sig_t, NOISE_FLOOR))
+            sig_t, sig_am = block_noise(t[:n_t], t_obs, am[n_t:], am_obs, fitted)
+            w_area = np.ones((n_t, len(fitted))) / np.maximum(sig_t, NOISE_FLOOR)
             w_am = 1 / max(sig_am, NOISE_FLOOR) if len(am_obs) else 0.0
         sol = least_squares(
             lambda th, *a: np.asarray(resid(th, *a)),
@@ -173,9 +167,8 @@ def _one_fit(resid, jac, fn, theta0, lo, hi, names, mass, t_obs, am_obs, freqs, 
     tol = 1e-6
     labels = tuple(names) + tuple(toe_resonance_prior())[: sol.x.size - n_par]
     bound = tuple(n for n, v, a, b in zip(labels, sol.x, lo, hi) if v <= a + tol or v >= b - tol)
-    eps_noise = thesis_epsilon(np.asarray(t[:n_t]) / scale, t_obs / scale)
     return LsqFit(sol.x[:n_par], eps, eps_am, float(sol.cost), sd, fisher, bound, bool(sol.success),
-                  sol.x[n_par:], eps_noise)
+                  sol.x[n_par:])
 
 
 def fit_lsq(
@@ -190,7 +183,6 @@ def fit_lsq(
     area_mask: np.ndarray | None = None,
     toe_factor: bool = False,
     noise_passes: int = 0,
-    relative_noise: bool = False,
 ) -> LsqResult:
     """Bounded least squares on the averaged response and on each subject.
 
@@ -201,8 +193,7 @@ def fit_lsq(
     reported for every area). ``toe_factor``: fit the toes' soft-tissue factor too (each fit its
     own f_r and ζ, in ``LsqFit.toe``), when the toes are fitted. ``noise_passes`` > 0: weight each area and
     the apparent mass by its estimated noise (``_one_fit``), as the sampler's likelihood does; 0 (the default)
-    is the thesis's unweighted fit. ``relative_noise``: measure the transmissibility's residuals relative to each
-    datum's gain, for the noise passes' weights and ``epsilon_noise`` (``_one_fit``).
+    is the thesis's unweighted fit.
     """
     m = get_model(model)
     v0 = m.default_log_params(posture) if theta0 is None else np.asarray(theta0, float)
@@ -221,7 +212,7 @@ def fit_lsq(
     empty = np.zeros(0, complex)
     fit = lambda th0, mass, t, am: _one_fit(  # noqa: E731
         resid, jac, fn, th0, lo, hi, m.param_names, mass, t, am if use_am else empty, obs.freqs, freqs_am,
-        np.flatnonzero(mask), am_weight, noise_passes, relative_noise,
+        np.flatnonzero(mask), am_weight, noise_passes,
     )
     average = fit(v0, float(obs.body_mass.mean()), obs.t.mean(axis=0), am_mean)
     subjects = []

@@ -130,18 +130,6 @@ def frf_note(frf_correction: bool, obs: Observations, band_hz: tuple[float, floa
     return band_edge_note(band_hz, data_freqs)
 
 
-#: with a relative noise scale, a datum's gain counts as at least this fraction of its area's median gain
-RELATIVE_SCALE_FLOOR = 0.05
-
-
-def relative_noise_scale(t: np.ndarray) -> np.ndarray:
-    """|t| of complex transmissibilities (..., A), floored at ``RELATIVE_SCALE_FLOOR`` of each area's median |t|:
-    the sd of each datum's noise in units of its area's relative noise scale (``noise_scale`` "relative")."""
-    gain = np.abs(t)
-    floor = RELATIVE_SCALE_FLOOR * np.median(gain.reshape(-1, gain.shape[-1]), axis=0)
-    return np.maximum(gain, floor)
-
-
 def fitted_area_mask(areas: tuple[str, ...], exclude: tuple[str, ...]) -> np.ndarray:
     """(A,) 1.0 for the areas the likelihood fits, 0.0 for the excluded ones (validated by name)."""
     unknown = [a for a in exclude if a not in areas]

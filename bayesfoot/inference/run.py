@@ -26,7 +26,6 @@ from bayesfoot.inference.hierarchical import (
     TOE_SUBJECT_SITES,
     ModelInputs,
     Whitening,
-    ar1_complex_noise,
     estimator_nodes,
     make_numpyro_model,
     model_inputs,
@@ -38,7 +37,7 @@ from bayesfoot.inference.hierarchical import (
     through_estimator,
     tilde_from_theta,
     toe_subject_site,
-    transmissibility_noise_scale,
+    white_complex_noise,
     whitened_from_theta,
 )
 from bayesfoot.inference.layout import DesignLayout, design_layout
@@ -65,14 +64,9 @@ from bayesfoot.models.soft_tissue import with_soft_tissue
 
 #: ``--posture all``: one joint model of every posture in the data
 ALL_POSTURES = "all"
-#: refits of the noise-weighted least-squares start (``lsq_weighting`` "noise"); on the bundled SYNTHETIC cohort
+#: refits of the noise-weighted least-squares start; on the bundled SYNTHETIC cohort
 #: one, two or three gave the same Laplace sds within 6 % (BENCHMARKS.md §2)
 LSQ_NOISE_PASSES = 2
-
-
-def lsq_noise_passes(cfg: RunConfig) -> int:
-    """``fit_lsq``'s ``noise_passes`` for this run's ``lsq_weighting``."""
-    return LSQ_NOISE_PASSES if cfg.lsq_weighting == "noise" else 0
 
 
 def file_sha256(path: str | os.PathLike) -> str:
@@ -112,17 +106,17 @@ def population_informed(lsq: LsqResult | None, prior_scale: np.ndarray,
 def run_layout(obs: Observations, cfg: RunConfig, area_mask: np.ndarray, use_am: bool,
                lsq: LsqResult | None = None) -> DesignLayout:
     """The design's layout (:mod:`.layout`) on this run's frequencies and fitted areas, at the noise level of the
-    least-squares residuals (:func:`noise_level`; the nominal one without ``lsq``); the apparent mass counts
+    least-squares residuals (:func:`noise_start`; the nominal one without ``lsq``); the apparent mass counts
     where it is measured per subject."""
     freqs_am = obs.freqs_am if use_am and obs.am_per_subject else np.zeros(0)
-    noise = None if lsq is None else [noise_level(*lsq_errors(lsq), transmissibility_noise_scale(obs, cfg))]
+    noise = None if lsq is None else [noise_start(*lsq_errors(lsq))]
     return design_layout(cfg.model, (cfg.posture,), [(obs.freqs, freqs_am)], area_mask, cfg.tau_scale, cfg.pooled,
                          noise)
 
 
 def lsq_errors(lsq: LsqResult) -> tuple[np.ndarray, np.ndarray]:
-    """The fits' errors ε (S, A) in the likelihood's noise units and ε_am (S,) (LsqFit.epsilon_noise, epsilon_am)."""
-    return (np.array([f.epsilon_noise for f in lsq.subjects]), np.array([f.epsilon_am for f in lsq.subjects]))
+    """The fits' errors ε (S, A) and ε_am (S,) (LsqFit.epsilon, epsilon_am)."""
+    return (np.array([f.epsilon for f in lsq.subjects]), np.array([f.epsilon_am for f in lsq.subjects]))
 
 
 def noise_start(eps: np.ndarray, am_eps: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
@@ -132,14 +126,6 @@ def noise_start(eps: np.ndarray, am_eps: np.ndarray) -> tuple[np.ndarray, np.nda
     sigma_t = np.clip(eps.mean(axis=-2) / np.sqrt(2), 1e-3, None)
     sigma_am = np.clip(am_eps.mean(axis=-1) / np.sqrt(2), 1e-3, None) if np.all(np.isfinite(am_eps)) else None
     return sigma_t, sigma_am
-
-
-def noise_level(eps: np.ndarray, am_eps: np.ndarray, t_scale: np.ndarray) -> tuple[np.ndarray, float | None]:
-    """One posture's noise sd per real or imaginary part, (σ_t (A,) per area, σ_am or None), in data units: the
-    :func:`noise_start` of the fits' errors ε (S, A), ε_am (S,), times each area's median ``t_scale``
-    (S, F, A; hierarchical.transmissibility_noise_scale)."""
-    sigma_t, sigma_am = noise_start(eps, am_eps)
-    return sigma_t * np.median(t_scale, axis=(0, 1)), None if sigma_am is None else float(sigma_am)
 
 
 def initial_values(
@@ -188,7 +174,7 @@ def start_from_fits(
     toe_start: np.ndarray | None = None, pairs: tuple = (), whiten: Whitening | None = None,
 ) -> dict:
     """Initial values from per-subject fits: θ (S, P); errors ε (..., S, A) in the likelihood's noise units
-    (LsqFit.epsilon_noise) and ε_am (..., S).
+    (LsqFit.epsilon) and ε_am (..., S).
 
     Leading axes of ε and ε_am (postures of a joint model) give noise scales per posture.
     ``am_basis``: basis functions of the apparent-mass discrepancy (0 without it), started at δ = 0.
@@ -215,23 +201,9 @@ def start_from_fits(
         for i, (site, (loc, _)) in enumerate(toe_resonance_prior().items()):
             start = loc if toe_start is None else np.median(toe_start[..., i], axis=-1)
             init[site] = np.broadcast_to(np.exp(start), sigma_t.shape[:-1]).copy()
-    if discrepancy == "ar1":
-        init["rho_t"] = np.full(sigma_t.shape, 0.5)
-        if "sigma_am" in init:
-            init["rho_am"] = np.full(np.shape(init["sigma_am"]), 0.5)
     if am_basis and "sigma_am" in init:
         init[am_discrepancy.SITE] = np.zeros(np.shape(init["sigma_am"]) + (am_basis, 2))
     return init
-
-
-def with_am_subject_start(init: dict, lsq: LsqResult, obs: Observations, cfg: RunConfig, basis: np.ndarray) -> dict:
-    """``init`` with σ_am and τ_δ of ``am_discrepancy_subject`` started from the subjects' least-squares curves
-    (am_discrepancy.subject_start): the fits' apparent-mass misfit is mostly what δ_s absorbs, not noise."""
-    fn = jax.vmap(get_model(cfg.model).response_function(cfg.posture), in_axes=(0, 0, None))
-    theta = np.array([f.theta for f in lsq.subjects])
-    _, am = fn(jnp.asarray(theta), jnp.asarray(obs.body_mass), jnp.asarray(obs.freqs_am))
-    sigma, tau = am_discrepancy.subject_start(obs.am, np.asarray(am), basis)
-    return init | {"sigma_am": np.float64(sigma), am_discrepancy.SUBJECT_SD_SITE: np.float64(tau)}
 
 
 #: starting variance of every toe-resonance site in the dense mass (log scale; the prior sds are 0.12 for f_r and 0.6
@@ -330,14 +302,13 @@ def toe_predictive_values(samples: dict, take, n: int, n_sub: int):
 
 def posterior_predictive(
     model: str, posture: str, samples: dict, obs: Observations, freqs_full: np.ndarray,
-    n_keep: int, seed: int, use_am: bool, noise_scale: np.ndarray | None = None,
+    n_keep: int, seed: int, use_am: bool,
     estimator: tuple[np.ndarray, np.ndarray | None] | None = None,
 ) -> xr.Dataset:
     """Thinned posterior predictive, stored as float32 real/imaginary parts.
 
-    Per kept draw: replicated observations (model + noise of the run's noise model,
-    AR(1) over frequency when the run has ``rho_t``, each datum's sd σ_t times its ``noise_scale`` (S, F, A),
-    hierarchical.transmissibility_noise_scale; without it σ_t) in the band, about what the H1 estimator measures
+    Per kept draw: replicated observations (model + white noise of sd σ_t per real or imaginary part) in the
+    band, about what the H1 estimator measures
     of the subject's model where the run models it (``estimator``: hierarchical.estimator_nodes's nodes and
     stencil; that expectation is also stored, as ``t_expected``), else about the model itself; noise-free
     model curves per subject, their cohort mean, and a new subject drawn from the
@@ -362,13 +333,12 @@ def posterior_predictive(
     mean_mass = jnp.full((1,), float(obs.body_mass.mean()))
 
     toe = obs.areas.index("toes") if "toe_fr_hz" in samples else -1
-    scale = jnp.ones(obs.t.shape) if noise_scale is None else jnp.asarray(noise_scale)
     with_delta = use_am and am_discrepancy.SITE in samples
     basis = jnp.asarray(am_discrepancy.spline_basis(freqs_am, samples[am_discrepancy.SITE].shape[-2])
                         if with_delta else np.zeros((len(freqs_am), 1)))
 
     def one(args):
-        theta, mu, tau, sigma_t, rho_t, toe_fr, toe_zeta, toe_new, delta_w, key = args
+        theta, mu, tau, sigma_t, toe_fr, toe_zeta, toe_new, delta_w, key = args
         k1, k2, k3 = jax.random.split(key, 3)
         t, am = fn(theta, mass, f_all)
         t_new, am_new = fn((mu + tau * jax.random.normal(k1, mu.shape))[None], mean_mass, f_all)
@@ -377,7 +347,7 @@ def posterior_predictive(
             t = with_soft_tissue(t, f_all, toe, toe_fr[:, None], toe_zeta[:, None])
             t_new = with_soft_tissue(t_new, f_all, toe, fr_new, zeta_new)
         shape = (theta.shape[0], band_idx.shape[0], t.shape[-1])
-        noise = ar1_complex_noise(k2, shape, sigma_t, rho_t) * scale
+        noise = white_complex_noise(k2, shape, sigma_t)
         am_factor = am_discrepancy.factor(basis, delta_w) if with_delta else 1.0
         t_full, am_sub, am_new = t[:, :n_full], am[:, n_t:] * am_factor, am_new[0, n_t:] * am_factor
         t_band = (t_full[:, band_idx] if stencil is None
@@ -389,11 +359,10 @@ def posterior_predictive(
         return jnp.asarray(samples[name][:, draw_idx]).reshape((-1,) + samples[name].shape[2:])
 
     keys = jax.random.split(jax.random.PRNGKey(seed + 1), n_chain * len(draw_idx))
-    rho = take("rho_t") if "rho_t" in samples else jnp.zeros_like(take("sigma_t"))
     toe_fr, toe_zeta, toe_new = toe_predictive_values(samples, take, len(keys), len(obs.subjects))
     delta_w = take(am_discrepancy.SITE) if with_delta else jnp.zeros((len(keys), 1, 2))
     res = jax.jit(lambda a: jax.lax.map(one, a))(
-        (take("theta"), take("mu"), take("tau"), take("sigma_t"), rho, toe_fr, toe_zeta, toe_new, delta_w, keys))
+        (take("theta"), take("mu"), take("tau"), take("sigma_t"), toe_fr, toe_zeta, toe_new, delta_w, keys))
     arr = {k: np.asarray(v).reshape((n_chain, len(draw_idx)) + v.shape[1:]) for k, v in zip(PREDICTIVE_KEYS, res)}
     coords = {
         "chain": np.arange(n_chain), "draw": draw_idx, "subject": list(obs.subjects), "area": list(obs.areas),
@@ -462,14 +431,11 @@ def prepare_sampler(
     elif cfg.init == "lsq":
         stage(log, f"least-squares start ({len(obs.subjects)} subjects)")
         lsq = fit_lsq(obs, cfg.model, cfg.posture, bound_factor=cfg.prior_n, use_apparent_mass=use_am,
-                      area_mask=area_mask, toe_factor=cfg.toe_resonance, noise_passes=lsq_noise_passes(cfg),
-                      relative_noise=cfg.noise_scale == "relative")
+                      area_mask=area_mask, toe_factor=cfg.toe_resonance, noise_passes=LSQ_NOISE_PASSES)
     lsq_seconds = time.perf_counter() - t0
     design_sd, centring, varying, centred, (pairs,) = run_layout(obs, cfg, area_mask, use_am, lsq)
     whiten = Whitening(design_sd[varying], prior.loc[varying])
     inputs = model_inputs(obs, cfg, centred, varying, pairs, whiten)
-    if cfg.am_discrepancy_subject and use_am and not obs.am_per_subject:
-        log("note: --am-discrepancy-subject changes nothing here: the data hold the cohort-mean apparent mass only")
     model_fn = make_numpyro_model(m.response_function(cfg.posture), prior, inputs, cfg)
     init = None
     if lsq is not None:
@@ -477,8 +443,6 @@ def prepare_sampler(
                               cfg.am_discrepancy_basis if cfg.am_discrepancy else 0, inputs.pairs, whiten)
         if cfg.toe_resonance_per_subject:
             init = with_subject_toe_start(init, len(obs.subjects), lsq_toe_values(lsq))
-        if inputs.am_subject_basis is not None:
-            init = with_am_subject_start(init, lsq, obs, cfg, np.asarray(inputs.am_subject_basis))
     shear = None
     if cfg.shear:
         model_fn, init, shear = apply_shear(
@@ -501,9 +465,9 @@ def prepare_sampler(
 POSTERIOR_DIMS = {"mu": ["parameter"], "tau": ["parameter"], "omega": ["parameter"],
                   "theta": ["subject", "parameter"], "sigma_t": ["area"], "sigma_am": [],
                   "gain_sd": ["area"], "gain_slope_sd": ["area"],
-                  "rho_t": ["area"], "rho_am": [], "toe_fr_hz": [], "toe_zeta": [], "toe_fr_sd": [], "toe_zeta_sd": [],
+                  "toe_fr_hz": [], "toe_zeta": [], "toe_fr_sd": [], "toe_zeta_sd": [],
                   "toe_fr_subject_hz": ["subject"], "toe_zeta_subject": ["subject"],
-                  am_discrepancy.SITE: ["am_basis_hz", "part"], am_discrepancy.SUBJECT_SD_SITE: []}
+                  am_discrepancy.SITE: ["am_basis_hz", "part"]}
 
 
 def am_discrepancy_coords(obs: Observations, cfg: RunConfig) -> dict:
@@ -701,7 +665,7 @@ def with_chosen_components(ds: xr.Dataset, cfg: RunConfig, source: str, log: Cal
     if not any(components.compared(cfg, per_posture[0][1], area_mask, use_am)):
         return cfg, None, None
     stage(log, "choosing the optional components (least squares with and without them)")
-    choice, fits = components.choose_components(cfg, per_posture, area_mask, use_am, lsq_noise_passes(cfg))
+    choice, fits = components.choose_components(cfg, per_posture, area_mask, use_am, LSQ_NOISE_PASSES)
     log(components.describe(choice))
     return cfg.with_components(choice.chosen), choice, fits
 
@@ -730,8 +694,7 @@ def calibrate_posture(ds: xr.Dataset, cfg: RunConfig, source: str, data_sha256: 
         constant["mu_informed"] = xr.DataArray(setup.mu_informed.astype(int), dims=["parameter"])
     stage(log, f"predictive ({cfg.predictive_draws} thinned draws)")
     predictive = posterior_predictive(cfg.model, cfg.posture, samples, obs, ds["frequency"].values.astype(float),
-                                      cfg.predictive_draws, cfg.seed, setup.use_am,
-                                      transmissibility_noise_scale(obs, cfg), estimator_nodes(obs, cfg))
+                                      cfg.predictive_draws, cfg.seed, setup.use_am, estimator_nodes(obs, cfg))
     timings = {"lsq_seconds": setup.lsq_seconds, "sampling_seconds": t_sample,
                "total_seconds": time.perf_counter() - t0}
     idata = assemble(

@@ -17,12 +17,12 @@ from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.hierarchical import SUBJECT_SITE_PREFIX, subject_site, toe_subject_site
 from bayesfoot.inference.progress import ChainMonitor, Report, progress_mode
 
-POPULATION_SITES = ("mu", "tau", "sigma_t", "sigma_am", "gain_sd", "gain_slope_sd", "rho_t", "rho_am", "toe_fr_hz",
-                    "toe_zeta", "toe_fr_sd", "toe_zeta_sd", "am_delta", "am_subject_sd", "omega")
+POPULATION_SITES = ("mu", "tau", "sigma_t", "sigma_am", "gain_sd", "gain_slope_sd", "toe_fr_hz",
+                    "toe_zeta", "toe_fr_sd", "toe_zeta_sd", "am_delta", "omega")
 POPULATION_BLOCK = ("mu", "tau_re", "sigma_t")
 #: further sites of the dense population block, in this order, when the model has them
-OPTIONAL_POPULATION_SITES = ("sigma_am", "gain_sd", "gain_slope_sd", "rho_t", "rho_am", "toe_fr_hz", "toe_zeta",
-                             "toe_fr_sd", "toe_zeta_sd", "am_delta", "am_subject_sd", "delta",
+OPTIONAL_POPULATION_SITES = ("sigma_am", "gain_sd", "gain_slope_sd", "toe_fr_hz", "toe_zeta",
+                             "toe_fr_sd", "toe_zeta_sd", "am_delta", "delta",
                              "omega_re")
 #: sample_stats field of a float32 run (inference.precision): per draw, |log-likelihood as the sampler computed it
 #: − in float64| [nats]

@@ -154,10 +154,7 @@ def _noise_lines(idata: az.InferenceData, posture: str | None) -> list[str]:
     post = idata.posterior
     sig = _at_posture(post["sigma_t"], posture).median(("chain", "draw")).values
     areas = [str(a) for a in post["area"].values]
-    cfg = _run_config(post)
-    relative = cfg is not None and cfg.noise_scale == "relative"
-    lines = [("noise scale (median) per area, as a fraction of each datum's gain |T|: " if relative
-              else "noise scale (median) per area: ") + ", ".join(f"{a} {s:.4f}" for a, s in zip(areas, sig))]
+    lines = ["noise scale (median) per area: " + ", ".join(f"{a} {s:.4f}" for a, s in zip(areas, sig))]
     if "sigma_am" in post:
         lines.append(f"noise scale apparent mass: {float(_at_posture(post['sigma_am'], posture).median()):.4f}")
     if "toe_fr_hz" in post:
@@ -206,10 +203,6 @@ def _am_discrepancy_line(idata: az.InferenceData, posture: str | None) -> str:
     lo, hi = int(np.argmin(gain)), int(np.argmax(gain))
     line = (f"apparent-mass discrepancy: model gain |1 + delta| from {gain[lo]:.3f} ({f[lo]:g} Hz) to "
             f"{gain[hi]:.3f} ({f[hi]:g} Hz)")
-    if am_discrepancy.SUBJECT_SD_SITE in idata.posterior:
-        q = _at_posture(idata.posterior[am_discrepancy.SUBJECT_SD_SITE], posture).quantile([0.05, 0.5, 0.95]).values
-        line += (f"; each subject's own, integrated out: spline-weight sd {q[1]:.3f} [{q[0]:.3f}, {q[2]:.3f}]"
-                 " (not in the stored subject curves)")
     return line
 
 

@@ -51,14 +51,9 @@ def _likelihood(c: RunConfig) -> str:
     return "normal" if c.likelihood == "normal" else f"Student-t, ν = {c.student_df:g}"
 
 
-def _noise(c: RunConfig) -> str:
-    return ("absolute: one sd per area over the band" if c.noise_scale == "absolute"
-            else "relative: sd per area × the datum's gain |T|")
-
-
 def _discrepancy(c: RunConfig) -> str:
-    return {"none": "none (independent noise)", "gain": "gain: a complex gain error per subject and area",
-            "ar1": "AR(1) residuals over frequency"}[c.discrepancy]
+    return {"none": "none (independent noise)",
+            "gain": "gain: a complex gain error per subject and area"}[c.discrepancy]
 
 
 def _am_discrepancy(c: RunConfig) -> str:
@@ -68,11 +63,6 @@ def _am_discrepancy(c: RunConfig) -> str:
             f"{c.am_discrepancy_sd:g}, shared by the subjects" + (" of a posture" if _joint(c) else ""))
 
 
-def _am_subject(c: RunConfig) -> str | None:
-    if not c.am_discrepancy:
-        return None
-    return (f"on: each subject's own 1 + δ_s(f), {c.am_discrepancy_subject_basis} splines, integrated out"
-            if c.am_discrepancy_subject else "off")
 
 
 def _toes(c: RunConfig) -> str:
@@ -99,7 +89,7 @@ def _mass(c: RunConfig) -> str:
 def _init(c: RunConfig) -> str:
     if c.init == "prior":
         return "from the prior"
-    return f"from the least-squares fits ({'noise' if c.lsq_weighting == 'noise' else 'equal'}-weighted)"
+    return "from the noise-weighted least-squares fits"
 
 
 def _extra(c: RunConfig) -> str | None:
@@ -116,8 +106,6 @@ CONFIG_ROWS: tuple[Row, ...] = (
     ("model", "toe resonance", ("toe_resonance", "toe_resonance_per_subject"), _toes),
     ("model", "apparent-mass discrepancy", ("am_discrepancy", "am_discrepancy_basis", "am_discrepancy_sd"),
      _am_discrepancy),
-    ("model", "subjects' apparent-mass discrepancy", ("am_discrepancy_subject", "am_discrepancy_subject_basis"),
-     _am_subject),
     ("model", "random effects", ("pooled",), _random_effects),
     ("model", "posture deviation", ("posture_deviation",),
      lambda c: ("on: each subject's own deviation per posture" if c.posture_deviation else "off")
@@ -125,7 +113,6 @@ CONFIG_ROWS: tuple[Row, ...] = (
     ("model", "posture effect prior sd", ("posture_effect_scale",),
      lambda c: f"{c.posture_effect_scale:g} (log)" if _joint(c) else None),
     ("likelihood", "likelihood", ("likelihood", "student_df"), _likelihood),
-    ("likelihood", "noise scale", ("noise_scale",), _noise),
     ("likelihood", "residual discrepancy", ("discrepancy",), _discrepancy),
     ("likelihood", "FRF correction", ("frf_correction",),
      lambda c: "on: E[H1] of the model where the data give the H1 kernel moments" if c.frf_correction else "off"),
@@ -139,7 +126,7 @@ CONFIG_ROWS: tuple[Row, ...] = (
     ("sampler", "mass matrix", ("dense_mass", "dense_population", "regularize_mass"), _mass),
     ("sampler", "shear of the subject coordinates", ("shear",), lambda c: on_off(c.shear)),
     ("sampler", "precision", ("precision",), lambda c: c.precision),
-    ("sampler", "start", ("init", "lsq_weighting"), _init),
+    ("sampler", "start", ("init",), _init),
     ("sampler", "seed", ("seed",), lambda c: str(c.seed)),
     ("sampler", "predictive draws", ("predictive_draws",), lambda c: str(c.predictive_draws)),
     ("sampler", "other options", ("extra",), _extra),

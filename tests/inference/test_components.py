@@ -36,7 +36,7 @@ def test_the_choice_fits_are_the_sampler_start_under_the_chosen_configuration(us
     for a, b in zip(fits[0].subjects, fresh.lsq.subjects, strict=True):
         np.testing.assert_array_equal(a.theta, b.theta)
         np.testing.assert_array_equal(a.toe, b.toe)
-        np.testing.assert_array_equal(a.epsilon_noise, b.epsilon_noise)
+        np.testing.assert_array_equal(a.epsilon, b.epsilon)
     lines = []
     reused = prepare_sampler(ds, cfg, source="toes", log=lines.append, lsq_start=fits[0])
     assert reused.lsq is fits[0] and any("the component choice's fits" in line for line in lines)

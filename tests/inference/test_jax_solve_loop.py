@@ -55,16 +55,7 @@ MODEL_LOOP = textwrap.dedent(
 )
 
 
-AM_SUBJECT_LOOP = MODEL_LOOP.replace(
-    "return jnp.sum(jnp.abs(t - 1.0) ** 2) + jnp.sum(jnp.abs(am - 1.0) ** 2)",
-    "from bayesfoot.inference import am_discrepancy as amd\n"
-    "    basis = jnp.asarray(amd.spline_basis(np.asarray(f_am), 6))\n"
-    "    return jnp.sum(jnp.abs(t - 1.0) ** 2) - amd.subject_marginal_loglik(am - 1.0, am, basis, 0.1, 0.2).sum()",
-)
-
-
-@pytest.mark.parametrize("script", [TWO_SOLVES, MODEL_LOOP, AM_SUBJECT_LOOP],
-                         ids=["two-batched-solves", "fas8-likelihood", "fas8-likelihood-am-subject-cholesky"])
+@pytest.mark.parametrize("script", [TWO_SOLVES, MODEL_LOOP], ids=["two-batched-solves", "fas8-likelihood"])
 def test_grad_of_two_solves_in_jitted_loop_finishes(script):
     try:
         proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=240)

@@ -41,35 +41,16 @@ def test_gain_marginal_reduces_to_white_noise_without_gain():
     np.testing.assert_allclose(got, white, rtol=1e-9)
 
 
-def test_ar1_matches_dense_gaussian_with_ar1_covariance():
-    """AR(1) log density equals a dense Gaussian with covariance σ²ρ^|i−j| (real and imag parts)."""
-    from scipy.stats import multivariate_normal
-
-    from bayesfoot.inference.hierarchical import ar1_loglik
-
-    rng = np.random.default_rng(5)
-    n_s, n_f, n_a = 2, 8, 3
-    r = rng.normal(size=(n_s, n_f, n_a)) + 1j * rng.normal(size=(n_s, n_f, n_a))
-    sigma, rho = np.array([0.3, 1.0, 2.0]), np.array([0.0, 0.5, 0.95])
-    got = np.asarray(ar1_loglik(r, sigma, rho))
-    lags = np.abs(np.subtract.outer(np.arange(n_f), np.arange(n_f)))
-    for s in range(n_s):
-        for a in range(n_a):
-            cov = sigma[a] ** 2 * rho[a] ** lags
-            want = sum(multivariate_normal(np.zeros(n_f), cov).logpdf(part[s, :, a]) for part in (r.real, r.imag))
-            np.testing.assert_allclose(got[s, a], want, rtol=1e-10)
-
-
-def test_ar1_noise_has_the_modelled_correlation():
+def test_white_noise_has_the_modelled_sd_and_no_correlation():
     import jax
 
-    from bayesfoot.inference.hierarchical import ar1_complex_noise
+    from bayesfoot.inference.hierarchical import white_complex_noise
 
-    sigma, rho = np.array([0.5, 2.0]), np.array([0.0, 0.8])
-    e = np.asarray(ar1_complex_noise(jax.random.PRNGKey(0), (4000, 30, 2), sigma, rho))
+    sigma = np.array([0.5, 2.0])
+    e = np.asarray(white_complex_noise(jax.random.PRNGKey(0), (4000, 30, 2), sigma))
     for a in range(2):
-        x = e[:, :, a].real
-        np.testing.assert_allclose(x.std(), sigma[a], rtol=0.03)
-        lag1 = np.mean(x[:, 1:] * x[:, :-1]) / x.var()
-        np.testing.assert_allclose(lag1, rho[a], atol=0.03)
+        for x in (e[:, :, a].real, e[:, :, a].imag):
+            np.testing.assert_allclose(x.std(), sigma[a], rtol=0.03)
+            lag1 = np.mean(x[:, 1:] * x[:, :-1]) / x.var()
+            assert abs(lag1) < 0.03
         np.testing.assert_allclose(np.corrcoef(e[:, 5, a].real, e[:, 5, a].imag)[0, 1], 0.0, atol=0.05)

@@ -152,25 +152,28 @@ def test_noise_weighting_keeps_a_misfitted_apparent_mass_from_driving_the_fit(da
     assert 2 * weighted.cost / n_res == pytest.approx(1.0, rel=0.2)  # weighted residuals of unit scale
 
 
-def test_lsq_weighting_option():
+def test_run_options_from_the_command_line_and_from_stored_runs():
     from bayesfoot.cli import build_parser
     from bayesfoot.cli.sample_cmd import run_config_from_args
     from bayesfoot.errors import BayesfootError
     from bayesfoot.inference import RunConfig
-    from bayesfoot.inference.run import LSQ_NOISE_PASSES, lsq_noise_passes
+    from bayesfoot.inference.config import REMOVED_OPTIONS
 
     def cfg(*flags):
         return run_config_from_args(build_parser().parse_args(["sample", *flags]), "backward", (10.0, 100.0))
 
-    assert lsq_noise_passes(cfg()) == LSQ_NOISE_PASSES > 0
-    assert lsq_noise_passes(cfg("--lsq-weighting", "equal")) == 0
-    with pytest.raises(BayesfootError, match="lsq weighting must be one of noise, equal, got 'loud'"):
-        RunConfig(lsq_weighting="loud")
     assert cfg().target_accept == 0.9 and cfg("--target-accept", "0.8").target_accept == 0.8
     assert cfg("--precision", "float32").target_accept == 0.7 and cfg().precision == "float64"
     assert RunConfig.from_json(cfg().to_json()) == cfg()
-    older = {k: v for k, v in json.loads(cfg().to_json()).items() if k not in ("lsq_weighting", "target_accept")}
-    read = RunConfig.from_json(json.dumps(older))  # a run file written before the options: what it was made with
-    assert read.lsq_weighting == "equal" and read.target_accept == 0.85
+    older = {k: v for k, v in json.loads(cfg().to_json()).items() if k != "target_accept"}
+    read = RunConfig.from_json(json.dumps(older))  # a run file written before the option: what it was made with
+    assert read.target_accept == 0.85
+    # a run file written with options since removed reads back without them
+    stored = json.loads(cfg().to_json()) | {"lsq_weighting": "equal", "noise_scale": "relative",
+                                            "am_discrepancy_subject": True, "mass_covariate": True}
+    assert RunConfig.from_json(json.dumps(stored)) == cfg()
+    assert {"lsq_weighting", "noise_scale", "coherence_weighting", "am_discrepancy_subject"} <= set(REMOVED_OPTIONS)
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["sample", "--lsq-weighting", "equal"])
     with pytest.raises(BayesfootError, match="--target-accept must lie between 0 and 1, got 1"):
         RunConfig(target_accept=1.0)

@@ -178,16 +178,17 @@ def test_config_rejects_bad_values():
         RunConfig(prior_n=1.0)
 
 
-def test_ar1_discrepancy_run(options_run_file):
-    """The AR(1) residual model samples its correlations and uses them in the predictive noise (the shared
-    options run, tests/shared_runs.py)."""
+def test_options_run_has_the_gain_discrepancy(options_run_file):
+    """The shared options run (tests/shared_runs.py) samples the gain discrepancy's sds per area beside its other
+    components; a discrepancy needs the normal likelihood."""
     idata = read_run(options_run_file)
-    assert json.loads(idata.posterior.attrs["run_config"])["discrepancy"] == "ar1"
-    rho = idata.posterior["rho_t"]
-    assert rho.dims == ("chain", "draw", "area") and float(rho.min()) > 0 and float(rho.max()) < 1
-    assert idata.posterior["rho_am"].dims == ("chain", "draw")
+    assert json.loads(idata.posterior.attrs["run_config"])["discrepancy"] == "gain"
+    gain = idata.posterior["gain_sd"]
+    assert gain.dims == ("chain", "draw", "area") and float(gain.min()) > 0
     assert "transmissibility_re" in idata.posterior_predictive
-    with pytest.raises(BayesfootError, match="ar1 discrepancy needs the normal likelihood"):
-        RunConfig(discrepancy="ar1", likelihood="student")
+    with pytest.raises(BayesfootError, match="gain discrepancy needs the normal likelihood"):
+        RunConfig(discrepancy="gain", likelihood="student")
+    with pytest.raises(BayesfootError, match="discrepancy must be one of none, gain"):
+        RunConfig(discrepancy="ar1")
 
 

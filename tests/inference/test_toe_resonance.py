@@ -72,7 +72,6 @@ def test_the_joint_model_defaults():
     assert not (joint.toe_resonance or joint.shear or joint.am_discrepancy) and joint.discrepancy == "gain"
     assert joint.posture_deviation and not RunConfig().posture_deviation
     assert RunConfig(posture="all", pooled=("k_c",)).shear  # the shear follows pooled parameters
-    assert joint.lsq_weighting == "noise" == RunConfig().lsq_weighting
     assert joint.target_accept == 0.85 and RunConfig().target_accept == 0.9
     assert joint.draws == 1000 and RunConfig().draws == 1000 and RunConfig(posture="all", draws=20).draws == 20
     assert joint.frequency_stride == 2 == RunConfig().frequency_stride

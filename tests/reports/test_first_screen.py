@@ -165,8 +165,7 @@ def test_default_run_table_shows_the_default_model(run_file):
 
 
 @pytest.mark.parametrize("config, expected, absent", [
-    (dict(use_apparent_mass=False), {"apparent mass": "not fitted", "apparent-mass discrepancy": "off"},
-     ["subjects' apparent-mass discrepancy"]),
+    (dict(use_apparent_mass=False), {"apparent mass": "not fitted", "apparent-mass discrepancy": "off"}, []),
     (dict(toe_resonance=True, toe_resonance_per_subject=False), {"toe resonance": "on, one f_r and ζ for the cohort"},
      []),
     (dict(toe_resonance=True), {"toe resonance": "on, each subject's own f_r and ζ"}, []),
@@ -176,8 +175,7 @@ def test_default_run_table_shows_the_default_model(run_file):
                                                      "(pooled)", "shear of the subject coordinates": "on"}, []),
     (dict(exclude_areas=("toes",)), {"toe resonance": "off",
                                      "areas fitted": "all but toes (predicted, not fitted)"}, []),
-    (dict(discrepancy="ar1", am_discrepancy_subject=False), {"residual discrepancy": "AR(1) residuals over frequency"},
-     []),
+    (dict(discrepancy="none"), {"residual discrepancy": "none (independent noise)"}, []),
     (dict(likelihood="student", student_df=5.0), {"likelihood": "Student-t, ν = 5"}, []),
     (dict(posture="all"), {"posture": "all postures, fitted jointly",
                            "posture deviation": "on: each subject's own deviation per posture",
