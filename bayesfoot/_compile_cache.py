@@ -4,7 +4,7 @@
   ``insole``; never at import) points JAX at ``$XDG_CACHE_HOME/bayesfoot/jax`` (``~/.cache/bayesfoot/jax``
   without it) and caches every program, however short its compile time: a run's start-up is hundreds of
   programs that each compile in well under JAX's default 1 s threshold. The settings also go into the
-  environment, so the processes a command starts (the float32 sampler, embedded Dask workers) share the cache.
+  environment, so the processes a command starts (embedded Dask workers) share the cache.
   A ``JAX_COMPILATION_CACHE_DIR`` already set is kept. Off with ``--no-compile-cache`` or
   ``BAYESFOOT_NO_COMPILE_CACHE=1``.
 - :func:`quiet_xla_log_on_command_line` (called by ``bayesfoot/__init__.py`` before JAX loads, which is when

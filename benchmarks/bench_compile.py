@@ -88,7 +88,7 @@ def tiny_calibration_table(n_subjects: int) -> list[str]:
     logger.propagate = False
     jax.config.update("jax_log_compiles", True)
     cfg = RunConfig(posture="backward", band_hz=(10.0, 100.0), chains=2, warmup=15, draws=10, predictive_draws=4,
-                    max_tree_depth=5, precision="float64")
+                    max_tree_depth=5)
     marks = []  # (stage that starts, time, programs so far)
     t0 = time.perf_counter()
 

@@ -5,30 +5,24 @@ cohort, one posture, band 10-100 Hz, model fas8) with the same number of chains,
 warm-up and draws, and the same chain method:
 
   1. ``bayesfoot``  - what ``bayesfoot.inference.calibrate`` does (``prepare_sampler`` then
-     ``sample_posterior``): least-squares start, subject random effects on the parameters the
-     data inform (centred), the others pooled, the package's default mass matrix (diagonal;
-     ``RunConfig.dense_mass``) and its default precision and target acceptance (for one
-     posture: NUTS in a float32 process of its own at target 0.7, the derived quantities
-     recomputed in float64; timed from the call to its return, so the process start and the
-     float64 pass are counted), max_tree_depth 8.
+     ``sample_posterior``): least-squares start, the package's default random-effect layout, mass
+     matrix (``RunConfig.dense_mass``) and target acceptance, float64, max_tree_depth 8.
   2. ``numpyro``    - plain NumPyro NUTS defaults on the same model (same random effects),
      written non-centred, ``NUTS(model)`` with default arguments (diagonal mass,
      init_to_uniform, target_accept 0.8, max_tree_depth 10).
   3. ``blackjax``   - blackjax NUTS with Stan-style window adaptation on the *same* log
      density as 1 (same layout, same least-squares start, NumPyro's potential_fn),
-     the target acceptance of the float64 sampler (7) and max_num_doublings 8 as in 1; it
+     the target acceptance and max_num_doublings 8 of 1; it
      samples in float64; blackjax has no block-dense mass matrix, so it adapts a diagonal one
      (``--blackjax-mass dense`` for a full one).
 
-Variants on the same model and layout (``--configs 1,4,5,6,7``), measured side by side; 4-6 vary
-configuration 7, the float64 sampler in this process:
+Variants on the same model and layout (``--configs 1,4,5,6``), measured side by side; 4-6 vary
+configuration 1's sampler call:
   4. ``dense-identity`` - dense mass blocks per subject and over the population sites,
                           adapted from the identity;
   5. ``dense-fisher``   - the same blocks started from the least-squares Gauss-Newton
                           information (``--dense-mass``; the default before the ablation);
-  6. ``median-init``    - as 7, but chains start at init_to_median: no least-squares start.
-  7. ``bayesfoot-float64`` - as 1 in this (float64) process: ``--precision float64``, with that
-                          precision's default target acceptance (0.75).
+  6. ``median-init``    - as 1, but chains start at init_to_median: no least-squares start.
 
 Score: the minimum bulk ESS (ArviZ) over mu, tau, sigma_t and sigma_am, divided by the
 sampler's wall time. The sampler wall time covers everything the sampler call does:
@@ -38,7 +32,7 @@ least-squares start of 1 and 3 is timed separately and counted in the "incl. sta
 Usage:
   python benchmarks/bench_sampler.py                      # full benchmark (4 chains x 500 + 500)
   python benchmarks/bench_sampler.py --subjects 3 --chains 1 --warmup 30 --draws 30   # smoke test
-  python benchmarks/bench_sampler.py --configs 1,4,5,6,7  # ablations
+  python benchmarks/bench_sampler.py --configs 1,4,5,6  # ablations
 """
 
 from __future__ import annotations
@@ -55,9 +49,9 @@ import traceback
 import warnings
 from dataclasses import dataclass, field
 
-CONFIGS = ("bayesfoot", "numpyro", "blackjax", "dense-identity", "dense-fisher", "median-init", "bayesfoot-float64")
+CONFIGS = ("bayesfoot", "numpyro", "blackjax", "dense-identity", "dense-fisher", "median-init")
 ALIASES = {"1": "bayesfoot", "2": "numpyro", "3": "blackjax", "4": "dense-identity", "5": "dense-fisher",
-           "6": "median-init", "7": "bayesfoot-float64"}
+           "6": "median-init"}
 DEFAULT_CONFIGS = CONFIGS[:3]
 POP_SITES = ("mu", "tau", "sigma_t", "sigma_am")
 
@@ -89,7 +83,7 @@ def parse_args(argv=None) -> argparse.Namespace:
             continue
         name = ALIASES.get(tok, tok)
         if name not in CONFIGS:
-            ap.error(f"--configs: unknown configuration {tok!r}; choose from {', '.join(CONFIGS)} or 1-7")
+            ap.error(f"--configs: unknown configuration {tok!r}; choose from {', '.join(CONFIGS)} or 1-6")
         if name not in names:
             names.append(name)
     if not names:
@@ -248,7 +242,6 @@ def main(argv=None) -> int:
 
     results: list[Result] = []
     lsq_cache: dict = {}
-    cfg64 = cfg.with_precision("float64")
 
     def lsq_start():
         """prepare_sampler as calibrate calls it: LSQ start, random-effect layout, model (timed once)."""
@@ -268,7 +261,7 @@ def main(argv=None) -> int:
         """The package's default sampler call, in its default precision."""
         mass = "dense mass blocks per subject and population" if cfg.dense_mass else "diagonal mass"
         res = Result("1 bayesfoot", f"LSQ init, random effects on informed parameters (centred), {mass}, "
-                     f"{cfg.precision} sampler, target {cfg.target_accept}, depth {cfg.max_tree_depth}")
+                     f"float64, target {cfg.target_accept}, depth {cfg.max_tree_depth}")
         start = lsq_start()
         res.start_s = start["seconds"]
         setup = start["setup"]
@@ -296,14 +289,10 @@ def main(argv=None) -> int:
         score(res, samples)
         return res
 
-    dense_cfg = dataclasses.replace(cfg64, dense_mass=True)
-
-    def run_bayesfoot_float64() -> Result:
-        return run_ablation("7 bayesfoot float64", f"as 1, sampled in this float64 process (--precision float64), "
-                            f"target {cfg64.target_accept}", cfg64, True, False)
+    dense_cfg = dataclasses.replace(cfg, dense_mass=True)
 
     def run_dense_identity() -> Result:
-        return run_ablation("4 dense, identity", "as 7, but dense mass blocks per subject and over the population "
+        return run_ablation("4 dense, identity", "as 1's model, dense mass blocks per subject and over the population "
                             "sites, adapted from the identity", dense_cfg, True, False)
 
     def run_dense_fisher() -> Result:
@@ -311,8 +300,8 @@ def main(argv=None) -> int:
                             "information (--dense-mass)", dense_cfg, True, True)
 
     def run_median_init() -> Result:
-        return run_ablation("6 median init", "as 7, but chains start at init_to_median: no least-squares start",
-                            cfg64, False, False)
+        return run_ablation("6 median init", "as 1's model and sampler settings, but chains start at "
+                            "init_to_median: no least-squares start", cfg, False, False)
 
     def run_numpyro_defaults() -> Result:
         res = Result("2 numpyro defaults", "same model as 1 (same random effects), written non-centred, "
@@ -335,7 +324,7 @@ def main(argv=None) -> int:
         from blackjax.adaptation.base import get_filter_adapt_info_fn
 
         dense = args.blackjax_mass == "dense"
-        target, doublings = cfg64.target_accept, cfg64.max_tree_depth  # blackjax samples in float64
+        target, doublings = cfg.target_accept, cfg.max_tree_depth
         res = Result("3 blackjax", f"same log density, centring and LSQ start as 1; window adaptation, "
                      f"{'dense' if dense else 'diagonal'} mass, target {target}, max_num_doublings {doublings}")
         start = lsq_start()
@@ -393,8 +382,7 @@ def main(argv=None) -> int:
         return res
 
     runners = {"bayesfoot": run_bayesfoot, "numpyro": run_numpyro_defaults, "blackjax": run_blackjax,
-               "dense-identity": run_dense_identity, "dense-fisher": run_dense_fisher, "median-init": run_median_init,
-               "bayesfoot-float64": run_bayesfoot_float64}
+               "dense-identity": run_dense_identity, "dense-fisher": run_dense_fisher, "median-init": run_median_init}
     for name in args.configs:
         print(f"running {name} ...", flush=True)
         t0 = time.perf_counter()

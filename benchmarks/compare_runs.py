@@ -1,11 +1,11 @@
-"""Do two run files hold the same posterior? E.g. ``--precision float64`` against ``float32``.
+"""Do two run files hold the same posterior? E.g. two sampler settings on the same data.
 
 For every population-level quantity with spread (μ, the varying τ, the noise scales, the toe
 resonance, ...): the difference of the two posterior means in units of its Monte Carlo standard
 error, z = (m_B − m_A) / √(mcse_A² + mcse_B²), and the ratio of the posterior sds. If both runs
 sample the same posterior, the z are about standard normal: over K quantities the largest |z| is
 typically 2–3.5, and the number beyond 2 about 5 % of K. A systematic change (a biased sampler, a
-posterior moved by float32 rounding) shows as z far beyond that. Also printed: each run's wall
+posterior moved by a setting) shows as z far beyond that. Also printed: each run's wall
 times (from its attributes), diagnostics, leapfrog steps per draw and final step sizes.
 
 Usage: python benchmarks/compare_runs.py RUN_A.nc RUN_B.nc
@@ -39,7 +39,7 @@ def run_line(label: str, path: str, idata: az.InferenceData) -> str:
     stats = idata.sample_stats
     step = (f", final step size per chain {np.round(stats['step_size'].values[:, -1], 4).tolist()}"
             if "step_size" in stats else "")
-    return (f"{label} {path}: precision {cfg.precision}, max tree depth {cfg.max_tree_depth}; sampling "
+    return (f"{label} {path}: max tree depth {cfg.max_tree_depth}; sampling "
             f"{attrs['sampling_seconds']:.0f} s, total {attrs['total_seconds']:.0f} s; {diagnostics_line(d)}; "
             f"leapfrog steps per draw {stats['n_steps'].values.mean():.1f}{step}; checks "
             f"{'pass' if d.ok else 'FAIL: ' + '; '.join(d.failures)}")

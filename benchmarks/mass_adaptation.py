@@ -58,7 +58,7 @@ def main(argv: list[str]) -> int:
     from bayesfoot.cli import build_parser
 
     argv = ["--no-mass-regularization" if a == "--no-regularize" else a for a in argv]
-    args = build_parser().parse_args(["sample", *argv, "--precision", "float64"])
+    args = build_parser().parse_args(["sample", *argv])
     configure_host_devices(args.chains)  # before JAX's backend starts
     import jax
 

@@ -5,7 +5,7 @@
   are traced and compiled once, not once per chain. An ``XLA_FLAGS`` that already sets the device count
   is kept.
 - One JAX persistent compilation cache for the whole run: every pytest process (the controller and each
-  xdist worker) and every process the tests start (Dask workers, the float32 sampler, CLI subprocesses)
+  xdist worker) and every process the tests start (Dask workers, CLI subprocesses)
   reads and writes it, through the environment they inherit. Many tests compile the same programs (the
   same tiny runs on the same synthetic data, in several processes); each is then compiled once per run.
   The folder is fresh and temporary, deleted at the end of the run, so nothing compiled from other code is
@@ -80,7 +80,7 @@ def options_run_file() -> Path:
 
 @pytest.fixture(scope="session")
 def cli_run_file() -> Path:
-    """``bayesfoot sample`` (``--precision float32 --discrepancy gain --exclude-areas toes``) on the same 3
+    """``bayesfoot sample`` (``--discrepancy gain --exclude-areas toes``) on the same 3
     SYNTHETIC subjects; ``shared_runs.cli_output``: its exit code and console output."""
     return shared_run("cli_run")
 

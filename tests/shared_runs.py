@@ -28,7 +28,7 @@ SHARED_RUNS_VAR = "BAYESFOOT_TEST_SHARED_RUNS"
 #: the single-posture run: 2 chains x (25 + 25), 20 predictive draws; otherwise the defaults (every parameter
 #: varying, the gain discrepancy, dense subject blocks regularised at this warm-up length; the test data carry no H1
 #: kernel moments)
-TINY = dict(chains=2, warmup=25, draws=25, predictive_draws=20, max_tree_depth=5, precision="float64")
+TINY = dict(chains=2, warmup=25, draws=25, predictive_draws=20, max_tree_depth=5)
 #: the joint run through the command line: its defaults (each subject's deviation per posture, dense subject
 #: blocks), with the toes' factor and the apparent-mass discrepancy (off by default) and two parameters pooled,
 #: without the shear that pooling turns on (test_shear.py covers it; its mode search would double this run's time)
@@ -36,13 +36,13 @@ TINY = dict(chains=2, warmup=25, draws=25, predictive_draws=20, max_tree_depth=5
 #: test_joint.py)
 JOINT_ARGS = ["--chains", "1", "--warmup", "10", "--draws", "8", "--predictive-draws", "4", "--max-tree-depth", "4",
               "--toe-resonance", "--am-discrepancy", "--pool", "k_c", "c_f", "--no-shear"]
-#: the single-posture run through the command line: the float32 sampler process (with its diagonal mass),
-#: the default gain discrepancy, and the toes left out of the likelihood
+#: the single-posture run through the command line: the default gain discrepancy and dense subject blocks, and the
+#: toes left out of the likelihood
 CLI_ARGS = ["--chains", "2", "--warmup", "15", "--draws", "10", "--predictive-draws", "4", "--max-tree-depth", "5",
-            "--exclude-areas", "toes", "--precision", "float32"]
+            "--exclude-areas", "toes"]
 #: a run of the optional components, off by default, with the default gain discrepancy: each subject's own toe
 #: resonance and the apparent-mass discrepancy
-OPTIONS = dict(chains=1, warmup=15, draws=10, predictive_draws=4, max_tree_depth=5, precision="float64",
+OPTIONS = dict(chains=1, warmup=15, draws=10, predictive_draws=4, max_tree_depth=5,
                toe_resonance=True, toe_resonance_per_subject=True, am_discrepancy=True, discrepancy="gain")
 
 

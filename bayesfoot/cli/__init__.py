@@ -65,7 +65,7 @@ def _force_exit(grace_s: float) -> None:
             cleanup()
         except Exception:  # noqa: BLE001 (the exit must happen)
             pass
-    if "multiprocessing" in sys.modules:  # e.g. the float32 sampler's process
+    if "multiprocessing" in sys.modules:  # e.g. processes of an embedded Dask cluster
         for child in sys.modules["multiprocessing"].active_children():
             child.kill()
     _report_interrupt()

@@ -11,8 +11,6 @@ BATCH_POSTURES: tuple[str, ...] = (*POSTURES, "all")
 #: bayesfoot.models.list_models() (the built-in models)
 MODELS: tuple[str, ...] = ("fas7", "fas8")
 DEFAULT_MODEL = "fas8"
-#: bayesfoot.inference.config.PRECISIONS
-PRECISIONS: tuple[str, ...] = ("float64", "float32")
 #: bayesfoot.data.synthetic.DEFAULT_SEED and N_SUBJECTS (the shipped SYNTHETIC cohort)
 SYNTHETIC_SEED = 2018
 SYNTHETIC_SUBJECTS = 21

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from bayesfoot.cli import FORCED_EXIT_CLEANUPS
-from bayesfoot.cli.defaults import DEFAULT_MODEL, MODELS, POSTURES, PRECISIONS
+from bayesfoot.cli.defaults import DEFAULT_MODEL, MODELS, POSTURES
 
 #: exit code of a run that failed its convergence checks (README.md, "Exit codes")
 EXIT_UNCONVERGED = 3
@@ -54,7 +54,7 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--likelihood", choices=("normal", "student"), default="normal",
                    help="residual distribution (student: Student-t, 4 d.o.f., robust to outliers)")
     p.add_argument("--target-accept", type=float, default=None, metavar="P",
-                   help="NUTS target acceptance probability (default: 0.9; 0.7 in float32; 0.85 for --posture all)")
+                   help="NUTS target acceptance probability (default: 0.9; 0.85 for --posture all)")
     p.add_argument("--max-tree-depth", type=int, default=8, metavar="D",
                    help="NUTS maximum tree depth: at most 2^D leapfrog steps per draw")
     p.add_argument("--mass-regularization", dest="regularize_mass", action=argparse.BooleanOptionalAction,
@@ -78,9 +78,7 @@ def add_sampler_args(p: argparse.ArgumentParser) -> None:
                    help="sample subjects in coordinates sheared along the pooled parameters (default: on with --pool)")
     p.add_argument("--dense-mass", nargs="?", const="all", choices=("all", "subjects", "diagonal"), default=None,
                    help="dense mass blocks: all (subjects and population; the flag alone), subjects, or diagonal "
-                        "(default: subjects in float64, diagonal in float32)")
-    p.add_argument("--precision", choices=PRECISIONS, default=None,
-                   help="arithmetic of the NUTS run; float32 needs a diagonal mass matrix (default: float64)")
+                        "(default: subjects)")
     p.add_argument("--init", choices=("lsq", "prior"), default="lsq",
                    help="start chains from per-subject least squares or from the prior centre")
     p.add_argument("--predictive-draws", type=int, default=200, metavar="N",
@@ -108,7 +106,7 @@ def run_config_from_args(args: argparse.Namespace, posture: str, band_hz: tuple[
         dense_population=None if args.dense_mass is None else args.dense_mass == "all",
         regularize_mass=args.regularize_mass,
         am_discrepancy=args.am_discrepancy,
-        shear=args.shear, precision=args.precision,
+        shear=args.shear,
     )
 
 

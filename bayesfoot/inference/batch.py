@@ -161,10 +161,6 @@ def plan_batch(
 
     if not data_files or not postures or not bands:
         raise BayesfootError("a batch needs at least one data file, one posture and one band")
-    # the float32 sampler is a process of its own, which a Dask worker cannot start
-    if base.precision != "float64" and "precision" not in base.defaulted:
-        raise BayesfootError(f"--precision {base.precision} is for `bayesfoot sample`; a batch samples in float64")
-    base = base.with_precision("float64")
     for p in postures:
         if p not in BATCH_POSTURES:
             raise BayesfootError(f"unknown posture {p!r}: choose from {', '.join(BATCH_POSTURES)}")

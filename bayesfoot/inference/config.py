@@ -16,17 +16,16 @@ GAIN_PRIOR_SCALE = 0.1
 #: options of earlier versions that no longer exist; a stored configuration that has them reads back without them
 REMOVED_OPTIONS = ("random_effects", "informed_threshold", "pool_threshold", "tau_scale_uninformed",
                    "coherence_weighting", "mass_covariate", "noise_scale",
-                   "am_discrepancy_subject", "am_discrepancy_subject_basis", "lsq_weighting")
+                   "am_discrepancy_subject", "am_discrepancy_subject_basis", "lsq_weighting",
+                   "precision")
 #: what a run made before these options existed did (read back by :meth:`RunConfig.from_json`)
-BEFORE_OPTION = {"target_accept": 0.85, "precision": "float64", "frequency_stride": 1,
+BEFORE_OPTION = {"target_accept": 0.85, "frequency_stride": 1,
                  "frf_correction": False,
                  "posture_deviation": False}
 #: the shortest warm-up measured to estimate the subjects' dense blocks without regularisation: 300 on the bundled
 #: SYNTHETIC cohort converged with 15 steps per draw, as 500 does (BENCHMARKS.md §5, "The mass matrix's
 #: regularisation"; §2, "The subjects' own intervals")
 FULL_WARMUP = 300
-#: arithmetic of the NUTS run (the least-squares start, the derived quantities and the predictive stay float64)
-PRECISIONS = ("float64", "float32")
 
 
 @dataclass(frozen=True)
@@ -105,8 +104,8 @@ class RunConfig:
     every check in 18 minutes on the SYNTHETIC cohort and recovered its truth as E did (run G). Without the
     posture deviations all three stay off: with them on it did not converge at full size (R-hat 1.07, 98 % of
     draws at the maximum tree depth, BENCHMARKS.md §2b).
-    Mass matrix (``dense_mass``; default in float64: a dense block per subject, the population
-    sites diagonal, ``dense_population`` False; in float32 diagonal), started from the least-squares
+    Mass matrix (``dense_mass``; default: a dense block per subject, the population
+    sites diagonal, ``dense_population`` False), started from the least-squares
     Gauss–Newton information, each subject's toe logs at their variance at the shear's mode (shear.with_toe_start;
     at 0.01 the warm-up's first 150 iterations took 69 % of one posture's leapfrog steps, BENCHMARKS.md §2), and
     adapted in warm-up. ``dense_population`` True adds a dense block over the
@@ -114,30 +113,23 @@ class RunConfig:
     diagonal one gave 1.6–1.7× the ESS per second of the dense blocks (BENCHMARKS.md §5); without it the
     subjects' dense blocks took 15 steps per draw where the diagonal took 63.
     ``regularize_mass`` (NumPyro's and Stan's; default on, except off for one posture's default dense subject blocks
-    in float64 with at least :data:`FULL_WARMUP` warm-up iterations): the warm-up's covariance estimate from a
+    with at least :data:`FULL_WARMUP` warm-up iterations): the warm-up's covariance estimate from a
     window of n draws becomes (n/(n+5))·C + 10⁻³·(5/(n+5))·I, which puts a floor of about 2.4·10⁻⁵ (an sd of 0.005)
     under every variance. The subjects' best-determined log-parameters have posterior sds of 0.001–0.004 on the
     bundled SYNTHETIC cohort, so their mass is far too light and the step shrinks to fit them. False uses the
-    window's covariance as it is: in float64 the step rose from about 0.03 to 0.096 and the steps per draw fell from
+    window's covariance as it is: the step rose from about 0.03 to 0.096 and the steps per draw fell from
     127 to 63 (BENCHMARKS.md §5, "The mass matrix's regularisation"). It is kept on below FULL_WARMUP (300), the
     shortest length measured without it, because a short warm-up's windows hold too few draws to estimate a dense
-    block on their own; and with dense blocks in float32 every transition diverged (so that combination is refused).
+    block on their own.
     The joint model keeps it on: with the posture deviations a subject's block holds 3·V values and its toe logs
     (42 on the bundled cohort), more than the 25 draws of the warm-up's first mass window, whose estimate is then
     singular (sampling.check_mass_windows refuses that).
     The least-squares start weights each area and the apparent mass by its estimated noise, as the likelihood
     does (inference.lsq).
-    ``target_accept`` (default for one posture 0.9 in float64, 0.7 in float32; 0.85 for "all"): with every
+    ``target_accept`` (default for one posture 0.9; 0.85 for "all"): with every
     parameter varying, the weakly informed ones' hyperparameters made 13 divergent transitions at 0.85 and 1 at 0.9
     on a 21-subject SYNTHETIC cohort of the calibration bench (docs/decisions.md).
-    ``precision`` (default "float64"; "float32" was the default for one posture until the dense subject blocks,
-    which diverge in float32, became it): "float32" runs NUTS in a float32
-    process of its own (about twice as fast per gradient); the draws' derived quantities (θ, τ, the
-    log-likelihood) are recomputed in float64, and the start, the predictive and the file stay float64. The run
-    fails its checks where the sampler's float32 log-likelihood is over 1 nat off the float64 one at any draw. On
-    the bundled SYNTHETIC cohort, with the diagonal mass, float32 took 6–7 minutes against 11 for float64, with a
-    log-likelihood at most 0.09 nats off and the same posterior within Monte Carlo error (BENCHMARKS.md §5).
-    A batch (a Dask worker cannot start the float32 process) and the joint model sample in float64.
+    Every run samples in float64.
     """
 
     model: str = "fas8"
@@ -155,7 +147,7 @@ class RunConfig:
     warmup: int = 500
     draws: int = 1000
     seed: int = 0
-    target_accept: float | None = None  # None: one posture 0.7 in float32, 0.9 in float64; 0.85 for "all"
+    target_accept: float | None = None  # None: one posture 0.9; 0.85 for "all"
     max_tree_depth: int = 8
     dense_mass: bool | None = None  # None: dense subject blocks for one posture in float64, else diagonal
     dense_population: bool | None = None  # with dense_mass: a dense block over the population sites too
@@ -173,7 +165,6 @@ class RunConfig:
     am_discrepancy_basis: int = 10
     am_discrepancy_sd: float = 0.25
     shear: bool | None = None  # None: on ("all": with posture deviations)
-    precision: str | None = None  # None: "float64" (float32 only when asked for, and for one posture)
     extra: dict = field(default_factory=dict)
     #: the options above that were left unset (None) and resolved for this posture; :meth:`for_job` redoes them
     defaulted: tuple[str, ...] = ()
@@ -191,18 +182,18 @@ class RunConfig:
         # the joint model's toe factor, shear and apparent-mass discrepancy need its posture deviations (docstring)
         extras = single or self.posture_deviation
         use_default("discrepancy", "none" if self.likelihood != "normal" else "gain")
-        for name, value in (("precision", "float64"), ("toe_resonance", False), ("am_discrepancy", False),
+        for name, value in (("toe_resonance", False), ("am_discrepancy", False),
                             ("shear", bool(extras and self.pooled)),
                             ("frequency_stride", 2)):
             use_default(name, value)
         use_default("toe_resonance_per_subject", self.toe_resonance)
-        if self.dense_mass is None:  # the default's dense blocks are the subjects' own; float32 keeps the diagonal
-            use_default("dense_mass", self.precision == "float64")
-            use_default("dense_population", not self.dense_mass)
+        if self.dense_mass is None:  # the default's dense blocks are the subjects' own
+            use_default("dense_mass", True)
+            use_default("dense_population", False)
         use_default("dense_population", True)
         use_default("regularize_mass", not (single and self.dense_mass and not self.dense_population
-                                            and self.precision == "float64" and self.warmup >= FULL_WARMUP))
-        use_default("target_accept", (0.7 if self.precision == "float32" else 0.9) if single else 0.85)
+                                            and self.warmup >= FULL_WARMUP))
+        use_default("target_accept", 0.9 if single else 0.85)
         object.__setattr__(self, "defaulted", tuple(sorted(defaulted)))
         lo, hi = self.band_hz
         if not (0 < lo < hi):
@@ -244,22 +235,10 @@ class RunConfig:
                                  f"{self.am_discrepancy_basis}")
         if self.am_discrepancy_sd <= 0:
             raise BayesfootError(f"apparent-mass discrepancy prior sd must be positive, got {self.am_discrepancy_sd}")
-        if not self.regularize_mass and self.dense_mass and self.precision == "float32":
-            raise BayesfootError("--no-mass-regularization with --dense-mass needs --precision float64 (in float32 "
-                                 "every transition diverged on the synthetic cohort: BENCHMARKS.md section 5)")
         if not 0 < self.target_accept < 1:
             raise BayesfootError(f"--target-accept must lie between 0 and 1, got {self.target_accept:g}")
-        if self.precision not in PRECISIONS:
-            raise BayesfootError(f"precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
-        if self.precision == "float32" and not single:
-            raise BayesfootError("--precision float32 is available for one posture, not --posture all")
         if self.init not in ("lsq", "prior"):
             raise BayesfootError(f"init must be 'lsq' or 'prior', got {self.init!r}")
-
-    def with_precision(self, precision: str) -> RunConfig:
-        """These settings in ``precision``, with the other options left unset resolved again for it."""
-        unset = {name: None for name in self.defaulted if name != "precision"}
-        return dataclasses.replace(self, precision=precision, defaulted=(), **unset)
 
     def with_components(self, chosen: dict[str, bool]) -> RunConfig:
         """These settings with the optional components ``chosen`` (option name -> on) for a data set
@@ -288,7 +267,9 @@ class RunConfig:
     @classmethod
     def from_json(cls, text: str) -> RunConfig:
         """Inverse of :meth:`to_json` (JSON lists back to tuples). A configuration stored before an option
-        existed gets the value its run was made with (:data:`BEFORE_OPTION`), not today's default."""
+        existed gets the value its run was made with (:data:`BEFORE_OPTION`), not today's default; options since
+        removed (:data:`REMOVED_OPTIONS`) are dropped."""
         stored = {k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(text).items()
                   if k not in REMOVED_OPTIONS}
+        stored["defaulted"] = tuple(k for k in stored.get("defaulted", ()) if k not in REMOVED_OPTIONS)
         return cls(**(BEFORE_OPTION | stored))

@@ -97,7 +97,7 @@ class _Chain:
 class ChainMonitor:
     """Shows the chains' reports (:data:`Report`): tqdm bars on ``stream`` or ``stage:`` lines through ``log``.
 
-    Thread-safe (the float32 sampler's reports arrive through a relay thread).
+    Thread-safe: reports may arrive from any thread.
     """
 
     def __init__(self, chains: int, warmup: int, draws: int, mode: Mode, log: Callable[[str], None] = say,

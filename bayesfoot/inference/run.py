@@ -405,7 +405,7 @@ class SamplerSetup(NamedTuple):
     lsq_seconds: float
     area_mask: np.ndarray  # (A,) 1.0 for the areas the likelihood fits
     mu_informed: np.ndarray | None = None  # (P,) or per posture (n_post, P): population_informed
-    inputs: ModelInputs | None = None  # what ``model_fn`` closes over (one posture), for a float32 sampler process
+    inputs: ModelInputs | None = None  # what ``model_fn`` closes over (one posture)
     pairs: tuple = ()  # additive pairs (i, j, log a), positions in ``varying`` (hierarchical.theta_from_pair_values)
 
 
@@ -572,19 +572,14 @@ def sample_posterior(setup: SamplerSetup, cfg: RunConfig, progress: bool, log: C
                      ) -> tuple[dict, dict, float]:
     """Run NUTS; (samples by chain as numpy, sampler statistics, sampling seconds).
 
-    ``cfg.precision`` "float32": in a float32 process of its own, the derived quantities then
-    recomputed in float64 here (:mod:`bayesfoot.inference.precision`). The stage goes to ``log``;
+    The stage goes to ``log``;
     with ``progress`` each chain's progress too (:func:`~bayesfoot.inference.progress.progress_mode`: bars on a
     terminal, else lines through ``log``).
     """
     monitor = ChainMonitor(cfg.chains, cfg.warmup, cfg.draws, progress_mode(progress), log)
-    stage(log, f"compiling the sampler (NUTS, {cfg.chains} chain{'s' if cfg.chains > 1 else ''}, {cfg.precision})"
+    stage(log, f"compiling the sampler (NUTS, {cfg.chains} chain{'s' if cfg.chains > 1 else ''}, float64)"
           + ("" if progress else "; then warm-up and sampling, progress not shown (--no-progress)"))
     try:
-        if cfg.precision == "float32":
-            from bayesfoot.inference.precision import sample_in_float32
-
-            return sample_in_float32(setup, cfg, monitor if progress else None)
         return sample_model(setup.model_fn, cfg, setup.init, setup.inverse_mass, monitor if progress else None)
     finally:
         monitor.close()
@@ -592,7 +587,7 @@ def sample_posterior(setup: SamplerSetup, cfg: RunConfig, progress: bool, log: C
 
 def sample_model(model_fn, cfg: RunConfig, init: dict | None, inverse_mass: dict | None,
                  progress: Report | bool | None) -> tuple[dict, dict, float]:
-    """NUTS on ``model_fn`` in this process's precision: (samples by chain, sampler statistics, seconds).
+    """NUTS on ``model_fn``: (samples by chain, sampler statistics, seconds).
 
     ``progress``: as :func:`~bayesfoot.inference.sampling.run_nuts`'s."""
     t1 = time.perf_counter()

@@ -24,12 +24,6 @@ POPULATION_BLOCK = ("mu", "tau_re", "sigma_t")
 OPTIONAL_POPULATION_SITES = ("sigma_am", "gain_sd", "gain_slope_sd", "toe_fr_hz", "toe_zeta",
                              "toe_fr_sd", "toe_zeta_sd", "am_delta", "delta",
                              "omega_re")
-#: sample_stats field of a float32 run (inference.precision): per draw, |log-likelihood as the sampler computed it
-#: − in float64| [nats]
-LOGLIK_ERROR = "float32_loglik_error"
-#: a float32 run fails its checks where that exceeds this at any draw: its draws may then not be the float64
-#: posterior's (on the bundled cohort: at most 0.09 nats in the runs that converged, BENCHMARKS.md §5)
-LOGLIK_ERROR_MAX = 1.0
 
 
 def configure_host_devices(chains: int) -> None:
@@ -193,11 +187,6 @@ def diagnose(idata: az.InferenceData, cfg: RunConfig, rhat_max: float = RHAT_MAX
         fails.append(f"{100 * sat:.0f}% of draws hit the maximum tree depth {cfg.max_tree_depth}")
     if np.min(bfmi) < EBFMI_MIN:
         fails.append(f"E-BFMI {np.min(bfmi):.2f} < {EBFMI_MIN}")
-    if LOGLIK_ERROR in stats:
-        err = stats[LOGLIK_ERROR].values
-        if np.max(err) > LOGLIK_ERROR_MAX:
-            fails.append(f"float32 log-likelihood off the float64 one by up to {np.max(err):.3g} nats at "
-                         f"{int(np.sum(err > LOGLIK_ERROR_MAX))} draws: rerun with --precision float64")
     return Diagnostics(
         max_rhat=max_rhat,
         min_ess_bulk=min_bulk,

@@ -92,7 +92,6 @@ class SbcConfig:
             dense_mass=self.dense_mass,
             toe_resonance=False, am_discrepancy=False, discrepancy="none",  # the simulator draws none of them
             frequency_stride=1,  # the simulator's noise is independent from frequency to frequency
-            precision="float64",  # replications sample in their Dask worker's process (sbc_simulate)
             seed=int(np.random.SeedSequence([self.seed, index, 1]).generate_state(1)[0] % 2**31),
         )
 

@@ -125,7 +125,6 @@ CONFIG_ROWS: tuple[Row, ...] = (
     ("sampler", "max tree depth", ("max_tree_depth",), lambda c: str(c.max_tree_depth)),
     ("sampler", "mass matrix", ("dense_mass", "dense_population", "regularize_mass"), _mass),
     ("sampler", "shear of the subject coordinates", ("shear",), lambda c: on_off(c.shear)),
-    ("sampler", "precision", ("precision",), lambda c: c.precision),
     ("sampler", "start", ("init",), _init),
     ("sampler", "seed", ("seed",), lambda c: str(c.seed)),
     ("sampler", "predictive draws", ("predictive_draws",), lambda c: str(c.predictive_draws)),

@@ -37,8 +37,6 @@ def checks_table(diag: Diagnostics, max_tree_depth: int | None) -> pd.DataFrame:
          _result(diag.tree_depth_saturation <= DEPTH_SHARE_MAX)),
         ("E-BFMI, lowest", f"{diag.min_ebfmi:.2f}", f"≥ {EBFMI_MIN}", _result(diag.min_ebfmi >= EBFMI_MIN)),
     ]
-    if any(f.startswith("float32") for f in diag.failures):
-        rows.append(("float32 log-likelihood error", "> 1 nat", "≤ 1 nat", "FAIL"))
     return pd.DataFrame(rows, columns=["check", "value", "limit", "result"])
 
 

@@ -136,7 +136,6 @@ def test_light_constants_agree_with_their_sources():
 
     assert d.POSTURES == POSTURES and d.BATCH_POSTURES == BATCH_POSTURES
     assert set(d.MODELS) == set(list_models()) and d.DEFAULT_MODEL == config.RunConfig().model
-    assert d.PRECISIONS == config.PRECISIONS
     assert (d.SYNTHETIC_SEED, d.SYNTHETIC_SUBJECTS, d.WELCH_OVERLAP) == (DEFAULT_SEED, N_SUBJECTS, DEFAULT_OVERLAP)
     assert d.FREQUENCY_WEIGHTINGS == WEIGHTINGS and d.MATERIALS == (*CATALOGUE, "direct")
     assert [round(1e4 * a, 9) for a in CONTACT_AREA_M2.tolist()] == list(d.CONTACT_AREA_CM2)

@@ -72,7 +72,7 @@ def test_terminal_shows_a_bar_per_chain_that_advances_in_both_phases(tmp_path):
 
 
 def test_output_to_a_pipe_has_stage_lines_and_no_carriage_returns(cli_run_file):
-    """The shared command-line run (tests/shared_runs.py: float32, its sampler in a process of its own), whose
+    """The shared command-line run (tests/shared_runs.py), whose
     output went to a file: each stage said on its own line, the chains' progress at every tenth of each phase."""
     rc, text = cli_output(cli_run_file)
     assert "\r" not in text

@@ -129,7 +129,7 @@ def test_resume_skips_finished_fits(finished, data_dir):
     assert json.loads((plan.out / MANIFEST_NAME).read_text())["fits"] == entries
     # the same settings chosen explicitly rather than left to their defaults: still the same fit
     explicit = RunConfig(**(json.loads(plan.base.to_json()) | {"defaulted": ()}))
-    assert explicit.defaulted == () and plan.base.defaulted and explicit.precision == "float64"
+    assert explicit.defaulted == () and plan.base.defaulted
     assert plan_batch([data_dir / "two.nc"], ["neutral", "backward"], BAND, explicit, plan.out).todo == ()
 
 
@@ -194,15 +194,12 @@ def test_joint_posture_needs_two_postures(dataset_factory, tmp_path):
     assert [j.name for j in plan.todo] == ["one_backward_10-100Hz.nc"] and not (tmp_path / "out").exists()
 
 
-def test_batch_refuses_the_float32_sampler(data_dir, tmp_path):
-    """The float32 sampler is a process of its own; a Dask worker (a daemon process) cannot start one."""
-    with pytest.raises(BayesfootError, match="--precision float32 is for `bayesfoot sample`"):
-        plan_batch([data_dir / "two.nc"], ["neutral"], BAND, BASE.with_precision("float32"), tmp_path / "out")
-    assert not (tmp_path / "out").exists()
-    assert BASE.precision == "float64" and "precision" in BASE.defaulted  # one posture's default
+def test_batch_jobs_resolve_their_posture_defaults(data_dir, tmp_path):
+    """A job's options left unset are resolved for its own posture (the base's for one posture)."""
+    assert "target_accept" in BASE.defaulted  # one posture's default
     plan = plan_batch([data_dir / "two.nc"], ["neutral"], BAND, BASE, tmp_path / "out")
     job = plan.jobs[0].run_config(plan.base)
-    assert (job.precision, job.target_accept) == ("float64", 0.9) and not (tmp_path / "out").exists()
+    assert job.target_accept == 0.9 and not (tmp_path / "out").exists()
 
 
 @pytest.mark.parametrize("postures", [["neutral", "all"], ["all"]])

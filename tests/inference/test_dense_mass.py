@@ -10,14 +10,12 @@ from bayesfoot.inference.run import prepare_sampler
 from bayesfoot.inference.sampling import mass_blocks, run_nuts, subject_block
 
 
-def test_default_is_dense_subject_blocks_for_one_posture_in_float64():
+def test_default_is_dense_subject_blocks_for_one_posture():
     cfg = RunConfig()
-    assert cfg.dense_mass and not cfg.dense_population and cfg.precision == "float64"
+    assert cfg.dense_mass and not cfg.dense_population
     assert not cfg.regularize_mass  # the measured setting: 500 warm-up iterations, unregularised
     assert not RunConfig(warmup=FULL_WARMUP).regularize_mass and RunConfig(warmup=FULL_WARMUP - 1).regularize_mass
     assert RunConfig(warmup=100).regularize_mass  # too few draws per window to estimate a block on its own
-    float32 = RunConfig(precision="float32")  # dense blocks diverge in float32: it keeps the diagonal
-    assert not float32.dense_mass and float32.regularize_mass
     joint = RunConfig(posture="all")  # its posture deviations' blocks (3 V values) need the regularisation
     assert joint.dense_mass and not joint.dense_population and joint.regularize_mass
     assert RunConfig(dense_mass=True).dense_population  # --dense-mass alone: the population block too
@@ -73,15 +71,6 @@ def test_a_diagonal_mass_starts_at_the_start_blocks_diagonals(monkeypatch):
     np.testing.assert_array_equal(seen["inverse_mass_matrix"][block], [2.0, 3.0])
     np.testing.assert_array_equal(seen["inverse_mass_matrix"][("mu", "tau_re", "sigma_t")], np.ones(3))
     assert sampling.diagonal_outside(start, [block])[block] is start[block]
-
-
-def test_unregularised_dense_mass_needs_float64():
-    from bayesfoot.errors import BayesfootError
-
-    with pytest.raises(BayesfootError, match="--no-mass-regularization with --dense-mass needs --precision float64"):
-        RunConfig(regularize_mass=False, dense_mass=True, precision="float32")
-    assert RunConfig(regularize_mass=False, dense_mass=True).precision == "float64"
-    assert RunConfig(regularize_mass=False, precision="float32").precision == "float32"  # diagonal: allowed
 
 
 @pytest.mark.timeout(600)

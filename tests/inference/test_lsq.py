@@ -163,16 +163,17 @@ def test_run_options_from_the_command_line_and_from_stored_runs():
         return run_config_from_args(build_parser().parse_args(["sample", *flags]), "backward", (10.0, 100.0))
 
     assert cfg().target_accept == 0.9 and cfg("--target-accept", "0.8").target_accept == 0.8
-    assert cfg("--precision", "float32").target_accept == 0.7 and cfg().precision == "float64"
     assert RunConfig.from_json(cfg().to_json()) == cfg()
     older = {k: v for k, v in json.loads(cfg().to_json()).items() if k != "target_accept"}
     read = RunConfig.from_json(json.dumps(older))  # a run file written before the option: what it was made with
     assert read.target_accept == 0.85
     # a run file written with options since removed reads back without them
     stored = json.loads(cfg().to_json()) | {"lsq_weighting": "equal", "noise_scale": "relative",
-                                            "am_discrepancy_subject": True, "mass_covariate": True}
+                                            "am_discrepancy_subject": True, "mass_covariate": True,
+                                            "precision": "float32", "defaulted": [*cfg().defaulted, "lsq_weighting"]}
     assert RunConfig.from_json(json.dumps(stored)) == cfg()
-    assert {"lsq_weighting", "noise_scale", "coherence_weighting", "am_discrepancy_subject"} <= set(REMOVED_OPTIONS)
+    assert {"lsq_weighting", "noise_scale", "coherence_weighting", "am_discrepancy_subject", "precision"} <= set(
+        REMOVED_OPTIONS)
     with pytest.raises(SystemExit):
         build_parser().parse_args(["sample", "--lsq-weighting", "equal"])
     with pytest.raises(BayesfootError, match="--target-accept must lie between 0 and 1, got 1"):

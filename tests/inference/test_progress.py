@@ -125,7 +125,7 @@ def test_progress_does_not_change_the_draws():
     from bayesfoot.inference import RunConfig
     from bayesfoot.inference.sampling import mass_blocks, run_nuts
 
-    cfg = RunConfig(posture="backward", chains=2, warmup=30, draws=30, max_tree_depth=5, precision="float64", seed=3)
+    cfg = RunConfig(posture="backward", chains=2, warmup=30, draws=30, max_tree_depth=5, seed=3)
     assert jax.local_device_count() >= 2 and mass_blocks(hierarchical_toy(), cfg)  # parallel, dense
     reports = []
     plain = run_nuts(hierarchical_toy(), cfg, progress=None)
@@ -255,7 +255,7 @@ def model():
     x = numpyro.sample("mu", dist.Normal(jnp.zeros(3), 1.0))
     numpyro.sample("y", dist.Normal(x.sum(), 1.0), obs=0.5)
 
-cfg = RunConfig(posture="backward", chains=2, warmup=20, draws=20, max_tree_depth=4, precision="float64", seed=0,
+cfg = RunConfig(posture="backward", chains=2, warmup=20, draws=20, max_tree_depth=4, seed=0,
                 dense_mass=False)
 reports = []
 run_nuts(model, cfg, progress=lambda *r: reports.append(r))

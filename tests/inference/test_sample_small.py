@@ -128,7 +128,7 @@ def test_write_and_reload(tiny_run, tmp_path):
 
 
 def test_cli_sample_end_to_end(cli_run_file):
-    """The shared command-line run (tests/shared_runs.py): --precision float32, the gain discrepancy."""
+    """The shared command-line run (tests/shared_runs.py): the gain discrepancy, the toes left out."""
     rc, text = cli_output(cli_run_file)
     assert rc == 3  # a run this short fails the convergence checks, says so, and exits 3
     assert "CONVERGENCE CHECKS FAILED" in text and "SYNTHETIC" in text
@@ -138,7 +138,7 @@ def test_cli_sample_end_to_end(cli_run_file):
     run = az.from_netcdf(cli_run_file)
     assert run.posterior["gain_sd"].dims == ("chain", "draw", "area")
     config = json.loads(run.posterior.attrs["run_config"])
-    assert config["discrepancy"] == "gain" and config["precision"] == "float32"
+    assert config["discrepancy"] == "gain" and config["exclude_areas"] == ["toes"] and "precision" not in config
 
 
 @pytest.mark.parametrize(

@@ -75,7 +75,7 @@ def test_the_joint_model_defaults():
     assert joint.target_accept == 0.85 and RunConfig().target_accept == 0.9
     assert joint.draws == 1000 and RunConfig().draws == 1000 and RunConfig(posture="all", draws=20).draws == 20
     assert joint.frequency_stride == 2 == RunConfig().frequency_stride
-    assert joint.precision == "float64" and joint.dense_mass and not joint.dense_population
+    assert joint.dense_mass and not joint.dense_population
     assert joint.regularize_mass and not RunConfig().regularize_mass
     job = FitJob("data.nc", "0" * 64, "all", (10.0, 100.0))
     assert job.run_config(RunConfig()) == joint  # a batch resolves a joint fit's unset options as posture "all"

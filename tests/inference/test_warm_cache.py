@@ -24,7 +24,7 @@ from bayesfoot.inference import RunConfig
 from bayesfoot.inference.sampling import run_nuts
 def model():
     numpyro.sample("x", dist.Normal(0.0, 1.0))
-cfg = RunConfig(posture="backward", chains=2, warmup=5, draws=5, dense_mass=False, precision="float64")
+cfg = RunConfig(posture="backward", chains=2, warmup=5, draws=5, dense_mass=False)
 run_nuts(model, cfg, progress=False)
 print(n["hits"], n["misses"])
 """

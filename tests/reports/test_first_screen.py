@@ -132,7 +132,7 @@ def test_report_run_table_is_the_stored_configuration(run_file, tmp_path):
     """Everything off that the default turns on: the report's run table says so, from the stored config."""
     path, cfg = _variant(run_file, tmp_path, posture="backward", toe_resonance=False, am_discrepancy=False,
                          shear=False, discrepancy="none", frequency_stride=1, frf_correction=False,
-                         precision="float32", seed=11, target_accept=0.9, max_tree_depth=6, chains=3,
+                         dense_mass=False, seed=11, target_accept=0.9, max_tree_depth=6, chains=3,
                          warmup=40, draws=30, likelihood="normal")
     out = build_report(path, tmp_path / "rep", log=lambda s: None)
     csv = pd.read_csv(out / "table_run.csv", keep_default_na=False)
@@ -141,7 +141,7 @@ def test_report_run_table_is_the_stored_configuration(run_file, tmp_path):
     assert rows["shear of the subject coordinates"] == "off"
     assert rows["residual discrepancy"].startswith("none")
     assert rows["frequency stride"] == "every bin" and rows["FRF correction"] == "off"
-    assert rows["precision"] == "float32" and rows["mass matrix"].startswith("diagonal")
+    assert "precision" not in rows and rows["mass matrix"].startswith("diagonal")
     assert rows["seed"] == "11" and rows["target acceptance"] == "0.9" and rows["max tree depth"] == "6"
     assert rows["chains × (warm-up + draws)"] == "3 × (40 + 30)"
     assert rows["apparent mass"] == "fitted"
