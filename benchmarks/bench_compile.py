@@ -3,7 +3,7 @@
 Two measurements, in one process:
   1. Compiling a standard-normal draw of one size laid out in several shapes, side by side:
      ``jax.random.normal(key, shape)`` against the same numbers drawn flat and reshaped (identical values,
-     checked). ``ar1_complex_noise`` (the posterior predictive's replicated noise) draws flat.
+     checked). ``white_complex_noise`` (the posterior predictive's replicated noise) draws flat.
   2. One tiny calibration (the tests' size by default: 3 SYNTHETIC subjects, 2 chains x (15 + 10), float64),
      timed per stage, with the XLA compile time and the number of compiled programs of each stage, from JAX's
      compile events and log.
@@ -88,7 +88,7 @@ def tiny_calibration_table(n_subjects: int) -> list[str]:
     logger.propagate = False
     jax.config.update("jax_log_compiles", True)
     cfg = RunConfig(posture="backward", band_hz=(10.0, 100.0), chains=2, warmup=15, draws=10, predictive_draws=4,
-                    max_tree_depth=5, precision="float64")
+                    max_tree_depth=5)
     marks = []  # (stage that starts, time, programs so far)
     t0 = time.perf_counter()
 

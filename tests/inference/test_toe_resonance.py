@@ -72,11 +72,10 @@ def test_the_joint_model_defaults():
     assert not (joint.toe_resonance or joint.shear or joint.am_discrepancy) and joint.discrepancy == "gain"
     assert joint.posture_deviation and not RunConfig().posture_deviation
     assert RunConfig(posture="all", pooled=("k_c",)).shear  # the shear follows pooled parameters
-    assert joint.lsq_weighting == "noise" == RunConfig().lsq_weighting
     assert joint.target_accept == 0.85 and RunConfig().target_accept == 0.9
     assert joint.draws == 1000 and RunConfig().draws == 1000 and RunConfig(posture="all", draws=20).draws == 20
     assert joint.frequency_stride == 2 == RunConfig().frequency_stride
-    assert joint.precision == "float64" and joint.dense_mass and not joint.dense_population
+    assert joint.dense_mass and not joint.dense_population
     assert joint.regularize_mass and not RunConfig().regularize_mass
     job = FitJob("data.nc", "0" * 64, "all", (10.0, 100.0))
     assert job.run_config(RunConfig()) == joint  # a batch resolves a joint fit's unset options as posture "all"

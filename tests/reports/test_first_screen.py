@@ -132,7 +132,7 @@ def test_report_run_table_is_the_stored_configuration(run_file, tmp_path):
     """Everything off that the default turns on: the report's run table says so, from the stored config."""
     path, cfg = _variant(run_file, tmp_path, posture="backward", toe_resonance=False, am_discrepancy=False,
                          shear=False, discrepancy="none", frequency_stride=1, frf_correction=False,
-                         precision="float32", seed=11, target_accept=0.9, max_tree_depth=6, chains=3,
+                         dense_mass=False, seed=11, target_accept=0.9, max_tree_depth=6, chains=3,
                          warmup=40, draws=30, likelihood="normal")
     out = build_report(path, tmp_path / "rep", log=lambda s: None)
     csv = pd.read_csv(out / "table_run.csv", keep_default_na=False)
@@ -141,7 +141,7 @@ def test_report_run_table_is_the_stored_configuration(run_file, tmp_path):
     assert rows["shear of the subject coordinates"] == "off"
     assert rows["residual discrepancy"].startswith("none")
     assert rows["frequency stride"] == "every bin" and rows["FRF correction"] == "off"
-    assert rows["precision"] == "float32" and rows["mass matrix"].startswith("diagonal")
+    assert "precision" not in rows and rows["mass matrix"].startswith("diagonal")
     assert rows["seed"] == "11" and rows["target acceptance"] == "0.9" and rows["max tree depth"] == "6"
     assert rows["chains × (warm-up + draws)"] == "3 × (40 + 30)"
     assert rows["apparent mass"] == "fitted"
@@ -165,8 +165,7 @@ def test_default_run_table_shows_the_default_model(run_file):
 
 
 @pytest.mark.parametrize("config, expected, absent", [
-    (dict(use_apparent_mass=False), {"apparent mass": "not fitted", "apparent-mass discrepancy": "off"},
-     ["subjects' apparent-mass discrepancy"]),
+    (dict(use_apparent_mass=False), {"apparent mass": "not fitted", "apparent-mass discrepancy": "off"}, []),
     (dict(toe_resonance=True, toe_resonance_per_subject=False), {"toe resonance": "on, one f_r and ζ for the cohort"},
      []),
     (dict(toe_resonance=True), {"toe resonance": "on, each subject's own f_r and ζ"}, []),
@@ -176,8 +175,7 @@ def test_default_run_table_shows_the_default_model(run_file):
                                                      "(pooled)", "shear of the subject coordinates": "on"}, []),
     (dict(exclude_areas=("toes",)), {"toe resonance": "off",
                                      "areas fitted": "all but toes (predicted, not fitted)"}, []),
-    (dict(discrepancy="ar1", am_discrepancy_subject=False), {"residual discrepancy": "AR(1) residuals over frequency"},
-     []),
+    (dict(discrepancy="none"), {"residual discrepancy": "none (independent noise)"}, []),
     (dict(likelihood="student", student_df=5.0), {"likelihood": "Student-t, ν = 5"}, []),
     (dict(posture="all"), {"posture": "all postures, fitted jointly",
                            "posture deviation": "on: each subject's own deviation per posture",
