@@ -14,8 +14,7 @@ per subject (``dense_mass``).
 Where the data give the H1 estimator's kernel moments and ``frf_correction`` is on, the model's
 transmissibility is evaluated at the stencil's nodes and turned into what the estimator measures at the
 fitted frequencies (:func:`estimator_nodes`, ``ModelInputs.t_stencil``).
-Transmissibility residuals (real and imaginary parts) have one noise scale per
-area; the
+Transmissibility residuals (real and imaginary parts) have one noise scale per area; the
 apparent mass is compared per subject when measured per subject, otherwise the
 cohort-mean curve is compared with the mean of the subjects' predicted curves.
 With ``toe_resonance`` the toes' model response is multiplied by a soft-tissue
