@@ -40,7 +40,7 @@ import scipy.special
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import am_discrepancy
 from bayesfoot.inference.config import GAIN_PRIOR_SCALE, RunConfig
-from bayesfoot.inference.observations import Observations, fitted_area_mask, frf_stencil
+from bayesfoot.inference.observations import Observations, band_regressor, fitted_area_mask, frf_stencil
 from bayesfoot.inference.priors import PopulationPrior, toe_resonance_prior, toe_spread_prior
 from bayesfoot.models.soft_tissue import with_soft_tissue
 
@@ -98,7 +98,7 @@ def model_inputs(obs: Observations, cfg: RunConfig, centred: np.ndarray, varying
         body_mass=jnp.asarray(obs.body_mass),
         centred=jnp.asarray(centred, dtype=float),
         varying=np.asarray(varying, dtype=int),
-        x_band=jnp.asarray((obs.freqs - obs.freqs.mean()) / max(np.ptp(obs.freqs), 1e-12)),
+        x_band=jnp.asarray(band_regressor(obs.freqs)),
         area_mask=jnp.asarray(fitted_area_mask(obs.areas, cfg.exclude_areas)),
         toe_index=toe_area_index(obs.areas, cfg),
         am_basis=(jnp.asarray(am_discrepancy.spline_basis(obs.freqs_am, cfg.am_discrepancy_basis))

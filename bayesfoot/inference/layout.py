@@ -44,6 +44,7 @@ import scipy.stats
 from bayesfoot._reference import thesis
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference.config import GAIN_PRIOR_SCALE
+from bayesfoot.inference.observations import band_regressor
 from bayesfoot.models import get_model
 
 #: σ₀: nominal measurement noise of a transmissibility or normalised apparent mass per real or imaginary part
@@ -92,11 +93,11 @@ def gain_directions(outputs: np.ndarray, freqs: np.ndarray, n_areas: int) -> np.
     """(N, 4·A) directions in which a complex gain error 1 + g0 + g1·x_f of each fitted area moves the
     :func:`design_response` outputs (``n_areas`` fitted areas over ``freqs``, frequency-major, then any apparent
     mass): per area, T and i·T (g0's real and imaginary parts) and x_f·T, i·x_f·T (g1's), x_f the band
-    frequencies scaled to [−½, ½] as in the likelihood (hierarchical.gain_marginal_loglik)."""
+    frequencies scaled to [−½, ½] (observations.band_regressor) as in the likelihood."""
     n = len(outputs) // 2
     n_f = len(freqs)
     t = (outputs[:n] + 1j * outputs[n:])[:n_f * n_areas].reshape(n_f, n_areas)
-    x_f = (np.asarray(freqs, float) - np.mean(freqs)) / max(np.ptp(freqs), 1e-12)
+    x_f = band_regressor(freqs)
     cols = []
     for a in range(n_areas):
         for z in (t[:, a], 1j * t[:, a], x_f * t[:, a], 1j * x_f * t[:, a]):

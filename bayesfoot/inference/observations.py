@@ -130,6 +130,12 @@ def frf_note(frf_correction: bool, obs: Observations, band_hz: tuple[float, floa
     return band_edge_note(band_hz, data_freqs)
 
 
+def band_regressor(freqs: np.ndarray) -> np.ndarray:
+    """x_f: the band's frequencies scaled to [−½, ½] (the gain error's drift regressor, 1 + g0 + g1·x_f)."""
+    f = np.asarray(freqs, float)
+    return (f - f.mean()) / max(np.ptp(f), 1e-12)
+
+
 def fitted_area_mask(areas: tuple[str, ...], exclude: tuple[str, ...]) -> np.ndarray:
     """(A,) 1.0 for the areas the likelihood fits, 0.0 for the excluded ones (validated by name)."""
     unknown = [a for a in exclude if a not in areas]
