@@ -5,7 +5,7 @@
   without it) and caches every program, however short its compile time: a run's start-up is hundreds of
   programs that each compile in well under JAX's default 1 s threshold. The settings also go into the
   environment, so the processes a command starts (embedded Dask workers) share the cache.
-  A ``JAX_COMPILATION_CACHE_DIR`` already set is kept. Off with ``--no-compile-cache`` or
+  A ``JAX_COMPILATION_CACHE_DIR`` already set is kept. Off with
   ``BAYESFOOT_NO_COMPILE_CACHE=1``.
 - :func:`quiet_xla_log_on_command_line` (called by ``bayesfoot/__init__.py`` before JAX loads, which is when
   XLA reads its log level) sets ``TF_CPP_MIN_LOG_LEVEL=3`` for the ``bayesfoot`` command only, unless already
@@ -41,7 +41,7 @@ def user_cache_dir(environ: dict | None = None) -> Path:
 
 
 def cache_disabled(flag: bool = False, environ: dict | None = None) -> bool:
-    """True with the ``--no-compile-cache`` flag, or ``BAYESFOOT_NO_COMPILE_CACHE`` set to 1/true/yes/on."""
+    """True with ``BAYESFOOT_NO_COMPILE_CACHE`` set to 1/true/yes/on."""
     env = os.environ if environ is None else environ
     return flag or env.get(NO_CACHE_VAR, "").strip().lower() in ("1", "true", "yes", "on")
 

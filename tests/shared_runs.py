@@ -34,12 +34,22 @@ TINY = dict(chains=2, warmup=25, draws=25, predictive_draws=20, max_tree_depth=5
 #: without the shear that pooling turns on (test_shear.py covers it; its mode search would double this run's time)
 #: (the likelihood and layout without them, and without the deviations, are checked on the traced model in
 #: test_joint.py)
-JOINT_ARGS = ["--chains", "1", "--warmup", "10", "--draws", "8", "--predictive-draws", "4", "--max-tree-depth", "4",
-              "--toe-resonance", "--am-discrepancy", "--pool", "k_c", "c_f", "--no-shear"]
+JOINT_ARGS = ["--chains", "1", "--warmup", "10", "--draws", "8", "--pool", "k_c", "c_f"]
+JOINT_CONFIG = """[model]
+toe_resonance = true
+am_discrepancy = true
+[sampler]
+predictive_draws = 4
+max_tree_depth = 4
+shear = false
+"""
 #: the single-posture run through the command line: the default gain discrepancy and dense subject blocks, and the
 #: toes left out of the likelihood
-CLI_ARGS = ["--chains", "2", "--warmup", "15", "--draws", "10", "--predictive-draws", "4", "--max-tree-depth", "5",
-            "--exclude-areas", "toes"]
+CLI_ARGS = ["--chains", "2", "--warmup", "15", "--draws", "10", "--exclude-areas", "toes"]
+CLI_CONFIG = """[sampler]
+predictive_draws = 4
+max_tree_depth = 5
+"""
 #: a run of the optional components, off by default, with the default gain discrepancy: each subject's own toe
 #: resonance and the apparent-mass discrepancy
 OPTIONS = dict(chains=1, warmup=15, draws=10, predictive_draws=4, max_tree_depth=5,
@@ -94,16 +104,18 @@ def _calibrate(path: Path, data_sha256: str = "", **config) -> None:
                         data_sha256=data_sha256, progress=False, log=lambda s: None), path)
 
 
-def _cli_sample(path: Path, ds, args: list[str]) -> None:
-    """``bayesfoot sample`` on ``ds`` (saved beside ``path``); the exit code and console output are kept in
-    ``path.with_suffix('.out')``, its first line the code."""
+def _cli_sample(path: Path, ds, args: list[str], config: str) -> None:
+    """``bayesfoot sample`` on ``ds`` (saved beside ``path``) with the configuration file of text ``config``;
+    the exit code and console output are kept in ``path.with_suffix('.out')``, its first line the code."""
     from bayesfoot.cli import main
     from bayesfoot.data import save_measurements
 
     data = save_measurements(ds, path.with_name(f"{path.stem}_data.nc"))
+    toml = path.with_name(f"{path.stem}.toml")
+    toml.write_text(config)
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
-        rc = main(["sample", "--data", str(data), *args, "--out", str(path)])  # progress as lines: not a terminal
+        rc = main(["sample", "--data", str(data), *args, "--config", str(toml), "--out", str(path)])  # progress as lines: not a terminal
     path.with_suffix(".out").write_text(f"{rc}\n{out.getvalue()}")
 
 
@@ -112,8 +124,9 @@ BUILDERS: dict[str, Callable[[Path], None]] = {
     "tiny_run": lambda path: _calibrate(path, "test-sha", band_hz=(10.0, 100.0), seed=0, **TINY),
     # OPTIONS (no shear: its own tests cover it with these options)
     "options_run": lambda path: _calibrate(path, **OPTIONS),
-    "cli_run": lambda path: _cli_sample(path, make_dataset()[0], CLI_ARGS),
-    "joint_cli_run": lambda path: _cli_sample(path, joint_dataset()[0], ["--posture", "all", *JOINT_ARGS]),
+    "cli_run": lambda path: _cli_sample(path, make_dataset()[0], CLI_ARGS, CLI_CONFIG),
+    "joint_cli_run": lambda path: _cli_sample(path, joint_dataset()[0], ["--posture", "all", *JOINT_ARGS],
+                                              JOINT_CONFIG),
 }
 
 
@@ -141,3 +154,24 @@ def shared_run(name: str) -> Path:
         if not path.exists():
             BUILDERS[name](path)
     return path
+
+
+def sample_config(*argv: str, toml: str = "", command: str = "sample"):
+    """The RunConfig that ``bayesfoot <command> *argv`` would run, with a configuration file of text ``toml``
+    (none if empty); ``sample``'s posture, ``batch``'s base settings."""
+    import tempfile
+
+    from bayesfoot.cli import build_parser
+    from bayesfoot.cli.batch_cmd import batch_base_config
+    from bayesfoot.cli.sample_cmd import run_config_from_args
+
+    with tempfile.TemporaryDirectory() as tmp:
+        if toml:
+            path = Path(tmp) / "options.toml"
+            path.write_text(toml)
+            argv = (*argv, "--config", str(path))
+        if command == "batch":
+            args = build_parser().parse_args(["batch", "--out", tmp, *argv])
+            return batch_base_config(args, args.posture or list(POSTURES))
+        args = build_parser().parse_args([command, *argv])
+        return run_config_from_args(args, args.posture)

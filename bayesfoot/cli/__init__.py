@@ -29,6 +29,7 @@ from bayesfoot.errors import BayesfootError
 COMMAND_MODULES = (
     "bayesfoot.cli.model_cmd",
     "bayesfoot.cli.sample_cmd",
+    "bayesfoot.cli.fit_cmd",
     "bayesfoot.cli.data_cmd",
     "bayesfoot.cli.frf_cmd",
     "bayesfoot.cli.report_cmd",
@@ -105,7 +106,11 @@ def format_default(value: object) -> str:
 
 
 class HelpFormatter(argparse.HelpFormatter):
-    """Appends ``(default: X)`` to an option's help unless the help states it (a flag: off; an empty list: none)."""
+    """Appends ``(default: X)`` to an option's help unless the help states it (a flag: off; an empty list: none);
+    options are listed in a column 30 characters wide."""
+
+    def __init__(self, prog: str, **kwargs) -> None:
+        super().__init__(prog, max_help_position=30, **kwargs)
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""

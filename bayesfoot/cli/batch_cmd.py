@@ -6,8 +6,8 @@ import argparse
 import sys
 from typing import TYPE_CHECKING
 
-from bayesfoot.cli.defaults import BATCH_POSTURES, POSTURES
-from bayesfoot.cli.sample_cmd import EXIT_UNCONVERGED, add_model_args, add_sampler_args, run_config_from_args
+from bayesfoot.cli.defaults import BATCH_POSTURES, DEFAULT_MODEL, MODELS, POSTURES
+from bayesfoot.cli.sample_cmd import EXIT_UNCONVERGED, FLAG_OPTIONS, add_run_args, run_config_from_args
 
 if TYPE_CHECKING:
     from bayesfoot.inference.config import RunConfig
@@ -16,21 +16,21 @@ if TYPE_CHECKING:
 def register(subparsers) -> None:
     p = subparsers.add_parser("batch", help="many fits at once (files x postures x bands) on Dask")
     p.add_argument("--data", nargs="+", metavar="FILE",
-                   help="measurement NetCDF files (default: the bundled SYNTHETIC cohort)")
+                   help="measurement NetCDFs (default: bundled SYNTHETIC)")
     p.add_argument("--posture", nargs="+", choices=BATCH_POSTURES, default=None, metavar="P",
-                   help="postures, each fitted alone; all = the joint model (default: neutral forward backward)")
-    p.add_argument("--band", nargs=2, type=float, action="append", metavar=("LOW", "HIGH"),
-                   help="transmissibility band [Hz]; repeat for several (default: 10 100)")
+                   help="postures; all: joint (default: the three)")
+    p.add_argument("--band", nargs=2, type=float, action="append", metavar=("LO", "HI"),
+                   help="band [Hz], repeatable (default: 10 100)")
     p.add_argument("--out", required=True, metavar="DIR",
-                   help="output folder: <data-stem>_<posture>_<lo>-<hi>Hz.nc per fit, and batch.json (required)")
-    p.add_argument("--workers", type=int, default=1, help="embedded LocalCluster worker processes (default: 1)")
+                   help="output folder of run files and batch.json")
+    p.add_argument("--workers", type=int, default=1, metavar="N", help="local Dask worker processes")
     p.add_argument("--scheduler", metavar="ADDRESS",
-                   help="use an existing Dask scheduler instead, tcp://host:port (default: an embedded cluster)")
+                   help="a running Dask scheduler, tcp://host:port")
     p.add_argument("--overwrite", action="store_true",
-                   help="refit outputs that exist from another configuration (default: an error)")
-    p.add_argument("--retries", type=int, default=2, metavar="N", help="retries of a fit whose worker or task failed")
-    add_model_args(p)
-    add_sampler_args(p)
+                   help="refit outputs of other settings")
+    p.add_argument("--retries", type=int, default=2, metavar="N", help="retries of a failed fit")
+    p.add_argument("--model", default=None, choices=MODELS, help=f"model (default: {DEFAULT_MODEL})")
+    add_run_args(p)
     p.set_defaults(func=run_batch_cmd)
 
 
@@ -56,9 +56,10 @@ def format_table(entries: list[dict]) -> str:
 
 def batch_base_config(args: argparse.Namespace, postures: list[str]) -> RunConfig:
     """The batch's shared settings; each fit sets its posture and band (``RunConfig.for_job``). They are read for
-    the joint model when the batch has a joint fit, so that its own options (``--posture-deviation``) are
+    the joint model when the batch has a joint fit, so that its own options (``posture_deviation``) are
     accepted; a single-posture fit then leaves those at their defaults."""
-    return run_config_from_args(args, "all" if "all" in postures else "backward", (10.0, 100.0))
+    flags = {flag: name for flag, name in FLAG_OPTIONS.items() if flag != "band"}  # --band: one per fit
+    return run_config_from_args(args, "all" if "all" in postures else "backward", flags=flags)
 
 
 def run_batch_cmd(args: argparse.Namespace) -> int:
@@ -71,7 +72,7 @@ def run_batch_cmd(args: argparse.Namespace) -> int:
     postures = args.posture or list(POSTURES)
     base = batch_base_config(args, postures)
     plan = plan_batch(args.data or [default_cohort_path()], postures,
-                      [tuple(b) for b in (args.band or [(10.0, 100.0)])], base, args.out, overwrite=args.overwrite)
+                      [tuple(b) for b in (args.band or [base.band_hz])], base, args.out, overwrite=args.overwrite)
     synthetic = sorted({j.data for j in plan.jobs if j.synthetic})
     if synthetic:
         print(f"*** SYNTHETIC DATA: {', '.join(synthetic)} ***")

@@ -4,7 +4,7 @@ Reads the file only (never refits): posterior μ, τ (log scale, ``parameter`` d
 and θ (``subject``, ``parameter``), the subjects' body masses (constant_data
 ``body_mass_kg``), and model, posture and band from the attributes. Handles the
 single-posture layout and the ``--posture all`` layout (a ``posture`` dim on μ, θ,
-…), from which one posture is selected. A ``--toe-resonance`` run's soft-tissue
+…), from which one posture is selected. A ``toe_resonance`` run's soft-tissue
 factor travels with the draws (see :class:`RunPosterior`).
 """
 
@@ -29,12 +29,12 @@ from bayesfoot.models.soft_tissue import with_soft_tissue
 class RunPosterior(NamedTuple):
     """Posterior of one posture, draws flattened over chains.
 
-    mu, tau: (D, P) log-scale population median and spread (a joint ``--posture-deviation`` run's spread of a
+    mu, tau: (D, P) log-scale population median and spread (a joint ``posture_deviation`` run's spread of a
     subject in one posture, √(τ² + ω²)); theta: (D, S, P) per subject;
     body_mass_kg: (S,); band_hz: the calibration band (the model's validated range).
-    With ``toe_resonance`` (a ``--toe-resonance`` run) P is the model's parameters plus
+    With ``toe_resonance`` (a ``toe_resonance`` run) P is the model's parameters plus
     log f_r and log ζ of the toes' soft-tissue factor (τ = 0 for both when population-level;
-    with ``--toe-resonance-per-subject`` τ is their spread over subjects and θ each subject's
+    with ``toe_resonance_per_subject`` τ is their spread over subjects and θ each subject's
     own); :func:`design_response_function` applies the factor.
     """
 
@@ -141,7 +141,7 @@ def load_run_posterior(
         raise BayesfootError(f"{p}: run file has no constant_data body_mass_kg")
     mass = np.asarray(idata.constant_data["body_mass_kg"].values, dtype=float)
     mu, tau, theta = (_flat(post[v], chosen) for v in ("mu", "tau", "theta"))
-    if "omega" in post:  # --posture-deviation: a new subject in one posture also deviates from its shared effect
+    if "omega" in post:  # posture_deviation: a new subject in one posture also deviates from its shared effect
         tau = new_subject_spread(tau, _flat(post["omega"], chosen))
     toe = "toe_fr_hz" in post
     if toe:  # two more log-parameters: the population's, with each subject's own and their spread if fitted
@@ -163,7 +163,7 @@ def load_run_posterior(
 
 
 #: posterior sites of the toes' soft-tissue factor, in the order of the two extra columns: the population's,
-#: their spread over subjects and each subject's own (the last two with ``--toe-resonance-per-subject``)
+#: their spread over subjects and each subject's own (the last two with ``toe_resonance_per_subject``)
 TOE_SITES = tuple(TOE_SUBJECT_SITES)
 TOE_SPREAD_SITES = tuple(sd for sd, _ in TOE_SUBJECT_SITES.values())
 TOE_OWN_SITES = tuple(own for _, own in TOE_SUBJECT_SITES.values())

@@ -1,4 +1,4 @@
-"""A smooth model-form error of the apparent mass, shared by the cohort (``--am-discrepancy``).
+"""A smooth model-form error of the apparent mass, shared by the cohort (``am_discrepancy``).
 
 The foot model's apparent mass can differ from a measured one in a way no
 parameter value removes: the 2-stage body of Matsumoto & Griffin model 2a is
@@ -34,9 +34,9 @@ def spline_basis(freqs_hz: np.ndarray, n_basis: int) -> np.ndarray:
     """(F, n_basis) clamped cubic B-spline basis on [min f, max f], uniform knots."""
     f = np.asarray(freqs_hz, dtype=float)
     if n_basis < DEGREE + 1:
-        raise BayesfootError(f"--am-discrepancy needs at least {DEGREE + 1} basis functions, got {n_basis}")
+        raise BayesfootError(f"am_discrepancy needs at least {DEGREE + 1} basis functions, got {n_basis}")
     if f.size < n_basis:
-        raise BayesfootError(f"--am-discrepancy: {n_basis} basis functions but only {f.size} apparent-mass "
+        raise BayesfootError(f"am_discrepancy: {n_basis} basis functions but only {f.size} apparent-mass "
                              "frequencies")
     return BSpline.design_matrix(f, _knots(f, n_basis), DEGREE).toarray()
 

@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import tomllib
+import types
+import typing
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from bayesfoot.errors import BayesfootError
 
@@ -26,6 +30,14 @@ BEFORE_OPTION = {"target_accept": 0.85, "frequency_stride": 1,
 #: SYNTHETIC cohort converged with 15 steps per draw, as 500 does (BENCHMARKS.md §5, "The mass matrix's
 #: regularisation"; §2, "The subjects' own intervals")
 FULL_WARMUP = 300
+#: the options of a configuration file's [model] table: what the model is (its physics, band, priors, components)
+MODEL_OPTIONS = ("model", "band_hz", "frequency_stride", "frf_correction", "prior_n", "tau_scale", "sigma_scale",
+                 "likelihood", "student_df", "use_apparent_mass", "pooled", "discrepancy", "posture_effect_scale",
+                 "posture_deviation", "exclude_areas", "toe_resonance", "toe_resonance_per_subject",
+                 "am_discrepancy", "am_discrepancy_basis", "am_discrepancy_sd")
+#: the options of its [sampler] table: how the posterior is sampled
+SAMPLER_OPTIONS = ("chains", "warmup", "draws", "seed", "target_accept", "max_tree_depth", "dense_mass",
+                   "dense_population", "regularize_mass", "shear", "init", "predictive_draws")
 
 
 @dataclass(frozen=True)
@@ -200,16 +212,16 @@ class RunConfig:
             raise BayesfootError(f"band must satisfy 0 < low < high Hz, got {self.band_hz}")
         if (isinstance(self.frequency_stride, bool) or not isinstance(self.frequency_stride, int)
                 or self.frequency_stride < 1):
-            raise BayesfootError(f"--frequency-stride must be a whole number >= 1, got {self.frequency_stride!r}")
+            raise BayesfootError(f"frequency_stride must be a whole number >= 1, got {self.frequency_stride!r}")
         if self.prior_n <= 1:
             raise BayesfootError(f"prior bound factor n must be > 1, got {self.prior_n}")
         if self.likelihood not in LIKELIHOODS:
             raise BayesfootError(f"likelihood must be one of {', '.join(LIKELIHOODS)}, got {self.likelihood!r}")
         for name in ("chains", "warmup", "draws"):
             if getattr(self, name) < 1:
-                raise BayesfootError(f"--{name} must be at least 1, got {getattr(self, name)}")
+                raise BayesfootError(f"{name} must be at least 1, got {getattr(self, name)}")
         if len(set(self.pooled)) != len(self.pooled):
-            raise BayesfootError(f"--pool names a parameter twice: {', '.join(self.pooled)}")
+            raise BayesfootError(f"pooled names a parameter twice: {', '.join(self.pooled)}")
         if self.discrepancy not in DISCREPANCIES:
             raise BayesfootError(
                 f"discrepancy must be one of {', '.join(DISCREPANCIES)}, got {self.discrepancy!r}")
@@ -219,24 +231,24 @@ class RunConfig:
         if self.posture_effect_scale <= 0:
             raise BayesfootError(f"posture effect scale must be positive, got {self.posture_effect_scale}")
         if len(set(self.exclude_areas)) != len(self.exclude_areas):
-            raise BayesfootError(f"--exclude-areas names an area twice: {', '.join(self.exclude_areas)}")
+            raise BayesfootError(f"exclude_areas names an area twice: {', '.join(self.exclude_areas)}")
         if self.toe_resonance and "toes" in self.exclude_areas:
-            raise BayesfootError("--toe-resonance models the toes: it cannot be combined with --exclude-areas toes")
+            raise BayesfootError("toe_resonance models the toes: it cannot be combined with excluding the toes (exclude_areas)")
         if self.toe_resonance_per_subject and not self.toe_resonance:
-            raise BayesfootError("--toe-resonance-per-subject needs the toe resonance: add --toe-resonance "
-                                 "(without --exclude-areas toes)")
+            raise BayesfootError("toe_resonance_per_subject needs the toe resonance: set toe_resonance = true "
+                                 "(and keep the toes in the likelihood)")
         if self.am_discrepancy and not self.use_apparent_mass:
-            raise BayesfootError("--am-discrepancy models the apparent mass: it cannot be combined with "
-                                 "--no-apparent-mass")
+            raise BayesfootError("am_discrepancy models the apparent mass: it cannot be combined with "
+                                 "use_apparent_mass = false")
         if self.posture_deviation and single:
-            raise BayesfootError("--posture-deviation is available for --posture all, not one posture")
+            raise BayesfootError("posture_deviation is available for posture all, not one posture")
         if self.am_discrepancy_basis < 4:
             raise BayesfootError(f"apparent-mass discrepancy needs at least 4 basis functions, got "
                                  f"{self.am_discrepancy_basis}")
         if self.am_discrepancy_sd <= 0:
             raise BayesfootError(f"apparent-mass discrepancy prior sd must be positive, got {self.am_discrepancy_sd}")
         if not 0 < self.target_accept < 1:
-            raise BayesfootError(f"--target-accept must lie between 0 and 1, got {self.target_accept:g}")
+            raise BayesfootError(f"target_accept must lie between 0 and 1, got {self.target_accept:g}")
         if self.init not in ("lsq", "prior"):
             raise BayesfootError(f"init must be 'lsq' or 'prior', got {self.init!r}")
 
@@ -273,3 +285,70 @@ class RunConfig:
                   if k not in REMOVED_OPTIONS}
         stored["defaulted"] = tuple(k for k in stored.get("defaulted", ()) if k not in REMOVED_OPTIONS)
         return cls(**(BEFORE_OPTION | stored))
+
+
+def _option_value(name: str, value, kind, where: str):
+    """``value`` (as TOML reads it) checked against the type hint ``kind`` of option ``name``; lists become
+    tuples. Raises a one-line :class:`BayesfootError` naming ``where`` and the option."""
+    args = [a for a in typing.get_args(kind) if a is not type(None)]
+    if typing.get_origin(kind) in (typing.Union, types.UnionType):
+        if len(args) != 1:
+            raise TypeError(f"option {name}: unsupported type {kind}")
+        kind, args = args[0], list(typing.get_args(args[0]))
+    origin = typing.get_origin(kind) or kind
+    if origin is tuple:
+        if not isinstance(value, list):
+            raise BayesfootError(f"{where}: {name} must be a list, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_option_value(name, v, args[0], where) for v in value)
+        if len(value) != len(args):
+            raise BayesfootError(f"{where}: {name} must be a list of {len(args)} values, got {value!r}")
+        return tuple(_option_value(name, v, a, where) for v, a in zip(value, args))
+    ok = {bool: isinstance(value, bool), str: isinstance(value, str),
+          int: isinstance(value, int) and not isinstance(value, bool),
+          float: isinstance(value, int | float) and not isinstance(value, bool)}.get(origin)
+    if ok is None:
+        raise TypeError(f"option {name}: unsupported type {kind}")
+    if not ok:
+        raise BayesfootError(f"{where}: {name} must be {'a ' + origin.__name__ if origin is not int else 'an int'}"
+                             f", got {value!r}")
+    return float(value) if origin is float else value
+
+
+def read_config_file(path: str | Path) -> dict:
+    """The RunConfig options of a TOML file with a [model] table (:data:`MODEL_OPTIONS`) and a [sampler] table
+    (:data:`SAMPLER_OPTIONS`), both optional, e.g.::
+
+        [model]
+        band_hz = [10, 100]
+        toe_resonance = true
+
+        [sampler]
+        max_tree_depth = 9
+
+    An unknown table or option, or a value of the wrong type, raises a one-line :class:`BayesfootError` naming
+    the file, the table and the option.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise BayesfootError(f"--config {path}: cannot read it ({e.strerror or e})") from None
+    try:
+        tables = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise BayesfootError(f"--config {path}: not valid TOML ({e})") from None
+    hints = typing.get_type_hints(RunConfig)
+    known = {"model": MODEL_OPTIONS, "sampler": SAMPLER_OPTIONS}
+    options: dict = {}
+    for table, entries in tables.items():
+        if table not in known or not isinstance(entries, dict):
+            raise BayesfootError(f"--config {path}: unknown table or top-level key {table!r} (the file holds "
+                                 "a [model] and a [sampler] table)")
+        for name, value in entries.items():
+            if name not in known[table]:
+                other = next((t for t, names in known.items() if name in names), None)
+                hint = f" (it belongs in [{other}])" if other else f" (known: {', '.join(known[table])})"
+                raise BayesfootError(f"--config {path}: [{table}] has no option {name!r}{hint}")
+            options[name] = _option_value(name, value, hints[name], f"--config {path}: [{table}]")
+    return options

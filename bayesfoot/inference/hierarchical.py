@@ -65,7 +65,7 @@ class ModelInputs(NamedTuple):
     varying: np.ndarray  # (V,) indices of the parameters with a subject random effect
     x_band: jnp.ndarray  # (F,) band frequencies scaled to [−½, ½] (gain-drift regressor)
     area_mask: jnp.ndarray  # (A,) 1.0 for the areas the likelihood fits, 0.0 for excluded ones
-    toe_index: int  # index of the toes area (its soft-tissue factor with --toe-resonance), −1 if none
+    toe_index: int  # index of the toes area (its soft-tissue factor with toe_resonance), −1 if none
     am_basis: jnp.ndarray | None = None  # (F_am, K) spline basis of the apparent-mass discrepancy, if modelled
     shear: jnp.ndarray | None = None  # (S, V, Q) slopes of the subject sites on φ, the pooled μ;
     # with posture deviations (S, V·n_post, n_post·Q) on every posture's pooled μ_p (posture_shear_shift)
@@ -133,7 +133,7 @@ def toe_area_index(areas: tuple[str, ...], cfg: RunConfig) -> int:
     if not cfg.toe_resonance:
         return -1
     if "toes" not in areas:
-        raise BayesfootError(f"--toe-resonance needs a toes area; the model's areas are {', '.join(areas)}")
+        raise BayesfootError(f"toe_resonance needs a toes area; the model's areas are {', '.join(areas)}")
     return areas.index("toes")
 
 

@@ -173,7 +173,7 @@ def prepare_joint_sampler(
 
 
 def posture_deviation_start(theta: np.ndarray, varying: np.ndarray, pairs: tuple = ()) -> dict:
-    """Start of ``--posture-deviation``'s sites from per-posture fits θ (n_post, S, P): each subject's own values
+    """Start of ``posture_deviation``'s sites from per-posture fits θ (n_post, S, P): each subject's own values
     in every posture (V, n_post), and ω from the fits' deviations about their subject's shared effect (floored
     at 0.01, so that the start is not at the boundary; the fits' own errors inflate it a little). With additive
     ``pairs`` (log a per posture) the sites hold the pairs' values v."""
@@ -190,7 +190,7 @@ def posture_deviation_start(theta: np.ndarray, varying: np.ndarray, pairs: tuple
 def posture_deviation_inverse_mass(
     fisher: np.ndarray, init: dict, varying: np.ndarray, prior: PopulationPrior, n_obs: int, pairs: tuple = ()
 ) -> dict[tuple[str, ...], np.ndarray]:
-    """Starting inverse mass of ``--posture-deviation`` with dense subject blocks, from per-posture fits.
+    """Starting inverse mass of ``posture_deviation`` with dense subject blocks, from per-posture fits.
 
     Subject s's site holds its values θ_{s,p,v} as (V, n_post), flattened row-major (index v·n_post + p). Its
     precision is each posture's Gauss–Newton information F_{s,p} (``fisher`` (n_post, S, P, P)) on that

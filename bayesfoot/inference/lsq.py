@@ -6,7 +6,7 @@ the thesis's hard bounds [V0/n, n·V0] (thesis §2.4.6), with scipy's
 trust-region reflective solver and an exact JAX Jacobian. The thesis error
 ε = sqrt(mean_f |T̃(f) − T(f)|²) (thesis §2.4.4) is reported per area.
 
-With ``toe_factor`` (the start of ``--toe-resonance``) each fit also has the toes'
+With ``toe_factor`` (the start of ``toe_resonance``) each fit also has the toes'
 soft-tissue factor (``bayesfoot.models.soft_tissue``) with its own f_r and ζ, so that
 the toes' data can be fitted and their information enters the Laplace sds.
 

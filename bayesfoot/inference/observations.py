@@ -126,7 +126,7 @@ def frf_note(frf_correction: bool, obs: Observations, band_hz: tuple[float, floa
         m1, m2 = obs.frf_moments[:, 0]
         return (f"H1 estimator: the likelihood compares the data with what the estimator measures of the model "
                 f"(kernel moments at {obs.freqs[0]:g} Hz: m1 {m1.real:+.3f} Hz, m2 {m2.real:.3f} Hz^2; "
-                f"--no-frf-correction compares the FRF itself)")
+                f"frf_correction = false compares the FRF itself)")
     return band_edge_note(band_hz, data_freqs)
 
 

@@ -27,7 +27,7 @@ def population_prior(model: str, posture: str, n: float, tau_scale: float) -> Po
 
 
 def toe_resonance_prior() -> dict[str, tuple[float, float]]:
-    """Log-normal (log-mean, log-sd) priors of the toe soft-tissue resonance (``--toe-resonance``).
+    """Log-normal (log-mean, log-sd) priors of the toe soft-tissue resonance (``toe_resonance``).
 
     f_r: its central 95 % interval is the thesis's toe peak band, 93–147 Hz (thesis §2.4.3,
     thesis.toml ``toes_peak_hz``). ζ: centred on 0.25, 95 % within 0.08–0.8. A base-excited
@@ -40,7 +40,7 @@ def toe_resonance_prior() -> dict[str, tuple[float, float]]:
 
 
 def toe_spread_prior() -> dict[str, float]:
-    """HalfNormal scales of the subjects' log-spread of the toe f_r and ζ (``--toe-resonance-per-subject``).
+    """HalfNormal scales of the subjects' log-spread of the toe f_r and ζ (``toe_resonance_per_subject``).
 
     f_r: the thesis's toe peaks span 93–147 Hz over markers and postures (thesis §2.4.3). Were that
     log-range of 0.46 all between subjects, it would be about ±2 sd of 0.12; HalfNormal(0.1) puts 0.12

@@ -146,7 +146,7 @@ def lsq_toe_values(lsq: LsqResult) -> np.ndarray | None:
 
 
 def with_subject_toe_start(init: dict, n_sub: int, toe_start: np.ndarray | None = None) -> dict:
-    """``init`` plus the start of ``--toe-resonance-per-subject``: each subject at its least-squares f_r and ζ
+    """``init`` plus the start of ``toe_resonance_per_subject``: each subject at its least-squares f_r and ζ
     (``toe_start``, (S, 2) logs; (n_post, S, 2) in a joint model), or without those at the population's."""
     out = dict(init)
     for sd_site, _ in TOE_SUBJECT_SITES.values():
@@ -160,7 +160,7 @@ def with_subject_toe_start(init: dict, n_sub: int, toe_start: np.ndarray | None 
 
 def with_toe_block(cov: np.ndarray, init: dict, s: int) -> np.ndarray:
     """Subject s's starting inverse mass block ``cov`` extended by its toe log-values when ``init`` has them
-    (``--toe-resonance-per-subject``; their own block, :data:`TOE_START_VARIANCE` each)."""
+    (``toe_resonance_per_subject``; their own block, :data:`TOE_START_VARIANCE` each)."""
     if toe_subject_site(s) not in init:
         return cov
     n_toe = np.size(init[toe_subject_site(s)])
@@ -313,9 +313,9 @@ def posterior_predictive(
     stencil; that expectation is also stored, as ``t_expected``), else about the model itself; noise-free
     model curves per subject, their cohort mean, and a new subject drawn from the
     population (cohort-mean body mass) on the data's full frequency grid and on
-    the apparent-mass grid. With ``toe_fr_hz`` in the draws (``--toe-resonance``) the
-    toes' curves include the soft-tissue factor (``--toe-resonance-per-subject``: each
-    subject's own; a new subject's drawn from the subjects' spread); with ``am_delta`` (``--am-discrepancy``)
+    the apparent-mass grid. With ``toe_fr_hz`` in the draws (``toe_resonance``) the
+    toes' curves include the soft-tissue factor (``toe_resonance_per_subject``: each
+    subject's own; a new subject's drawn from the subjects' spread); with ``am_delta`` (``am_discrepancy``)
     the apparent-mass curves include the fitted discrepancy factor 1 + δ(f).
     """
     fn = jax.vmap(get_model(model).response_function(posture), in_axes=(0, 0, None))

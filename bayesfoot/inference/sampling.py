@@ -63,7 +63,7 @@ def latent_sites(model_fn, trace: dict | None = None) -> list[str]:
 
 def subject_block(s: int, sites) -> tuple[str, ...]:
     """Subject s's dense mass block: its θ̃ site, and its toe log-values when ``sites`` has them
-    (``--toe-resonance-per-subject``), which trade off against its front-of-foot parameters."""
+    (``toe_resonance_per_subject``), which trade off against its front-of-foot parameters."""
     return (subject_site(s),) + ((toe_subject_site(s),) if toe_subject_site(s) in sites else ())
 
 
@@ -78,7 +78,7 @@ def check_mass_windows(blocks: list[tuple[tuple[str, ...], int]], warmup: int) -
     ``blocks``: (sites, number of values) per dense block. NumPyro adapts the mass matrix in the slow windows of
     :func:`numpyro.infer.hmc_util.build_adaptation_schedule` (the shortest has 25 draws at 150, 200, 500, 1000
     and 5000 warm-up iterations); a window of n draws gives a covariance of rank at most n − 1, so a block of n or
-    more values is singular without the regularisation. A ``--posture-deviation`` run so made (blocks of 30
+    more values is singular without the regularisation. A ``posture_deviation`` run so made (blocks of 30
     values) had a step size of 1e-213 and every transition divergent (BENCHMARKS.md §2b).
     """
     from numpyro.infer.hmc_util import build_adaptation_schedule
@@ -90,9 +90,9 @@ def check_mass_windows(blocks: list[tuple[tuple[str, ...], int]], warmup: int) -
     for sites, size in blocks:
         if size >= shortest:
             raise BayesfootError(
-                f"--no-mass-regularization: the dense mass block of {', '.join(sites)} holds {size} values, but "
+                f"regularize_mass = false: the dense mass block of {', '.join(sites)} holds {size} values, but "
                 f"the warm-up's shortest mass window has {shortest} draws, so its covariance estimate would be "
-                f"singular: keep the regularisation (--mass-regularization) or use smaller blocks")
+                f"singular: keep the regularisation (regularize_mass) or use smaller blocks")
 
 
 def run_nuts(

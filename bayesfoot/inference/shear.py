@@ -1,4 +1,4 @@
-"""Shear of the subject sites along the pooled parameters (``--shear``).
+"""Shear of the subject sites along the pooled parameters (``shear``).
 
 When a pooled parameter φ (one value for all subjects) trades off against the
 subjects' own parameters, every subject's θ_s moves with φ: the posterior has a
@@ -173,7 +173,7 @@ def posture_deviation_slopes(model_fn, init: dict, varying: np.ndarray, n_par: i
                              max_iter: int = 5000, step: float = 1e-5) -> Shear:
     """Slopes of each subject's values in every posture on every posture's pooled μ_p, at the mode given τ, ω.
 
-    The layout of ``--posture-deviation`` (:func:`~bayesfoot.inference.hierarchical.sample_posture_subject_effects`):
+    The layout of ``posture_deviation`` (:func:`~bayesfoot.inference.hierarchical.sample_posture_subject_effects`):
     subject s's site holds its (V, n_post) values, and each posture's pooled μ_p trades off against them. The
     slopes are −H_ss⁻¹ H_sφ as :func:`shear_slopes` takes them, with the subject's toe site (when it has one)
     in its block H_ss, so that the values' slopes are those with the toes free to follow; only the values are

@@ -78,7 +78,7 @@ def _table_lines(idata: az.InferenceData, posture: str | None) -> list[str]:
                      + ("" if r["data_informed"] else " *"))
     if with_omega:
         lines.append("omega: sd of a subject's own deviation in each posture about its shared effect "
-                     "(--posture-deviation)")
+                     "(posture_deviation)")
     if any(r["tau_median"] == 0 for r in rows):
         lines.append("pooled: one value for every subject; its interval ignores the subjects' real differences and "
                      "was too narrow in the synthetic-cohort recovery (BENCHMARKS.md)")
@@ -141,7 +141,7 @@ def _residual_correlation_lines(idata: az.InferenceData, posture: str | None) ->
     elif high:
         lines.append(f"  correlated (>= {CORRELATED_RESIDUALS}) in {', '.join(high)}: a misfit the model cannot "
                      "follow, or noise correlated over frequency; the likelihood counts these residuals as "
-                     "independent and overstates what they tell (--frequency-stride; BENCHMARKS.md section 2)")
+                     "independent and overstates what they tell (frequency_stride; BENCHMARKS.md section 2)")
     return lines
 
 

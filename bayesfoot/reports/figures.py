@@ -198,7 +198,7 @@ def apparent_mass_figure(view: PostureView, title: str) -> plt.Figure | None:
         ax.set(xlabel="frequency [Hz]", ylabel=ylabel)
         _style(ax)
     axes[0].legend(fontsize=8)
-    if "am_delta" in view.posterior:  # --am-discrepancy: the bands are the model times its fitted factor
+    if "am_delta" in view.posterior:  # am_discrepancy: the bands are the model times its fitted factor
         title += " (model × fitted discrepancy 1 + δ)"
     fig.suptitle(title, fontsize=11)
     return fig

@@ -46,7 +46,7 @@ def population_table(view: PostureView, model: str) -> pd.DataFrame:
     """Per parameter: thesis value and prior 90 % interval, posterior median and 90 % interval of exp(μ),
     τ (subject spread, log units), the contraction of μ and τ, and whether the data inform μ (the least-squares
     start's judgement, ``mu_informed``; runs made before it was recorded say "not recorded"). A joint run with
-    ``--posture-deviation`` adds ω, the spread of a subject's deviation from posture to posture (log units)."""
+    ``posture_deviation`` adds ω, the spread of a subject's deviation from posture to posture (log units)."""
     m = get_model(model)
     mu = draws(view.posterior["mu"])  # (n, P) log scale
     tau = draws(view.posterior["tau"])

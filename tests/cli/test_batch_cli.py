@@ -10,9 +10,26 @@ from bayesfoot.data import load_default_cohort, save_measurements
 distributed = pytest.importorskip("dask.distributed")
 pytestmark = pytest.mark.timeout(600)  # stall guard, with room for a loaded machine
 
-#: tiny fits of a smaller model than the default (no shear, toes' factor or apparent-mass discrepancy)
-TINY = ["--chains", "1", "--warmup", "20", "--draws", "20", "--predictive-draws", "10", "--max-tree-depth", "5",
-        "--init", "prior", "--no-shear", "--no-toe-resonance", "--no-am-discrepancy"]
+#: tiny fits of a smaller model than the default (no shear, toes' factor or apparent-mass discrepancy): the
+#: command line's part, and the configuration file's
+TINY_ARGS = ["--chains", "1", "--warmup", "20", "--draws", "20"]
+TINY_CONFIG = """[model]
+toe_resonance = false
+am_discrepancy = false
+[sampler]
+predictive_draws = 10
+max_tree_depth = 5
+init = "prior"
+shear = false
+"""
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """TINY_ARGS and ``--config`` of a file holding TINY_CONFIG."""
+    path = tmp_path_factory.mktemp("cli_batch_config") / "tiny.toml"
+    path.write_text(TINY_CONFIG)
+    return [*TINY_ARGS, "--config", str(path)]
 
 
 @pytest.fixture(scope="module")
@@ -24,10 +41,10 @@ def cohort_file(tmp_path_factory):
     return save_measurements(small, tmp_path_factory.mktemp("cli_batch") / "cohort2.nc")
 
 
-def test_batch_end_to_end_and_resume(cohort_file, tmp_path, capsys):
+def test_batch_end_to_end_and_resume(cohort_file, tmp_path, capsys, tiny):
     out = tmp_path / "runs"
     args = ["batch", "--data", str(cohort_file), "--posture", "backward", "--band", "10", "100", "--out", str(out),
-            "--workers", "1", *TINY]
+            "--workers", "1", *tiny]
     assert main(args) == 3  # 20 draws fail the ESS check: exit 3
     captured = capsys.readouterr()
     text = captured.out
@@ -46,12 +63,12 @@ def test_batch_end_to_end_and_resume(cohort_file, tmp_path, capsys):
     captured = capsys.readouterr()
     assert "1 already done" in captured.out and "[batch]" not in captured.out and "not refitted" in captured.out
     assert "failed their convergence checks: cohort2_backward_10-100Hz.nc" in captured.err
-    assert main(args[:-len(TINY)] + ["--draws", "30"]) == 1  # another configuration, no --overwrite
+    assert main(args[:-len(tiny)] + ["--draws", "30"]) == 1  # another configuration, no --overwrite
     err = capsys.readouterr().err.strip()
     assert "cohort2_backward_10-100Hz.nc: exists from another configuration" in err and "\n" not in err
 
 
-def test_failed_fit_exits_1_and_names_it(cohort_file, tmp_path, capsys, monkeypatch):
+def test_failed_fit_exits_1_and_names_it(cohort_file, tmp_path, capsys, monkeypatch, tiny):
     """A fit that raises on the worker (in-process worker threads, so the monkeypatch reaches them)."""
     import bayesfoot.inference.batch as batch
 
@@ -62,7 +79,7 @@ def test_failed_fit_exits_1_and_names_it(cohort_file, tmp_path, capsys, monkeypa
     out = tmp_path / "runs"
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as lc:
         rc = main(["batch", "--data", str(cohort_file), "--posture", "neutral", "backward", "--out", str(out),
-                   "--scheduler", lc.scheduler_address, *TINY])
+                   "--scheduler", lc.scheduler_address, *tiny])
     captured = capsys.readouterr()
     assert rc == 1
     assert "FAILED (RuntimeError: simulated sampler crash in neutral)" in captured.out
@@ -89,12 +106,12 @@ def test_bad_input_one_line_nothing_written(cohort_file, tmp_path, capsys, extra
 
 
 def test_batch_and_sample_share_the_sampler_options():
-    from bayesfoot.cli import build_parser
-    from bayesfoot.cli.sample_cmd import run_config_from_args
+    from shared_runs import sample_config
 
-    opts = ["--chains", "2", "--seed", "7", "--discrepancy", "gain", "--exclude-areas", "toes", "--prior-n", "3"]
-    parser = build_parser()
-    sample = parser.parse_args(["sample", "--posture", "all", "--band", "10", "90", *opts])
-    batch = parser.parse_args(["batch", "--out", "x", "--posture", "all", "--band", "10", "90", *opts])
-    assert run_config_from_args(batch, "all", (10.0, 90.0)) == run_config_from_args(sample, "all", (10.0, 90.0))
-    assert batch.band == [[10.0, 90.0]] and batch.posture == ["all"]
+    opts = ["--chains", "2", "--seed", "7", "--exclude-areas", "toes"]
+    toml = '[model]\ndiscrepancy = "gain"\nprior_n = 3\nband_hz = [10, 90]'
+    sample = sample_config("--posture", "all", *opts, toml=toml)
+    batch = sample_config("--posture", "all", *opts, toml=toml, command="batch")
+    assert batch == sample and sample.prior_n == 3.0 and sample.band_hz == (10.0, 90.0) and sample.seed == 7
+    # the command line over the file
+    assert sample_config("--band", "20", "80", "--seed", "1", toml=toml).band_hz == (20.0, 80.0)

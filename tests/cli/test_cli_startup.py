@@ -4,6 +4,7 @@ with its default; usage errors are one line and exit 2."""
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 
@@ -25,7 +26,7 @@ def test_building_the_parser_imports_no_jax():
 
 
 @pytest.mark.parametrize("argv, expected", [(["--version"], "bayesfoot 0.1.0"),
-                                            (["sample", "--help"], "--max-tree-depth D")])
+                                            (["sample", "--help"], "--config TOML")])
 def test_help_and_version_in_a_fresh_process(argv, expected):
     out = subprocess.run([sys.executable, "-m", "bayesfoot", *argv], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0 and expected in out.stdout
@@ -47,6 +48,18 @@ def _options():
             if action.option_strings and action.help is not argparse.SUPPRESS and action.dest not in ("help",
                                                                                                        "version"):
                 yield parser.prog, action, formatter._expand_help(action)
+
+
+@pytest.mark.parametrize("command", ["sample", "batch", "fit"])
+def test_help_fits_one_screen_with_one_line_per_option(command):
+    """At 80 columns: each option and its help on one line, the whole help within 35 lines."""
+    out = subprocess.run([sys.executable, "-m", "bayesfoot", command, "--help"], capture_output=True, text=True,
+                         timeout=60, env={**os.environ, "COLUMNS": "80"}, check=True).stdout
+    lines = out.splitlines()
+    options = lines[lines.index("options:") + 1:]
+    options = options[:options.index("")] if "" in options else options
+    assert len(lines) <= 35 and all(len(line) <= 80 for line in lines), out
+    assert len(options) > 5 and all(line.startswith("  -") for line in options), out  # no continuation lines
 
 
 def test_every_command_is_walked():

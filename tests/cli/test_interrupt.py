@@ -44,7 +44,7 @@ def test_sigint_during_sample_exits_130_with_one_line_and_no_file(tmp_path):
     out_dir = tmp_path / "out"
     out_dir.mkdir()
     cmd = [sys.executable, "-u", "-m", "bayesfoot", "sample", "--data", str(data), "--out", str(out_dir / "run.nc"),
-           "--chains", "1", "--warmup", "20", "--draws", "20", "--max-tree-depth", "4", "--no-progress"]
+           "--chains", "1", "--warmup", "20", "--draws", "20", "--no-progress"]
     # no persistent compilation cache: XLA logs a line to stderr for every program it loads from one
     env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
     env["BAYESFOOT_NO_COMPILE_CACHE"] = "1"

@@ -15,8 +15,8 @@ from shared_runs import cli_output, make_dataset
 pytestmark = pytest.mark.timeout(400)
 
 #: the tiny run in the terminal: 2 chains x (20 + 20), no least-squares start (the stages after it are the same)
-PTY_ARGS = ["--posture", "backward", "--chains", "2", "--warmup", "20", "--draws", "20", "--max-tree-depth", "4",
-            "--predictive-draws", "4", "--init", "prior"]
+PTY_ARGS = ["--posture", "backward", "--chains", "2", "--warmup", "20", "--draws", "20"]
+PTY_CONFIG = '[sampler]\nmax_tree_depth = 4\npredictive_draws = 4\ninit = "prior"\n'
 
 
 def run_in_terminal(cmd: list[str], timeout_s: float) -> tuple[int, str]:
@@ -57,8 +57,9 @@ def test_terminal_shows_a_bar_per_chain_that_advances_in_both_phases(tmp_path):
 
     data = save_measurements(make_dataset()[0], tmp_path / "synthetic.nc")  # SYNTHETIC
     out = tmp_path / "run.nc"
+    (tmp_path / "tiny.toml").write_text(PTY_CONFIG)
     rc, text = run_in_terminal([sys.executable, "-m", "bayesfoot", "sample", "--data", str(data), *PTY_ARGS,
-                                "--out", str(out)], timeout_s=360)
+                                "--config", str(tmp_path / "tiny.toml"), "--out", str(out)], timeout_s=360)
     assert rc in (0, 3), text[-3000:]  # 3: a run this short fails its convergence checks
     assert out.exists()
     for chain in (1, 2):

@@ -6,6 +6,7 @@ import shutil
 
 import numpy as np
 import pytest
+from shared_runs import sample_config
 
 from bayesfoot.data import save_measurements
 from bayesfoot.errors import BayesfootError
@@ -204,17 +205,12 @@ def test_batch_jobs_resolve_their_posture_defaults(data_dir, tmp_path):
 
 @pytest.mark.parametrize("postures", [["neutral", "all"], ["all"]])
 def test_posture_deviation_applies_to_the_joint_fits(data_dir, tmp_path, postures):
-    """``bayesfoot batch --posture-deviation`` is accepted with a joint fit in the batch, and reaches that fit
-    only; without one it is refused as for ``bayesfoot sample``."""
-    from bayesfoot.cli import build_parser
-    from bayesfoot.cli.batch_cmd import batch_base_config
-
-    args = build_parser().parse_args(["batch", "--posture", *postures, "--posture-deviation", "--out", "o"])
-    base = batch_base_config(args, postures)
+    """``bayesfoot batch`` with ``posture_deviation = true`` is accepted with a joint fit in the batch, and
+    reaches that fit only; without one it is refused as for ``bayesfoot sample``."""
+    on = "[model]\nposture_deviation = true"
+    base = sample_config("--posture", *postures, toml=on, command="batch")
     plan = plan_batch([data_dir / "two.nc"], postures, BAND, base, tmp_path / "out")
     got = {j.posture: j.run_config(plan.base).posture_deviation for j in plan.jobs}
     assert got == {p: p == "all" for p in postures}
-    with pytest.raises(BayesfootError, match="--posture-deviation is available for --posture all"):
-        batch_base_config(build_parser().parse_args(["batch", "--posture", "neutral", "--posture-deviation",
-                                                              "--out", "o"]),
-                          ["neutral"])
+    with pytest.raises(BayesfootError, match="posture_deviation is available for posture all"):
+        sample_config("--posture", "neutral", toml=on, command="batch")

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from shared_runs import sample_config
 
 from bayesfoot.inference import RunConfig
 from bayesfoot.inference.config import FULL_WARMUP
@@ -21,19 +22,18 @@ def test_default_is_dense_subject_blocks_for_one_posture():
     assert RunConfig(dense_mass=True).dense_population  # --dense-mass alone: the population block too
 
 
-@pytest.mark.parametrize("flag, expected", [([], False), (["--mass-regularization"], True),
-                                            (["--no-mass-regularization"], False), (["--warmup", "100"], True),
-                                            (["--dense-mass", "diagonal"], True)])
-def test_mass_regularization_reaches_the_kernel(monkeypatch, flag, expected):
-    """``--[no-]mass-regularization`` -> ``RunConfig.regularize_mass`` -> ``NUTS(regularize_mass_matrix=)``."""
+@pytest.mark.parametrize("flag, toml, expected", [([], "", False), ([], "[sampler]\nregularize_mass = true", True),
+                                                  ([], "[sampler]\nregularize_mass = false", False),
+                                                  (["--warmup", "100"], "", True),
+                                                  ([], "[sampler]\ndense_mass = false", True)])
+def test_mass_regularization_reaches_the_kernel(monkeypatch, flag, toml, expected):
+    """``regularize_mass`` (command line and configuration file) -> ``RunConfig.regularize_mass`` ->
+    ``NUTS(regularize_mass_matrix=)``."""
     import inspect
 
     import numpyro.infer
 
-    from bayesfoot.cli import build_parser
-    from bayesfoot.cli.sample_cmd import run_config_from_args
-
-    cfg = run_config_from_args(build_parser().parse_args(["sample", *flag]), "backward", (10.0, 100.0))
+    cfg = sample_config(*flag, toml=toml)
     seen = _kernel_arguments(monkeypatch, cfg)
     assert cfg.regularize_mass is expected and seen["regularize_mass_matrix"] is expected
     assert "regularize_mass_matrix" in inspect.signature(numpyro.infer.NUTS).parameters
@@ -103,15 +103,12 @@ def test_dense_blocks_match_the_sites_and_sample(small_dataset, toe_per_subject)
     assert mcmc.get_samples()["mu"].shape == (5, 16)
 
 
-@pytest.mark.parametrize("argv, dense, population", [([], True, False), (["--dense-mass"], True, True),
-                                                     (["--dense-mass", "all"], True, True),
-                                                     (["--dense-mass", "subjects"], True, False),
-                                                     (["--dense-mass", "diagonal"], False, False)])
-def test_dense_mass_option(argv, dense, population):
-    from bayesfoot.cli import build_parser
-    from bayesfoot.cli.sample_cmd import run_config_from_args
-
-    cfg = run_config_from_args(build_parser().parse_args(["sample", *argv]), "backward", (10.0, 100.0))
+@pytest.mark.parametrize("toml, dense, population", [
+    ("", True, False), ("dense_mass = true", True, True),
+    ("dense_mass = true\ndense_population = true", True, True),
+    ("dense_mass = true\ndense_population = false", True, False), ("dense_mass = false", False, False)])
+def test_dense_mass_option(toml, dense, population):
+    cfg = sample_config(toml=f"[sampler]\n{toml}" if toml else "")
     assert (cfg.dense_mass, cfg.dense_population) == (dense, population)
 
 

@@ -6,10 +6,8 @@ import arviz as az
 import numpy as np
 import pytest
 import xarray as xr
-from shared_runs import read_with_config
+from shared_runs import read_with_config, sample_config
 
-from bayesfoot.cli import build_parser
-from bayesfoot.cli.sample_cmd import run_config_from_args
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import RunConfig
 from bayesfoot.inference.observations import band_edge_note, observations_from_dataset
@@ -42,7 +40,7 @@ def test_stride_keeps_every_nth_frequency_of_the_band(small_dataset):
 def test_bad_strides_are_refused(small_dataset, stride):
     with pytest.raises(BayesfootError, match="stride must be a whole number >= 1"):
         observations_from_dataset(small_dataset[0], "backward", (10.0, 100.0), AREAS, stride=stride)
-    with pytest.raises(BayesfootError, match="--frequency-stride must be a whole number >= 1"):
+    with pytest.raises(BayesfootError, match="frequency_stride must be a whole number >= 1"):
         RunConfig(frequency_stride=stride)
 
 
@@ -62,10 +60,9 @@ def test_default_is_two_for_one_posture_and_for_the_joint_model():
     assert RunConfig.from_json(json.dumps(older)).frequency_stride == 1  # what a run file before the option used
 
 
-@pytest.mark.parametrize("flag, expected", [([], 2), (["--frequency-stride", "3"], 3)])
-def test_cli_passes_the_stride(flag, expected):
-    cfg = run_config_from_args(build_parser().parse_args(["sample", *flag]), "backward", (10.0, 100.0))
-    assert cfg.frequency_stride == expected
+@pytest.mark.parametrize("toml, expected", [("", 2), ("[model]\nfrequency_stride = 3", 3)])
+def test_cli_passes_the_stride(toml, expected):
+    assert sample_config(toml=toml).frequency_stride == expected
 
 
 def test_the_run_fits_and_stores_every_second_frequency(tiny_run_file, small_dataset):

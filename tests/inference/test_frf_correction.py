@@ -6,9 +6,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from shared_runs import sample_config
 
-from bayesfoot.cli import build_parser
-from bayesfoot.cli.sample_cmd import run_config_from_args
 from bayesfoot.data.estimator import with_kernel_moments
 from bayesfoot.inference import RunConfig
 from bayesfoot.inference.hierarchical import estimator_nodes, model_inputs, posture_loglik
@@ -93,10 +92,8 @@ def test_the_option_defaults_on_reads_back_off_for_old_runs_and_has_a_flag():
     old = json.loads(RunConfig().to_json())
     del old["frf_correction"]
     assert RunConfig.from_json(json.dumps(old)).frf_correction is False
-    args = build_parser().parse_args(["sample", "--no-frf-correction"])
-    assert run_config_from_args(args, "backward", (10.0, 100.0)).frf_correction is False
-    args = build_parser().parse_args(["sample"])
-    assert run_config_from_args(args, "backward", (10.0, 100.0)).frf_correction is True
+    assert sample_config(toml="[model]\nfrf_correction = false").frf_correction is False
+    assert sample_config().frf_correction is True
 
 
 def test_the_run_says_what_the_likelihood_compares(small_dataset):

@@ -6,7 +6,7 @@ import pytest
 from numpyro import handlers
 from scipy.integrate import quad
 from scipy.stats import norm
-from shared_runs import cli_output, joint_dataset, read_with_config
+from shared_runs import cli_output, joint_dataset, read_with_config, sample_config
 
 from bayesfoot.cli import main
 from bayesfoot.design.population import load_run_posterior
@@ -266,18 +266,14 @@ def test_new_subject_spread_adds_the_posture_deviation():
     assert new_subject_spread(tau) is tau
 
 
-@pytest.mark.parametrize(("flags", "expected"), [([], True), (["--posture-deviation"], True),
-                                               (["--no-posture-deviation"], False)])
-def test_cli_posture_deviation_flag(flags, expected):
-    from bayesfoot.cli import build_parser
-    from bayesfoot.cli.sample_cmd import run_config_from_args
-
-    args = build_parser().parse_args(["sample", "--posture", "all", *flags])
-    assert run_config_from_args(args, "all", (10.0, 100.0)).posture_deviation is expected
+@pytest.mark.parametrize(("toml", "expected"), [("", True), ("[model]\nposture_deviation = true", True),
+                                              ("[model]\nposture_deviation = false", False)])
+def test_cli_posture_deviation_option(toml, expected):
+    assert sample_config("--posture", "all", toml=toml).posture_deviation is expected
 
 
 @pytest.mark.parametrize(("options", "message"), [
-    (dict(posture="backward"), "--posture-deviation is available for --posture all"),
+    (dict(posture="backward"), "posture_deviation is available for posture all"),
 ])
 def test_posture_deviation_config_errors(options, message):
     with pytest.raises(BayesfootError, match=message):

@@ -68,7 +68,7 @@ def test_pool_names_must_be_model_parameters():
     assert pooled_mask(names, ("k_c",)).tolist() == [n == "k_c" for n in names]
     with pytest.raises(BayesfootError, match="--pool: unknown parameter k_z"):
         pooled_mask(names, ("k_z",))
-    with pytest.raises(BayesfootError, match="--pool names a parameter twice"):
+    with pytest.raises(BayesfootError, match="pooled names a parameter twice"):
         RunConfig(pooled=("k_c", "k_c"))
 
 

@@ -2,6 +2,7 @@ import json
 
 import numpy as np
 import pytest
+from shared_runs import sample_config
 
 from bayesfoot.inference.lsq import fit_lsq, thesis_epsilon
 from bayesfoot.inference.observations import observations_from_dataset
@@ -153,16 +154,14 @@ def test_noise_weighting_keeps_a_misfitted_apparent_mass_from_driving_the_fit(da
 
 
 def test_run_options_from_the_command_line_and_from_stored_runs():
-    from bayesfoot.cli import build_parser
-    from bayesfoot.cli.sample_cmd import run_config_from_args
     from bayesfoot.errors import BayesfootError
     from bayesfoot.inference import RunConfig
     from bayesfoot.inference.config import REMOVED_OPTIONS
 
-    def cfg(*flags):
-        return run_config_from_args(build_parser().parse_args(["sample", *flags]), "backward", (10.0, 100.0))
+    def cfg(toml=""):
+        return sample_config(toml=toml)
 
-    assert cfg().target_accept == 0.9 and cfg("--target-accept", "0.8").target_accept == 0.8
+    assert cfg().target_accept == 0.9 and cfg("[sampler]\ntarget_accept = 0.8").target_accept == 0.8
     assert RunConfig.from_json(cfg().to_json()) == cfg()
     older = {k: v for k, v in json.loads(cfg().to_json()).items() if k != "target_accept"}
     read = RunConfig.from_json(json.dumps(older))  # a run file written before the option: what it was made with
@@ -174,7 +173,7 @@ def test_run_options_from_the_command_line_and_from_stored_runs():
     assert RunConfig.from_json(json.dumps(stored)) == cfg()
     assert {"lsq_weighting", "noise_scale", "coherence_weighting", "am_discrepancy_subject", "precision"} <= set(
         REMOVED_OPTIONS)
-    with pytest.raises(SystemExit):
-        build_parser().parse_args(["sample", "--lsq-weighting", "equal"])
-    with pytest.raises(BayesfootError, match="--target-accept must lie between 0 and 1, got 1"):
+    with pytest.raises(BayesfootError, match=r"\[model\] has no option 'lsq_weighting'"):
+        sample_config(toml='[model]\nlsq_weighting = "equal"')
+    with pytest.raises(BayesfootError, match="target_accept must lie between 0 and 1, got 1"):
         RunConfig(target_accept=1.0)

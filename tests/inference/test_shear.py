@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 from numpyro.infer.util import log_density
+from shared_runs import sample_config
 
 from bayesfoot.inference import RunConfig
 from bayesfoot.inference import run as run_module
@@ -195,14 +196,12 @@ def test_prepared_sampler_starts_at_the_same_point(dataset_factory, postures, de
 
 
 def test_cli_option():
-    from bayesfoot.cli import build_parser
-    from bayesfoot.cli.sample_cmd import run_config_from_args
+    def shear(*flags, toml=""):
+        return sample_config(*flags, toml=toml).shear
 
-    def shear(*flags):
-        return run_config_from_args(build_parser().parse_args(["sample", *flags]), "backward", (10.0, 100.0)).shear
-
-    assert not shear() and shear("--shear") and not RunConfig().shear  # nothing pooled by default: nothing to follow
-    assert shear("--pool", "k_c") and RunConfig(pooled=("k_c",)).shear and not shear("--pool", "k_c", "--no-shear")
+    on, off = "[sampler]\nshear = true", "[sampler]\nshear = false"
+    assert not shear() and shear(toml=on) and not RunConfig().shear  # nothing pooled by default: nothing to follow
+    assert shear("--pool", "k_c") and RunConfig(pooled=("k_c",)).shear and not shear("--pool", "k_c", toml=off)
 
 
 @pytest.mark.parametrize("postures", [["backward"], ["neutral", "backward"]])

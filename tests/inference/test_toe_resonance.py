@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from numpyro import handlers
 from scipy.stats import norm
-from shared_runs import read_with_config
+from shared_runs import read_with_config, sample_config
 
 from bayesfoot.data.synthetic import _sdof
 from bayesfoot.errors import BayesfootError
@@ -42,23 +42,20 @@ def test_loglik_applies_the_factor_to_the_toes_only(dataset_factory):
 
 
 def test_option_errors():
-    with pytest.raises(BayesfootError, match="cannot be combined with --exclude-areas toes"):
+    with pytest.raises(BayesfootError, match="cannot be combined with excluding the toes"):
         RunConfig(toe_resonance=True, exclude_areas=("toes",))
 
 
 def test_off_by_default_and_asked_for_by_flag():
-    from bayesfoot.cli import build_parser
-    from bayesfoot.cli.sample_cmd import run_config_from_args
-
     assert not RunConfig().toe_resonance and RunConfig(toe_resonance=True).toe_resonance
 
-    def cfg(*flags):
-        return run_config_from_args(build_parser().parse_args(["sample", *flags]), "backward", (10.0, 100.0))
+    def cfg(toml=""):
+        return sample_config(toml=f"[model]\n{toml}" if toml else "")
 
     assert not cfg().toe_resonance and not cfg().am_discrepancy and cfg().discrepancy == "gain"
-    on = cfg("--toe-resonance", "--am-discrepancy")
+    on = cfg("toe_resonance = true\nam_discrepancy = true")
     assert on.toe_resonance and on.toe_resonance_per_subject and on.am_discrepancy
-    assert not cfg("--no-apparent-mass").am_discrepancy
+    assert not cfg("use_apparent_mass = false").am_discrepancy
     assert RunConfig.from_json(on.to_json()) == on  # stored resolved, read back the same
 
 
@@ -161,11 +158,8 @@ def test_per_subject_loglik_uses_each_subjects_resonance(dataset_factory):
 def test_per_subject_option_errors():
     with pytest.raises(BayesfootError, match="needs the toe resonance"):
         RunConfig(toe_resonance=False, toe_resonance_per_subject=True)
-    from bayesfoot.cli import build_parser
-    from bayesfoot.cli.sample_cmd import run_config_from_args
-
-    args = build_parser().parse_args(["sample", "--toe-resonance", "--no-toe-resonance-per-subject"])
-    assert not run_config_from_args(args, "backward", (10.0, 100.0)).toe_resonance_per_subject
+    off = "[model]\ntoe_resonance = true\ntoe_resonance_per_subject = false"
+    assert not sample_config(toml=off).toe_resonance_per_subject
     assert RunConfig(toe_resonance=True).toe_resonance_per_subject  # on by default with the toe resonance
     assert not RunConfig(toe_resonance=False).toe_resonance_per_subject
 
