@@ -74,7 +74,7 @@ def build_model(state: dict, solver: str):
                           state["whiten"])  # as prepare_sampler builds them
     response = m.response_function(cfg.posture) if solver == "default" else dense_response(
         m.linear_model(cfg.posture))
-    return make_numpyro_model(response, state["prior"], inputs, cfg)
+    return make_numpyro_model(response, state["prior"], inputs, cfg.model_options())
 
 
 def potential_value_and_grad(state: dict, solver: str):

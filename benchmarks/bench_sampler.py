@@ -308,7 +308,7 @@ def main(argv=None) -> int:
                      "NUTS() defaults: init_to_uniform, diagonal mass, target 0.8, depth 10")
         setup = lsq_start()["setup"]  # only for the model's layout; its start values are not used
         inputs = model_inputs(setup.obs, cfg, np.zeros(len(setup.varying)), setup.varying)
-        plain_fn = make_numpyro_model(m.response_function(cfg.posture), setup.prior, inputs, cfg)
+        plain_fn = make_numpyro_model(m.response_function(cfg.posture), setup.prior, inputs, cfg.model_options())
         t0 = time.perf_counter()
         mcmc = MCMC(NUTS(plain_fn), num_warmup=args.warmup, num_samples=args.draws, num_chains=args.chains,
                     chain_method=chain_method, progress_bar=False)

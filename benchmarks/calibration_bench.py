@@ -2,7 +2,7 @@
 
 Each job is one (variant, seed): simulate the cohort of ``bayesfoot.data.generators.FAMILY[variant]`` (shrunk by
 ``--n-subjects`` / ``--freq-step`` / ``--freq-am-step`` when given), fit it with
-``bayesfoot.inference.run.calibrate`` and ``RunConfig(model=spec.model, posture=spec.posture, seed=seed,
+``bayesfoot.inference.calibrate`` and ``RunConfig(model=spec.model, posture=spec.posture, seed=seed,
 **overrides)`` (the package's DEFAULT configuration apart from the overrides given here: ``--chains``,
 ``--warmup``, ``--draws``, ``--predictive-draws``, ``--max-tree-depth``), score the posterior against the truth
 (:func:`score`) and write ``OUT/<variant>/seed<k>.json`` atomically. A job whose JSON exists, finished and
@@ -183,7 +183,7 @@ def run_job(job: dict) -> dict:
     fit_log: list[str] = []
     try:
         from bayesfoot import __version__
-        from bayesfoot.inference.run import calibrate
+        from bayesfoot.inference.calibrate import calibrate
 
         ds, truth = simulate(spec, job["seed"])
         cfg = run_config(spec, job["seed"], job["overrides"])
@@ -560,7 +560,7 @@ def summary_markdown(results: dict[str, list[dict]], command: str) -> str:
     commands = sorted({d.get("command", "") for docs in results.values() for d in docs} - {""})
     if commands:
         lines += ["Jobs made by:", ""] + [f"- `{c}`" for c in commands] + [""]
-    lines += ["Fits: `bayesfoot.inference.run.calibrate` with the default `RunConfig` apart from the overrides "
+    lines += ["Fits: `bayesfoot.inference.calibrate` with the default `RunConfig` apart from the overrides "
               "recorded in each job's JSON. Converged: R-hat ≤ 1.01, bulk ESS ≥ 400, no divergences. Coverages "
               "pool the (seed, parameter) pairs (subjects': (seed, subject, parameter)); widths are of central 90 % "
               "intervals in log units, the median over parameters (subjects and parameters for θ), then over seeds.",

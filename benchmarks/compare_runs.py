@@ -22,7 +22,7 @@ import numpy as np
 
 import bayesfoot._jax  # noqa: F401  (float64 in JAX)
 from bayesfoot.inference.config import RunConfig
-from bayesfoot.inference.run import read_run
+from bayesfoot.inference.run_file import read_run
 from bayesfoot.inference.sampling import diagnose, population_summary
 from bayesfoot.inference.summary import diagnostics_line
 

@@ -6,7 +6,7 @@ the truth lies inside, and the prior-to-posterior contraction 1 − Var_post/Var
 A parameter counts as *informed* when the data inform its population median by the
 run's own judgement before sampling (``constant_data.mu_informed``: the median subject
 least-squares Laplace sd over √subjects below half the prior sd,
-``bayesfoot.inference.run.population_informed``). Runs made before that was recorded fall
+``bayesfoot.inference.start.population_informed``). Runs made before that was recorded fall
 back to a contraction above 0.5, which judges by the posterior itself and so counts a
 confidently biased posterior as informed.
 

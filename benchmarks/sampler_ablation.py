@@ -38,8 +38,8 @@ import bayesfoot.inference.layout as layout  # noqa: E402
 import bayesfoot.inference.sampling as sampling  # noqa: E402
 from bayesfoot.data.generators import FAMILY, simulate  # noqa: E402
 from bayesfoot.data.synthetic import load_default_cohort  # noqa: E402
+from bayesfoot.inference.calibrate import calibrate
 from bayesfoot.inference.config import RunConfig  # noqa: E402
-from bayesfoot.inference.run import calibrate  # noqa: E402
 
 MODES = ("default", "per-chain", "no-pairs")
 

@@ -115,7 +115,8 @@ def _cli_sample(path: Path, ds, args: list[str], config: str) -> None:
     toml.write_text(config)
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
-        rc = main(["sample", "--data", str(data), *args, "--config", str(toml), "--out", str(path)])  # progress as lines: not a terminal
+        # progress as lines: not a terminal
+        rc = main(["sample", "--data", str(data), *args, "--config", str(toml), "--out", str(path)])
     path.with_suffix(".out").write_text(f"{rc}\n{out.getvalue()}")
 
 
@@ -139,7 +140,7 @@ def cli_output(run_file: Path) -> tuple[int, str]:
 def read_with_config(run_file: Path):
     """(InferenceData, RunConfig) of a shared run file: the run and the configuration it was made with."""
     from bayesfoot.inference import RunConfig
-    from bayesfoot.inference.run import read_run
+    from bayesfoot.inference.run_file import read_run
 
     idata = read_run(run_file)
     return idata, RunConfig.from_json(idata.posterior.attrs["run_config"])

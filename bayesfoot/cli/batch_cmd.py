@@ -24,8 +24,8 @@ def register(subparsers) -> None:
     p.add_argument("--out", required=True, metavar="DIR",
                    help="output folder of run files and batch.json")
     p.add_argument("--workers", type=int, default=1, metavar="N", help="local Dask worker processes")
-    p.add_argument("--scheduler", metavar="ADDRESS",
-                   help="a running Dask scheduler, tcp://host:port")
+    p.add_argument("--scheduler", metavar="ADDR",
+                   help="Dask scheduler, tcp://host:port (default: none)")
     p.add_argument("--overwrite", action="store_true",
                    help="refit outputs of other settings")
     p.add_argument("--retries", type=int, default=2, metavar="N", help="retries of a failed fit")

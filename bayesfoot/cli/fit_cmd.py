@@ -26,7 +26,7 @@ def run_fit(args: argparse.Namespace) -> int:
     from bayesfoot.data.schema import is_synthetic
     from bayesfoot.inference.lsq import fit_lsq
     from bayesfoot.inference.observations import observations_from_dataset
-    from bayesfoot.inference.run import LSQ_NOISE_PASSES
+    from bayesfoot.inference.start import LSQ_NOISE_PASSES
     from bayesfoot.models import get_model
 
     ds, source, _ = load_data(args)

@@ -159,7 +159,7 @@ def run_identify(args: argparse.Namespace) -> int:
     from bayesfoot.data import load_measurements
     from bayesfoot.design.identify import IdentifyConfig, identify_insole, insole_summary
     from bayesfoot.design.population import load_run_posterior
-    from bayesfoot.inference.run import write_run
+    from bayesfoot.inference.run_file import write_run
 
     out = Path(args.out or f"insole_{Path(args.data).stem}.nc")
     if not out.resolve().parent.is_dir():

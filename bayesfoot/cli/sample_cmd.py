@@ -68,7 +68,7 @@ def register(subparsers) -> None:
 
 def load_data(args):
     from bayesfoot.data import default_cohort_path, load_measurements
-    from bayesfoot.inference.run import file_sha256
+    from bayesfoot.inference.run_file import file_sha256
 
     path = args.data or default_cohort_path()
     ds = load_measurements(path)

@@ -42,7 +42,8 @@ from bayesfoot.data import sweep as sw
 from bayesfoot.data.frf import DEFAULT_OVERLAP, h1_frf
 from bayesfoot.data.io import atomic_write, load_measurements, save_measurements
 from bayesfoot.data.schema import AREAS, MARKER_AREA, MARKERS, POSTURES, build_dataset
-from bayesfoot.data.tuning import POPULATION_SHIFT, population_medians
+from bayesfoot.data.toe_tissue import ToeResonance, sdof_factor
+from bayesfoot.data.tuning import POPULATION_SHIFT, population_medians, tuning_report
 from bayesfoot.errors import BayesfootError
 
 DEFAULT_SEED = 2018
@@ -85,25 +86,6 @@ class MarkerDeviation:
     sd_gain_slope: float = 0.15  # b
     sd_phase: float = 0.05  # phi [rad]
     sd_phase_slope: float = 0.10  # psi [rad]
-
-
-@dataclass(frozen=True)
-class ToeResonance:
-    """Unmodelled toe soft-tissue resonance: base-excited SDOF factor on the toe markers.
-
-    R(f) = (1 + 2i zeta f/fr) / (1 - (f/fr)^2 + 2i zeta f/fr); subject
-    fr ~ median * exp(N(0, sd)) clipped to [fr_min, fr_max], marker fr within
-    3 %, zeta lognormal. T*P1 markers get R, T*P2 markers 1 + 0.5 (R - 1).
-    """
-
-    fr_median_hz: float = 125.0
-    fr_sd: float = 0.06
-    fr_min_hz: float = 110.0
-    fr_max_hz: float = 140.0
-    fr_marker_sd: float = 0.03
-    zeta_median: float = 0.14
-    zeta_sd: float = 0.20
-    p2_fraction: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -253,12 +235,6 @@ def toe_resonance_params(cfg: CohortConfig) -> tuple[np.ndarray, np.ndarray]:
     return fr, zeta
 
 
-def _sdof(f: np.ndarray, fr: float, zeta: float) -> np.ndarray:
-    r = f / fr
-    num = 1 + 2j * zeta * r
-    return num / (1 - r**2 + 2j * zeta * r)
-
-
 def marker_responses(
     t_model: np.ndarray,
     freqs: np.ndarray,
@@ -297,7 +273,7 @@ def marker_responses(
             base = 0.5 * (t_model[:, out_idx["toes"]] + t_model[:, out_idx["forefoot"]])
         resp[i] = base * dev[i]
         if toe_fr is not None and np.isfinite(toe_fr[i]):
-            r = _sdof(f, toe_fr[i], toe_zeta)
+            r = sdof_factor(f, toe_fr[i], toe_zeta)
             resp[i] *= r if area == "toes" else 1 + p2_fraction * (r - 1)
     return resp
 
@@ -488,8 +464,6 @@ def simulate_cohort(seed: int = DEFAULT_SEED, *, config: CohortConfig | None = N
 
 
 def _truth(cfg, model, mu, theta, masses, dev, toe_fr, toe_zeta, am_params) -> dict[str, Any]:
-    from bayesfoot.data.tuning import tuning_report
-
     def rounded(a):
         return np.round(np.asarray(a, dtype=float), 12).tolist()
 

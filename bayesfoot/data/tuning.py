@@ -36,6 +36,7 @@ import numpy as np
 from bayesfoot._reference import thesis
 from bayesfoot.data.features import check_features, peak, published_targets
 from bayesfoot.data.schema import AREAS, POSTURES
+from bayesfoot.data.toe_tissue import ToeResonance, sdof_factor
 
 #: log(tuned / Table 17), parameter order k_a..k_h, c_a..c_h (see module docstring).
 POPULATION_SHIFT = np.array([
@@ -62,10 +63,8 @@ def _reference_mass() -> float:
 
 
 def _toe_factor(freqs: np.ndarray) -> np.ndarray:
-    from bayesfoot.data.synthetic import ToeResonance, _sdof
-
     t = ToeResonance()
-    return _sdof(freqs, t.fr_median_hz, t.zeta_median)
+    return sdof_factor(freqs, t.fr_median_hz, t.zeta_median)
 
 
 def area_curves(model, theta: np.ndarray, freqs: np.ndarray = TUNING_FREQS, fn=None,

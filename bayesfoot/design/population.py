@@ -21,7 +21,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from bayesfoot.errors import BayesfootError
-from bayesfoot.inference.hierarchical import TOE_SUBJECT_SITES, new_subject_spread
+from bayesfoot.inference.coordinates import new_subject_spread
+from bayesfoot.inference.hierarchical import TOE_SUBJECT_SITES
 from bayesfoot.models import POSTURES, get_model, list_models
 from bayesfoot.models.soft_tissue import with_soft_tissue
 
@@ -103,7 +104,7 @@ def load_run_posterior(
 ) -> RunPosterior:
     """Load and check a run file; raise a one-line :class:`BayesfootError` for a bad one, and for one that
     failed its convergence checks (its stored diagnostics) unless ``accept_failed_run``."""
-    from bayesfoot.inference.run import read_run
+    from bayesfoot.inference.run_file import read_run
     from bayesfoot.inference.verdict import checked_diagnostics, diagnostics_dict
 
     p = Path(path)

@@ -1,7 +1,7 @@
 """Batches of fits on Dask (``bayesfoot batch``): data files × postures × bands, one shared configuration.
 
 One fit = one Dask task (:func:`run_fit_task`): the worker loads the data file,
-runs :func:`bayesfoot.inference.run.calibrate` (which stores the convergence
+runs :func:`bayesfoot.inference.calibrate` (which stores the convergence
 diagnostics in the run's attributes, :mod:`bayesfoot.inference.verdict`) and
 writes ``OUT/<data-stem>_<posture>_<lo>-<hi>Hz.nc`` atomically. The client keeps
 ``OUT/batch.json`` (atomic, rewritten as each fit
@@ -157,7 +157,7 @@ def plan_batch(
 ) -> BatchPlan:
     """Validate the batch (files, postures, bands, names, existing outputs); writes nothing."""
     from bayesfoot.data import is_synthetic, load_measurements
-    from bayesfoot.inference.run import file_sha256
+    from bayesfoot.inference.run_file import file_sha256
 
     if not data_files or not postures or not bands:
         raise BayesfootError("a batch needs at least one data file, one posture and one band")
@@ -210,7 +210,8 @@ def _quiet(_msg: str) -> None:
 def fit_job(job: FitJob, cfg: RunConfig, output: str | os.PathLike) -> dict:
     """Load, calibrate and write one run file (as ``bayesfoot sample``); returns its stored diagnostics."""
     from bayesfoot.data import load_measurements
-    from bayesfoot.inference.run import calibrate, file_sha256, write_run
+    from bayesfoot.inference.calibrate import calibrate
+    from bayesfoot.inference.run_file import file_sha256, write_run
     from bayesfoot.inference.verdict import diagnostics_dict, stored_diagnostics
 
     if not Path(job.data).is_file():
@@ -253,7 +254,7 @@ def manifest_entry(job: FitJob, plan: BatchPlan) -> dict:
 
 def resumed_entry(job: FitJob, plan: BatchPlan) -> dict:
     """Row of a fit done earlier: the diagnostics its run file stores (recomputed for an older file)."""
-    from bayesfoot.inference.run import read_run
+    from bayesfoot.inference.run_file import read_run
     from bayesfoot.inference.verdict import diagnostics_dict, stored_diagnostics
 
     idata = read_run(plan.out / job.name)

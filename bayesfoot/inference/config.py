@@ -55,12 +55,12 @@ class RunConfig:
     spread of 70 % (0.53 log units) lies at the prior's 92nd percentile.
     Random effects: every log-parameter varies between subjects except those named in ``pooled``; each is
     sampled in shrinkage coordinates set by the design and the noise level, not by the fitted values
-    (inference.layout, hierarchical.theta_from_whitened).
+    (inference.layout, coordinates.theta_from_whitened).
     Discrepancy (``discrepancy``, default "gain"; "none" with the Student-t likelihood or coherence weighting,
     which it cannot be combined with): each subject's area transmissibility is the model's times
     1 + g0 + g1·x_f, a complex gain/phase error g0 constant over the band and a linear drift g1 (x_f the band
     scaled to [−½, ½]), g0, g1 ~ CN(0, s²) with s ~ HalfNormal(0.1) per area, integrated out exactly
-    (hierarchical.gain_marginal_loglik); s → 0 is the model without it. "none": white noise only.
+    (likelihood.gain_marginal_loglik); s → 0 is the model without it. "none": white noise only.
     Noise: one scale per area on real and imaginary parts, HalfNormal(sigma_scale),
     and one for the apparent mass, independent from frequency to frequency.
     ``frequency_stride`` (default 2): the likelihood uses every that-many-th
@@ -202,7 +202,7 @@ class RunConfig:
         if self.dense_mass is None:  # the default's dense blocks are the subjects' own
             use_default("dense_mass", True)
             use_default("dense_population", False)
-        use_default("dense_population", True)
+        use_default("dense_population", bool(self.dense_mass))  # no population block in a diagonal mass
         use_default("regularize_mass", not (single and self.dense_mass and not self.dense_population
                                             and self.warmup >= FULL_WARMUP))
         use_default("target_accept", 0.9 if single else 0.85)
@@ -233,7 +233,8 @@ class RunConfig:
         if len(set(self.exclude_areas)) != len(self.exclude_areas):
             raise BayesfootError(f"exclude_areas names an area twice: {', '.join(self.exclude_areas)}")
         if self.toe_resonance and "toes" in self.exclude_areas:
-            raise BayesfootError("toe_resonance models the toes: it cannot be combined with excluding the toes (exclude_areas)")
+            raise BayesfootError("toe_resonance models the toes: it cannot be combined with excluding the toes "
+                                 "(exclude_areas)")
         if self.toe_resonance_per_subject and not self.toe_resonance:
             raise BayesfootError("toe_resonance_per_subject needs the toe resonance: set toe_resonance = true "
                                  "(and keep the toes in the likelihood)")
@@ -247,6 +248,8 @@ class RunConfig:
                                  f"{self.am_discrepancy_basis}")
         if self.am_discrepancy_sd <= 0:
             raise BayesfootError(f"apparent-mass discrepancy prior sd must be positive, got {self.am_discrepancy_sd}")
+        if self.dense_population and not self.dense_mass:
+            raise BayesfootError("dense_population needs dense_mass = true")
         if not 0 < self.target_accept < 1:
             raise BayesfootError(f"target_accept must lie between 0 and 1, got {self.target_accept:g}")
         if self.init not in ("lsq", "prior"):
@@ -273,6 +276,10 @@ class RunConfig:
             unset["posture_deviation"] = None
         return dataclasses.replace(self, posture=posture, band_hz=tuple(band_hz), defaulted=(), **unset)
 
+    def model_options(self) -> ModelOptions:
+        """The options the NumPyro model itself reads (:class:`ModelOptions`)."""
+        return ModelOptions(**{f.name: getattr(self, f.name) for f in dataclasses.fields(ModelOptions)})
+
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), sort_keys=True)
 
@@ -285,6 +292,24 @@ class RunConfig:
                   if k not in REMOVED_OPTIONS}
         stored["defaulted"] = tuple(k for k in stored.get("defaulted", ()) if k not in REMOVED_OPTIONS)
         return cls(**(BEFORE_OPTION | stored))
+
+
+@dataclass(frozen=True)
+class ModelOptions:
+    """What the NumPyro model is beyond the arrays it closes over (hierarchical.ModelInputs): the residual
+    distribution, the noise and discrepancy priors and the optional components; :meth:`RunConfig.model_options`
+    takes them from a run's configuration. Fields as in :class:`RunConfig`."""
+
+    likelihood: str
+    student_df: float
+    sigma_scale: float
+    discrepancy: str
+    am_discrepancy: bool
+    am_discrepancy_basis: int
+    am_discrepancy_sd: float
+    toe_resonance: bool
+    toe_resonance_per_subject: bool
+    posture_deviation: bool
 
 
 def _option_value(name: str, value, kind, where: str):

@@ -27,7 +27,6 @@ log-likelihood is recorded for PSIS-LOO.
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import jax
@@ -35,22 +34,25 @@ import jax.numpy as jnp
 import numpy as np
 import numpyro
 import numpyro.distributions as dist
-import scipy.special
 
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import am_discrepancy
-from bayesfoot.inference.config import GAIN_PRIOR_SCALE, RunConfig
+from bayesfoot.inference.config import GAIN_PRIOR_SCALE, ModelOptions, RunConfig
+from bayesfoot.inference.coordinates import (
+    Whitening,
+    pair_log_jacobian,
+    posture_offsets,
+    posture_shear_shift,
+    shear_shift,
+    split_site_units,
+    theta_from_pair_values,
+    theta_from_whitened,
+    whitened_prior,
+)
+from bayesfoot.inference.likelihood import am_loglik, gain_marginal_loglik, residual_loglik, through_estimator
 from bayesfoot.inference.observations import Observations, band_regressor, fitted_area_mask, frf_stencil
 from bayesfoot.inference.priors import PopulationPrior, toe_resonance_prior, toe_spread_prior
 from bayesfoot.models.soft_tissue import with_soft_tissue
-
-
-class Whitening(NamedTuple):
-    """Subject sites in shrinkage coordinates (:func:`theta_from_whitened`): for the varying parameters, one
-    subject's design sd of each log-value and the reference the sites are measured from (the prior's centre)."""
-
-    sd: np.ndarray  # (V,) design sd (layout.design_layout)
-    loc: np.ndarray  # (V,) reference log-values
 
 
 class ModelInputs(NamedTuple):
@@ -122,12 +124,6 @@ def estimator_nodes(obs: Observations, cfg: RunConfig) -> tuple[np.ndarray, np.n
     return frf_stencil(obs.freqs, obs.frf_moments, step, obs.bin_hz)
 
 
-def through_estimator(stencil, t_nodes):
-    """What the H1 estimator measures at the fitted frequencies: the (F, E) stencil of :func:`estimator_nodes`
-    applied to transmissibilities at its nodes, (S, E, A) -> (S, F, A)."""
-    return jnp.einsum("fe,sea->sfa", stencil, t_nodes)
-
-
 def toe_area_index(areas: tuple[str, ...], cfg: RunConfig) -> int:
     """Index of the toes area when the run models its soft-tissue resonance, else −1."""
     if not cfg.toe_resonance:
@@ -137,145 +133,11 @@ def toe_area_index(areas: tuple[str, ...], cfg: RunConfig) -> int:
     return areas.index("toes")
 
 
-def residual_loglik(resid, scale, cfg: RunConfig):
-    """Log density of complex residuals (real and imaginary parts independent)."""
-    parts = jnp.stack([resid.real, resid.imag])
-    if cfg.likelihood == "student":
-        return dist.StudentT(cfg.student_df, 0.0, scale).log_prob(parts).sum(0)
-    return dist.Normal(0.0, scale).log_prob(parts).sum(0)
-
-
-def white_complex_noise(key, shape: tuple[int, ...], sigma):
-    """Complex noise of ``shape`` whose real and imaginary parts are independent N(0, σ) (σ broadcast)."""
-    # drawn flat and reshaped: the same numbers as a draw of shape (2, *shape), but XLA compiles the flat draw
-    # in a fraction of the time (BENCHMARKS.md §6)
-    w = jax.random.normal(key, (2 * math.prod(shape),)).reshape((2,) + tuple(shape)) * sigma
-    return w[0] + 1j * w[1]
-
-
-def gain_marginal_loglik(resid, model_t, sigma, gain_sd, slope_sd, x):
-    """Log-likelihood per subject and area with an unknown complex gain error, integrated out.
-
-    Per subject s and area a the observation is T_obs = T·(1 + g0 + g1·x_f) + e, with
-    complex g0 ~ CN(0, gain_sd²), g1 ~ CN(0, slope_sd²) (a gain/phase offset of the
-    area's markers and its linear drift over the band, x_f ∈ [−½, ½]) and white
-    complex noise e ~ CN(0, 2σ²) (real and imaginary parts N(0, σ)). Integrating
-    g0, g1 out gives r = T_obs − T ~ CN(0, s²I + U Γ Uᴴ), U = [T, x⊙T], evaluated
-    exactly with the Woodbury identity (a 2×2 system per subject and area).
-
-    Args: resid, model_t complex (S, F, A); sigma, gain_sd, slope_sd (A,); x (F,).
-    Returns: (S, A) log densities.
-    """
-    n_f = resid.shape[1]
-    s2 = 2.0 * sigma**2  # (A,)
-    u0, u1 = model_t, model_t * x[None, :, None]
-
-    def inner(a, b):  # aᴴb over frequencies -> (S, A)
-        return jnp.sum(jnp.conj(a) * b, axis=1)
-
-    g00, g01, g11 = inner(u0, u0).real, inner(u0, u1), inner(u1, u1).real
-    b0, b1 = inner(u0, resid), inner(u1, resid)
-    # K = Γ⁻¹ + UᴴU/s² (2×2 Hermitian); quad = |r|²/s² − bᴴK⁻¹b/s⁴; logdet = F log s² + log det(ΓK)
-    k00 = 1.0 / gain_sd**2 + g00 / s2
-    k11 = 1.0 / slope_sd**2 + g11 / s2
-    k01 = g01 / s2
-    det_k = k00 * k11 - jnp.abs(k01) ** 2
-    bkb = (k11 * jnp.abs(b0) ** 2 + k00 * jnp.abs(b1) ** 2 - 2.0 * jnp.real(jnp.conj(b0) * k01 * b1)) / det_k
-    quad = jnp.sum(jnp.abs(resid) ** 2, axis=1) / s2 - bkb / s2**2
-    logdet = n_f * jnp.log(s2) + jnp.log(det_k * gain_sd**2 * slope_sd**2)
-    return -n_f * jnp.log(jnp.pi) - logdet - quad
-
-
-def shrinkage(tau, sd):
-    """(s, c*) of the normal hierarchy θ ~ N(μ, τ²) with one subject's data worth N(θ̂, sd²): the conditional sd
-    s = (τ⁻² + sd⁻²)^(−½) and the weight c* = τ²/(τ² + sd²) of the subject's own data."""
-    r2 = tau**2 + sd**2
-    return tau * sd / r2**0.5, tau**2 / r2
-
-
-def whitened_prior(mu, tau, sd, loc):
-    """The prior of the shrinkage coordinate u (:func:`theta_from_whitened`): N(c*(μ − loc)/s, τ/s)."""
-    s, c = shrinkage(tau, sd)
-    return dist.Normal(c * (mu - loc) / s, tau / s)
-
-
-def theta_from_whitened(u, mu, tau, sd, loc):
-    """θ = μ + s·u − c*·(μ − loc) (:func:`shrinkage`), which is N(μ, τ²) under :func:`whitened_prior` for any sd.
-
-    In the normal hierarchy with the design's sd, u given τ is N(c*(θ̂ − loc)/s, 1) whatever μ: unit width at every
-    τ (no funnel as τ → 0, where u → (θ − μ)/τ, the non-centred coordinate, nor as τ ≫ sd, where
-    u → (θ − loc)/sd, the centred one) and free of μ."""
-    s, c = shrinkage(tau, sd)
-    return mu + s * u - c * (mu - loc)
-
-
-def whitened_from_theta(theta, mu, tau, sd, loc):
-    """Inverse of :func:`theta_from_whitened`: u = (θ − μ + c*(μ − loc))/s."""
-    s, c = shrinkage(tau, sd)
-    return (theta - mu + c * (mu - loc)) / s
-
-
-def tilde_from_theta(theta, mu, tau, centred):
-    """Inverse of the partial centring: θ̃ = c·μ + (θ − μ)/τ^(1−c)."""
-    return centred * mu + (theta - mu) / tau ** (1 - centred)
-
-
-def theta_from_pair_values(values, pairs):
-    """Each subject's log-values θ from the sampled values v, along the last axis, for additive pairs.
-
-    For a pair (i, j, log a) (:func:`bayesfoot.inference.layout.additive_pairs`, i the element the data see more):
-    θ_j = v_j and θ_i = v_i − a·e^(v_j − v_i). Then e^(θ_i) + a·e^(θ_j) = e^(v_i)·(1 + O(r²)), r = a·e^(θ_j)/e^(v_i):
-    v_i is the log of the sum the data see, to second order in the weaker element's share r, and moving v_j at
-    fixed v_i follows the ridge the data leave. One-to-one on ℝ², ∂θ_i/∂v_i = 1 + a·e^(v_j − v_i)
-    (:func:`pair_log_jacobian`).
-    """
-    for i, j, log_a in pairs:
-        values = values.at[..., i].add(-jnp.exp(log_a + values[..., j] - values[..., i]))
-    return values
-
-
-def pair_log_jacobian(values, pairs):
-    """log |det ∂θ/∂v| of :func:`theta_from_pair_values` over the last axis: Σ_pairs log(1 + a·e^(v_j − v_i))."""
-    return sum(jnp.log1p(jnp.exp(log_a + values[..., j] - values[..., i])) for i, j, log_a in pairs)
-
-
-def pair_jacobian(values: np.ndarray, pairs) -> np.ndarray:
-    """(V, V) ∂θ/∂v of :func:`theta_from_pair_values` at one subject's values v (V,) (numpy): the identity but, per
-    pair, ∂θ_i/∂v_i = 1 + r and ∂θ_i/∂v_j = −r, r = a·e^(v_j − v_i)."""
-    values = np.asarray(values, dtype=float)
-    jac = np.eye(values.shape[-1])
-    for i, j, log_a in pairs:
-        r = np.exp(log_a + values[j] - values[i])
-        jac[i, i], jac[i, j] = 1.0 + r, -r
-    return jac
-
-
-def pair_values_from_theta(theta: np.ndarray, pairs) -> np.ndarray:
-    """Inverse of :func:`theta_from_pair_values` (numpy): v_j = θ_j, v_i = θ_i + w with w·e^w = a·e^(θ_j − θ_i)
-    (Lambert's W)."""
-    values = np.array(theta, dtype=float)
-    for i, j, log_a in pairs:
-        values[..., i] += scipy.special.lambertw(np.exp(log_a + values[..., j] - values[..., i])).real
-    return values
-
-
 def pair_factor(prior_i, values_i, theta_i, log_jacobian) -> None:
     """The factor ``additive_pairs``: Σ log p(θ_i) − log p(v_i) + log |∂θ/∂v|, which turns the sites' density of
     the pairs' stronger-element values v_i (``prior_i``, the subjects' distribution) into that of θ_i = θ_i(v)."""
     numpyro.factor("additive_pairs", jnp.sum(prior_i.log_prob(theta_i) - prior_i.log_prob(values_i))
                    + jnp.sum(log_jacobian))
-
-
-def shear_shift(slopes, along, reference):
-    """Each subject's shift h_s = B_s (e^(φ − φ₀) − 1) (S, V), for slopes B (S, V, Q).
-
-    ``along`` and ``reference`` are (Q,): the pooled μ, the same φ for every subject.
-    Zero at φ₀ with slope B_s there. Exponential rather than linear in φ because
-    elements add in natural units (K = Σ k_j g_j g_jᵀ, MODEL.md §3): an element that
-    trades off against a subject's keeps e^θ + a·e^φ fixed, so dθ/dφ grows as e^φ (:mod:`.shear`).
-    """
-    x = jnp.broadcast_to(jnp.expm1(along - reference), (slopes.shape[0], slopes.shape[-1]))
-    return jnp.einsum("svq,sq->sv", slopes, x)
 
 
 def sample_spread(name: str, tau_scale, idx: np.ndarray, n_par: int):
@@ -284,12 +146,6 @@ def sample_spread(name: str, tau_scale, idx: np.ndarray, n_par: int):
     value = numpyro.sample(f"{name}_re", dist.HalfNormal(jnp.asarray(tau_scale[idx])))
     numpyro.deterministic(name, jnp.zeros(n_par).at[idx].set(value))
     return value
-
-
-def new_subject_spread(tau, omega=None):
-    """sd of a new subject's log-values about the population's in one posture: τ, or √(τ² + ω²) with a joint
-    model's subject × posture deviations (:func:`sample_posture_subject_effects`)."""
-    return tau if omega is None else np.sqrt(tau**2 + omega**2)
 
 
 def sample_subject_effects(mu, c, idx: np.ndarray, tau_scale, n_sub: int, shear=None, shear_ref=None,
@@ -328,30 +184,6 @@ def sample_subject_effects(mu, c, idx: np.ndarray, tau_scale, n_sub: int, shear=
         pair_factor(dist.Normal(mu_v[pos], tau_re[pos]), values[:, pos], theta_v[:, pos],
                     pair_log_jacobian(values, pairs))
     return jnp.broadcast_to(mu, (n_sub, n_par)).at[:, idx].set(theta_v)
-
-
-def posture_offsets(delta):
-    """Each posture's change of μ (n_post, P): 0 for the reference posture, then δ_p (``delta`` (n_post − 1, P))."""
-    delta = jnp.atleast_2d(delta)
-    return jnp.concatenate([jnp.zeros((1, delta.shape[-1])), delta])
-
-
-def split_site_units(scale, n_values: int) -> tuple:
-    """A posture-deviation shear's units (S, block) split into the values' (S, n_values) and the toe logs' (the
-    rest; empty without a toe site), in the order of the subject's dense block (values, then toe logs)."""
-    return scale[:, :n_values], scale[:, n_values:]
-
-
-def posture_shear_shift(slopes, mu_posture, reference, idx: np.ndarray):
-    """Each subject's shift h_s (S, V, n_post) of the posture-deviation layout's sheared sites.
-
-    ``slopes`` (S, V·n_post, n_post·Q) are d θ_s / d φ at the mode, rows the site's row-major (v, p) order,
-    columns the pooled parameters φ_{p,q} = μ_{p,q} posture-major; ``reference`` (n_post·Q,) is φ₀ there.
-    Exponential in φ as :func:`shear_shift` is.
-    """
-    n_post, n_par = mu_posture.shape
-    phi = mu_posture[:, np.setdiff1d(np.arange(n_par), idx)].reshape(-1)
-    return jnp.einsum("sik,k->si", slopes, jnp.expm1(phi - reference)).reshape(slopes.shape[0], len(idx), n_post)
 
 
 def sample_posture_subject_effects(mu_posture, idx: np.ndarray, tau_scale, n_sub: int, shear=None,
@@ -400,21 +232,21 @@ def sample_posture_subject_effects(mu_posture, idx: np.ndarray, tau_scale, n_sub
         jnp.transpose(values, (2, 0, 1)))
 
 
-def sample_noise_scales(cfg: RunConfig, shape: tuple[int, ...], n_area: int, with_am: bool) -> dict:
+def sample_noise_scales(options: ModelOptions, shape: tuple[int, ...], n_area: int, with_am: bool) -> dict:
     """Noise (and optional gain-discrepancy) scales; ``shape`` is () for one posture, (n_postures,) jointly."""
-    out = {"sigma_t": numpyro.sample("sigma_t", dist.HalfNormal(cfg.sigma_scale * jnp.ones(shape + (n_area,))))}
-    if cfg.discrepancy == "gain":
+    out = {"sigma_t": numpyro.sample("sigma_t", dist.HalfNormal(options.sigma_scale * jnp.ones(shape + (n_area,))))}
+    if options.discrepancy == "gain":
         scale = GAIN_PRIOR_SCALE * jnp.ones(shape + (n_area,))
         out["gain_sd"] = numpyro.sample("gain_sd", dist.HalfNormal(scale))
         out["gain_slope_sd"] = numpyro.sample("gain_slope_sd", dist.HalfNormal(scale))
-    if cfg.toe_resonance:
+    if options.toe_resonance:
         for site, (loc, scale) in toe_resonance_prior().items():
             out[site] = numpyro.sample(site, dist.LogNormal(loc * jnp.ones(shape), scale))
     if with_am:
-        out["sigma_am"] = numpyro.sample("sigma_am", dist.HalfNormal(cfg.sigma_scale * jnp.ones(shape)))
-        if cfg.am_discrepancy:
+        out["sigma_am"] = numpyro.sample("sigma_am", dist.HalfNormal(options.sigma_scale * jnp.ones(shape)))
+        if options.am_discrepancy:
             out[am_discrepancy.SITE] = numpyro.sample(am_discrepancy.SITE, dist.Normal(
-                jnp.zeros(shape + (cfg.am_discrepancy_basis, 2)), cfg.am_discrepancy_sd))
+                jnp.zeros(shape + (options.am_discrepancy_basis, 2)), options.am_discrepancy_sd))
     return out
 
 
@@ -455,7 +287,7 @@ def sample_subject_toe_resonance(noise: dict, n_sub: int, scale=None) -> dict:
     return out
 
 
-def posture_loglik(batched, theta, inputs: ModelInputs, cfg: RunConfig, noise: dict):
+def posture_loglik(batched, theta, inputs: ModelInputs, options: ModelOptions, noise: dict):
     """(per-subject log-likelihood (S,), total) of one posture's data; ``noise`` from :func:`sample_noise_scales`."""
     t_pred, am_pred = batched(theta, inputs.body_mass, inputs.freqs_all)
     t_band = t_pred[:, : inputs.n_t, :]
@@ -465,12 +297,12 @@ def posture_loglik(batched, theta, inputs: ModelInputs, cfg: RunConfig, noise: d
     if inputs.t_stencil is not None:
         t_band = through_estimator(inputs.t_stencil, t_band)
     resid_t = inputs.t_obs - t_band
-    if cfg.discrepancy == "gain":
+    if options.discrepancy == "gain":
         ll_area = gain_marginal_loglik(
             resid_t, t_band, noise["sigma_t"], noise["gain_sd"], noise["gain_slope_sd"],
             inputs.x_band)
     else:
-        ll_area = residual_loglik(resid_t, noise["sigma_t"], cfg).sum(1)  # (S, A)
+        ll_area = residual_loglik(resid_t, noise["sigma_t"], options).sum(1)  # (S, A)
     ll_subject = (ll_area * inputs.area_mask).sum(-1)
     total = ll_subject.sum()
     if inputs.am_obs is not None:
@@ -478,20 +310,15 @@ def posture_loglik(batched, theta, inputs: ModelInputs, cfg: RunConfig, noise: d
         if inputs.am_basis is not None:  # shared by the subjects, so it also multiplies their mean curve
             am_sub = am_sub * am_discrepancy.factor(inputs.am_basis, noise[am_discrepancy.SITE])
         if inputs.am_obs.ndim == 2:
-            ll_am = _am_loglik(inputs.am_obs - am_sub, noise, cfg)
+            ll_am = am_loglik(inputs.am_obs - am_sub, noise, options)
             ll_subject = ll_subject + ll_am
             total = total + ll_am.sum()
         else:
-            total = total + _am_loglik(inputs.am_obs - am_sub.mean(0), noise, cfg)
+            total = total + am_loglik(inputs.am_obs - am_sub.mean(0), noise, options)
     return ll_subject, total
 
 
-def _am_loglik(resid, noise: dict, cfg: RunConfig):
-    """Apparent-mass residuals (..., F_am) -> log density summed over frequency."""
-    return residual_loglik(resid, noise["sigma_am"], cfg).sum(-1)
-
-
-def make_numpyro_model(response_fn, prior: PopulationPrior, inputs: ModelInputs, cfg: RunConfig):
+def make_numpyro_model(response_fn, prior: PopulationPrior, inputs: ModelInputs, options: ModelOptions):
     """Return a NumPyro model function of no arguments (data are closed over).
 
     Only the parameters in ``inputs.varying`` get subject random effects (site
@@ -507,10 +334,10 @@ def make_numpyro_model(response_fn, prior: PopulationPrior, inputs: ModelInputs,
         theta = sample_subject_effects(mu, inputs.centred, inputs.varying, prior.tau_scale, n_sub, inputs.shear,
                                        inputs.shear_ref, inputs.pairs, inputs.whiten)
         numpyro.deterministic("theta", theta)
-        noise = sample_noise_scales(cfg, (), n_area, inputs.am_obs is not None)
-        if cfg.toe_resonance_per_subject:
+        noise = sample_noise_scales(options, (), n_area, inputs.am_obs is not None)
+        if options.toe_resonance_per_subject:
             noise = sample_subject_toe_resonance(noise, n_sub)
-        ll_subject, total = posture_loglik(batched, theta, inputs, cfg, noise)
+        ll_subject, total = posture_loglik(batched, theta, inputs, options, noise)
         numpyro.deterministic("log_lik_subject", ll_subject)
         numpyro.factor("likelihood", total)
 
@@ -528,13 +355,13 @@ def stack_posture_pairs(per_posture: list[tuple]) -> tuple:
 
 
 def make_joint_model(
-    response_fns: list, prior: PopulationPrior, inputs: list[ModelInputs], cfg: RunConfig, delta_scale: float
+    response_fns: list, prior: PopulationPrior, inputs: list[ModelInputs], options: ModelOptions, delta_scale: float
 ):
     """NumPyro model of several postures at once (``--posture all``); the first posture is the reference.
 
     μ_p = μ + δ_p with δ_ref = 0 and δ_p ~ Normal(0, delta_scale) for the others; a
     subject's deviation from the population is shared by all postures (θ_{s,p} =
-    θ_s + δ_p), or with ``cfg.posture_deviation`` shared up to a deviation of its own in
+    θ_s + δ_p), or with ``options.posture_deviation`` shared up to a deviation of its own in
     each posture (:func:`sample_posture_subject_effects`); each posture has its own
     noise scales. Deterministic sites:
     ``mu_posture`` (n_postures, P), ``theta`` (n_postures, S, P) and
@@ -548,7 +375,7 @@ def make_joint_model(
     batched = [jax.vmap(fn, in_axes=(0, 0, None)) for fn in response_fns]
     posture_pairs = stack_posture_pairs([i.pairs for i in inputs])
     values_scale = toe_scale = None  # the sheared posture-deviation sites' units: values, then toe logs
-    if cfg.posture_deviation and ref.shear_scale is not None:
+    if options.posture_deviation and ref.shear_scale is not None:
         values_scale, toe_scale = split_site_units(ref.shear_scale, len(ref.varying) * n_post)
 
     def model():
@@ -556,19 +383,19 @@ def make_joint_model(
         delta = numpyro.sample("delta", dist.Normal(jnp.zeros((n_post - 1, n_par)), delta_scale))
         offsets = posture_offsets(delta)
         numpyro.deterministic("mu_posture", mu + offsets)
-        if cfg.posture_deviation:
+        if options.posture_deviation:
             theta = sample_posture_subject_effects(mu + offsets, ref.varying, prior.tau_scale, n_sub, ref.shear,
                                                    ref.shear_ref, values_scale, posture_pairs)
         else:
             theta = sample_subject_effects(mu, ref.centred, ref.varying, prior.tau_scale, n_sub, ref.shear,
                                            ref.shear_ref, ref.pairs, ref.whiten)[None] + offsets[:, None, :]
         numpyro.deterministic("theta", theta)
-        noise = sample_noise_scales(cfg, (n_post,), n_area, ref.am_obs is not None)
-        if cfg.toe_resonance_per_subject:
+        noise = sample_noise_scales(options, (n_post,), n_area, ref.am_obs is not None)
+        if options.toe_resonance_per_subject:
             noise = sample_subject_toe_resonance(noise, n_sub, toe_scale)
         ll_subject, total = jnp.zeros(n_sub), 0.0
         for p in range(n_post):
-            ll_p, tot_p = posture_loglik(batched[p], theta[p], inputs[p], cfg, {k: v[p] for k, v in noise.items()})
+            ll_p, tot_p = posture_loglik(batched[p], theta[p], inputs[p], options, {k: v[p] for k, v in noise.items()})
             ll_subject, total = ll_subject + ll_p, total + tot_p
         numpyro.deterministic("log_lik_subject", ll_subject)
         numpyro.factor("likelihood", total)

@@ -24,14 +24,11 @@ import xarray as xr
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import am_discrepancy
 from bayesfoot.inference.config import RunConfig
+from bayesfoot.inference.coordinates import Whitening, new_subject_spread, pair_jacobian, pair_values_from_theta
 from bayesfoot.inference.hierarchical import (
-    Whitening,
     estimator_nodes,
     make_joint_model,
     model_inputs,
-    new_subject_spread,
-    pair_jacobian,
-    pair_values_from_theta,
     stack_posture_pairs,
     subject_site,
 )
@@ -43,32 +40,33 @@ from bayesfoot.inference.observations import (
     frf_note,
     observations_from_dataset,
 )
+from bayesfoot.inference.predictive import posterior_predictive
 from bayesfoot.inference.priors import PopulationPrior, population_prior
 from bayesfoot.inference.progress import say, stage
-from bayesfoot.inference.run import (
-    LSQ_NOISE_PASSES,
+from bayesfoot.inference.run import log_layout, sample_posterior
+from bayesfoot.inference.run_file import (
     POSTERIOR_DIMS,
-    SamplerSetup,
     am_discrepancy_coords,
     assemble,
     coherence_array,
     constant_group,
+    observed_group,
+    run_attributes,
+)
+from bayesfoot.inference.sampling import diagnose, subject_block
+from bayesfoot.inference.shear import apply_shear, scaled_inverse_mass, sheared_inputs
+from bayesfoot.inference.start import (
+    LSQ_NOISE_PASSES,
+    SamplerSetup,
     initial_inverse_mass,
-    log_layout,
     lsq_errors,
     lsq_toe_values,
     noise_start,
-    observed_group,
     population_informed,
-    posterior_predictive,
-    run_attributes,
-    sample_posterior,
     start_from_fits,
     with_subject_toe_start,
     with_toe_block,
 )
-from bayesfoot.inference.sampling import diagnose, subject_block
-from bayesfoot.inference.shear import apply_shear, scaled_inverse_mass, sheared_inputs
 from bayesfoot.inference.verdict import stamp_diagnostics
 from bayesfoot.models import POSTURES, get_model
 
@@ -133,7 +131,7 @@ def prepare_joint_sampler(
     whiten = Whitening(design_sd[varying], prior.loc[varying])
     inputs = [model_inputs(o, cfg_inputs, centred, varying, pp, whiten) for o, pp in zip(obs, pairs)]
     posture_pairs = stack_posture_pairs([i.pairs for i in inputs])
-    model_fn = make_joint_model([m.response_function(p) for p in postures], prior, inputs, cfg,
+    model_fn = make_joint_model([m.response_function(p) for p in postures], prior, inputs, cfg.model_options(),
                                 cfg.posture_effect_scale)
     init = inv_mass = None
     if lsq:
@@ -160,8 +158,8 @@ def prepare_joint_sampler(
     if cfg.shear:  # after the dense-mass start, which it puts in the sheared sites' units (with the deviations)
         model_fn, init, shear = apply_shear(
             model_fn, lambda sh: make_joint_model([m.response_function(p) for p in postures], prior,
-                                                  [sheared_inputs(i, sh) for i in inputs], cfg,
-                                                  cfg.posture_effect_scale),
+                                                  [sheared_inputs(i, sh) for i in inputs],
+                                                  cfg.model_options(), cfg.posture_effect_scale),
             init, varying, m.n_params, len(obs[0].subjects), log, posture_deviation=bool(cfg.posture_deviation))
         inv_mass = scaled_inverse_mass(inv_mass, shear, len(obs[0].subjects))
     # each posture's population medians are judged by its own data (against the reference's prior sd)
@@ -195,7 +193,7 @@ def posture_deviation_inverse_mass(
     Subject s's site holds its values θ_{s,p,v} as (V, n_post), flattened row-major (index v·n_post + p). Its
     precision is each posture's Gauss–Newton information F_{s,p} (``fisher`` (n_post, S, P, P)) on that
     posture's values plus the prior's, (τ_v²·J + ω_v²·I)⁻¹ over the postures of each parameter v, at the start's
-    τ and ω. The population sites get :func:`~bayesfoot.inference.run.initial_inverse_mass`'s guess with every
+    τ and ω. The population sites get :func:`~bayesfoot.inference.start.initial_inverse_mass`'s guess with every
     varying parameter centred, as this layout samples them, except the posture offsets δ_p of the varying
     parameters: given the subjects' values, μ_p − μ_ref is their mean deviation, of variance 2ω²/S. The guess's
     2τ²/S was up to 450 times that, the start's stiffest direction once the toes' was mended (BENCHMARKS.md §2b,
@@ -214,7 +212,7 @@ def posture_deviation_inverse_mass(
         for p in range(n_post):
             idx = np.arange(n_var) * n_post + p
             f_vv = fisher[p, s][np.ix_(varying, varying)]
-            if pairs:  # to the pair values v (run.initial_inverse_mass)
+            if pairs:  # to the pair values v (start.initial_inverse_mass)
                 g = pair_jacobian(init[subject_site(s)][:, p], [(i, j, log_a[p]) for i, j, log_a in pairs])
                 f_vv = g.T @ f_vv @ g
             prec[np.ix_(idx, idx)] += f_vv
@@ -245,7 +243,7 @@ def calibrate_joint(
 ) -> az.InferenceData:
     """Fit every posture of ``ds`` jointly; the run file gains a ``posture`` dimension (see module doc).
 
-    The convergence verdict is stored as in :func:`bayesfoot.inference.run.calibrate`; ``lsq_starts``: as
+    The convergence verdict is stored as in :func:`bayesfoot.inference.calibrate`; ``lsq_starts``: as
     :func:`prepare_joint_sampler`'s.
     """
     m = get_model(cfg.model)

@@ -14,7 +14,7 @@ How each is sampled is fixed by the experimental design and the noise level of t
 - the design sd of parameter j is √((F + I/s²)⁻¹)_jj with s the τ prior's scale, what one subject's data alone
   would leave of its log-value;
 - each subject's varying parameters are sampled in shrinkage coordinates built on that sd
-  (:func:`bayesfoot.inference.hierarchical.theta_from_whitened`): in the normal hierarchy they have unit
+  (:func:`bayesfoot.inference.coordinates.theta_from_whitened`): in the normal hierarchy they have unit
   conditional sd at every τ and do not move with μ, non-centred (Papaspiliopoulos, Roberts & Sköld 2007,
   Statist. Sci. 22:59) where τ is small against the sd, centred where it is large. The layout reports, as the
   centring c, how centred that is over the τ prior's range: the mean of c*(τ) = τ²/(τ² + sd²) over log τ
@@ -24,7 +24,7 @@ How each is sampled is fixed by the experimental design and the noise level of t
 - two elements of one kind whose natural-unit effects on the design's outputs are nearly collinear (the
   forefoot and toe pads' springs, and their dampers, on the thesis's design) form an additive pair
   (:func:`additive_pairs`): the data see e^(θ_i) + a·e^(θ_j), and each subject's pair is sampled as the log of
-  that sum and the weaker element's own value (:func:`bayesfoot.inference.hierarchical.theta_from_pair_values`).
+  that sum and the weaker element's own value (:func:`bayesfoot.inference.coordinates.theta_from_pair_values`).
   In log coordinates the sum is a curved ridge whose slope grows with e^(θ_j); in these it is straight to
   second order in the weaker element's share. The model is unchanged.
 

@@ -25,6 +25,7 @@ import time
 import numpy as np
 import xarray as xr
 
+from bayesfoot.inference.sbc_config import SbcConfig
 from bayesfoot.inference.sbc_stats import rank_of_truth, thin
 
 
@@ -179,8 +180,6 @@ def fit_toy_replication(cfg, index: int) -> dict:
 
 def run_replication(cfg_json: str, index: int) -> dict:
     """The Dask task: one replication from the configuration's JSON; failures are returned, not raised."""
-    from bayesfoot.inference.sbc import SbcConfig
-
     cfg = SbcConfig.from_json(cfg_json)
     t0 = time.perf_counter()
     fit = fit_toy_replication if cfg.fit == "toy" else fit_model_replication

@@ -13,7 +13,7 @@ the conditional slope of θ̃_s on φ at the posterior mode, −H_ss⁻¹ H_sφ 
 Hessian H of the log density, so that along the ridge u_s stays put.
 
 The ridge is curved, and h_s(φ) = B_s (e^(φ − φ₀) − 1) follows it
-(:func:`~bayesfoot.inference.hierarchical.shear_shift`). Elements add in natural
+(:func:`~bayesfoot.inference.coordinates.shear_shift`). Elements add in natural
 units (K = Σ k_j g_j g_jᵀ), so a pooled element that acts on the same motion as a
 subject's trades off against it along e^θ + a·e^φ = const: in log units
 dθ/dφ = −a·e^(φ − θ), which grows as e^φ. Measured on an unsheared run of SYNTHETIC
@@ -59,15 +59,8 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from bayesfoot.inference.hierarchical import (
-    TOE_SUBJECT_SITES,
-    posture_offsets,
-    posture_shear_shift,
-    shear_shift,
-    split_site_units,
-    subject_site,
-    toe_subject_site,
-)
+from bayesfoot.inference.coordinates import posture_offsets, posture_shear_shift, shear_shift, split_site_units
+from bayesfoot.inference.hierarchical import TOE_SUBJECT_SITES, subject_site, toe_subject_site
 from bayesfoot.inference.potential import flat_potential, hessian_vector_product, minimise
 
 #: scales of a hierarchy (τ, ω of the posture deviations, the toe resonance's spread over subjects), held at their
@@ -216,7 +209,7 @@ def scaled_inverse_mass(inverse_mass: dict | None, shear: Shear | None, n_sub: i
 
     Subject s's dense block (its values, then its toe logs: ``sampling.subject_block``) is divided by d dᵀ;
     the shift does not change a covariance. The toe logs' part is then :data:`UNIT_VARIANCE`·I, their variance at
-    the mode in these units by definition: the start's guess for them (``run.TOE_START_VARIANCE``, a prior-sized sd
+    the mode in these units by definition: the start's guess for them (``start.TOE_START_VARIANCE``, a prior-sized sd
     of 0.1) is up to 10⁵ times that, and left so, it held the step of the warm-up's first 100 iterations at 0.002
     (BENCHMARKS.md §2b, "The joint run's early warm-up"). Unchanged without such a shear or a start.
     """
@@ -236,7 +229,7 @@ def with_toe_start(inverse_mass: dict | None, toe_variance: np.ndarray | None) -
     ``sampling.subject_block`` orders it) start at ``toe_variance[s]`` (S, T), uncorrelated with the values.
 
     The variances are the mode's (:attr:`Shear.toe_variance`; in a posture-deviation shear's units,
-    :data:`UNIT_VARIANCE` by definition). The start's own guess, ``run.TOE_START_VARIANCE`` (an sd of 0.1), is up
+    :data:`UNIT_VARIANCE` by definition). The start's own guess, ``start.TOE_START_VARIANCE`` (an sd of 0.1), is up
     to 10⁵ times that, and held the warm-up's first 100–150 iterations at a step of 0.001–0.005 (BENCHMARKS.md §2
     and §2b, "early warm-up"). A subject whose entry is not finite (its block at the mode was not positive
     definite) keeps its start. Unchanged without either.

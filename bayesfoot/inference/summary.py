@@ -21,7 +21,7 @@ def _at_posture(da, posture: str | None):
 
 def population_table(idata: az.InferenceData, posture: str | None = None) -> list[dict]:
     """Per parameter: posterior median and 90 % interval of exp(μ), thesis value, τ, contraction, and whether
-    the data inform μ (``mu_informed``, from the least-squares start: ``run.population_informed``).
+    the data inform μ (``mu_informed``, from the least-squares start: ``start.population_informed``).
 
     ``posture`` selects one posture of a joint (``--posture all``) run.
     """
@@ -136,7 +136,7 @@ def _residual_correlation_lines(idata: az.InferenceData, posture: str | None) ->
     cfg = _run_config(post)
     discrepancy = cfg.discrepancy if cfg is not None else "none"
     if high and discrepancy != "none":
-        lines.append(f"  correlated (>= {CORRELATED_RESIDUALS}) in {', '.join(high)}; this run's --discrepancy "
+        lines.append(f"  correlated (>= {CORRELATED_RESIDUALS}) in {', '.join(high)}; this run's discrepancy "
                      f"{discrepancy} models residuals that are not independent")
     elif high:
         lines.append(f"  correlated (>= {CORRELATED_RESIDUALS}) in {', '.join(high)}: a misfit the model cannot "
@@ -216,7 +216,7 @@ def diagnostics_line(diag: Diagnostics) -> str:
 def bundled_cohort_sha256() -> str | None:
     """sha256 of the cohort file the package ships (None where it ships none; nothing is generated here)."""
     from bayesfoot.data.synthetic import shipped_cohort_path
-    from bayesfoot.inference.run import file_sha256
+    from bayesfoot.inference.run_file import file_sha256
 
     path = shipped_cohort_path()
     return file_sha256(path) if path.is_file() else None

@@ -1,6 +1,6 @@
 """The convergence verdict of a run, stored once in the run file and read back by every consumer.
 
-:func:`~bayesfoot.inference.run.calibrate` (and ``calibrate_joint``) compute
+:func:`~bayesfoot.inference.calibrate` (and ``calibrate_joint``) compute
 :func:`~bayesfoot.inference.sampling.diagnose` and store it on every group as the attribute
 ``diagnostics``: a JSON object with the fields of :class:`~bayesfoot.inference.sampling.Diagnostics`
 (non-finite numbers as null), ``failures`` as a list, and ``ok``. :func:`stored_diagnostics` is the

@@ -89,7 +89,7 @@ def _how_to_read() -> Section:
         "the model or the noise model misses structure (the bands are too narrow); much higher means the noise "
         "scale is inflated. Compare the 50 % and 90 % columns: 90 % right but 50 % well above 50 % means the "
         "residuals are heavier-tailed than the normal noise model (a few large systematic misfits inflate the "
-        "noise scale; try likelihood = "student" or look at the per-subject figures). "
+        "noise scale; try likelihood = 'student' (--config) or look at the per-subject figures). "
         "Thesis error ε = sqrt(mean_f |T̃ − T|²) (thesis §2.4.4), for the posterior-mean curve "
         "and as a posterior distribution.")
     s.p("Contraction 1 − posterior var / prior var: near 1 the data determine the quantity; near 0 the posterior is "

@@ -26,7 +26,7 @@ SAMPLE_DIMS = ("chain", "draw")
 
 def load_run(path: str | os.PathLike) -> az.InferenceData:
     """Open a run file and check it holds what a report needs (one-line error otherwise)."""
-    from bayesfoot.inference.run import read_run
+    from bayesfoot.inference.run_file import read_run
 
     path = Path(path)
     idata = read_run(path)

@@ -221,7 +221,7 @@ def test_help_and_bad_variant(capsys):
     with pytest.raises(SystemExit, match="unknown variant"):
         bench.main(["--variants", "nope", "--out", "x", "--workers", "0"])
     assert bench.main(["--variants", "n8", "--out", "x", "--workers", "0", "--chains", "0"]) == 2
-    assert "--chains must be at least 1" in capsys.readouterr().err
+    assert "chains must be at least 1" in capsys.readouterr().err
 
 
 # --------------------------------------------------------------------------- one real fit

@@ -160,4 +160,4 @@ def test_sample_defaults_are_the_run_configs():
     from bayesfoot.inference import RunConfig
 
     args = build_parser().parse_args(["sample"])
-    assert run_config_from_args(args, args.posture, args.band) == RunConfig()
+    assert run_config_from_args(args, args.posture) == RunConfig()

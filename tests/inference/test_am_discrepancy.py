@@ -73,13 +73,13 @@ def test_loglik_multiplies_the_model_apparent_mass(dataset_factory, per_subject)
     cases = [(inputs, cfg, w, fac), (inputs, cfg, np.zeros((5, 2)), 1.0), (plain, plain_cfg, None, 1.0)]
     for inp, c, weights, f in cases:
         noise = {"sigma_t": sig, "sigma_am": sig_am} | ({} if weights is None else {"am_delta": weights})
-        ll_s, total = posture_loglik(batched, None, inp, c, noise)
+        ll_s, total = posture_loglik(batched, None, inp, c.model_options(), noise)
         np.testing.assert_allclose(np.asarray(ll_s), want_t + (want_am(f) if per_subject else 0.0), rtol=1e-10)
         np.testing.assert_allclose(float(total), want_t.sum() + np.sum(want_am(f)), rtol=1e-10)
 
 
 def test_option_errors_and_joint_sites(dataset_factory):
-    with pytest.raises(BayesfootError, match="cannot be combined with --no-apparent-mass"):
+    with pytest.raises(BayesfootError, match="cannot be combined with use_apparent_mass = false"):
         RunConfig(am_discrepancy=True, use_apparent_mass=False)
     with pytest.raises(BayesfootError, match="at least 4 basis functions"):
         RunConfig(am_discrepancy=True, am_discrepancy_basis=3)

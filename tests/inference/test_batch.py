@@ -18,7 +18,7 @@ from bayesfoot.inference.batch import (
     run_batch,
     run_fit_task,
 )
-from bayesfoot.inference.run import read_run
+from bayesfoot.inference.run_file import read_run
 
 distributed = pytest.importorskip("dask.distributed")
 pytestmark = pytest.mark.timeout(600)  # stall guard, with room for a loaded machine

@@ -11,7 +11,7 @@ import pytest
 from bayesfoot.data import save_measurements
 from bayesfoot.inference import RunConfig
 from bayesfoot.inference.batch import MANIFEST_NAME, plan_batch, run_batch
-from bayesfoot.inference.run import read_run
+from bayesfoot.inference.run_file import read_run
 
 distributed = pytest.importorskip("dask.distributed")
 pytestmark = pytest.mark.timeout(600)  # stall guard, with room for a loaded machine

@@ -7,8 +7,8 @@ import pytest
 
 from bayesfoot.data.generators import CohortSpec, simulate
 from bayesfoot.inference import RunConfig
+from bayesfoot.inference.calibrate import with_chosen_components
 from bayesfoot.inference.components import ATTR, BIC_THRESHOLD
-from bayesfoot.inference.run import with_chosen_components
 
 #: six subjects on a 2 Hz grid: enough for each component's evidence, a few seconds of least squares
 SMALL = dict(n_subjects=6, freq_hz=(10.0, 160.0, 2.0))

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from shared_runs import sample_config
 
+from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import RunConfig
 from bayesfoot.inference.config import FULL_WARMUP
 from bayesfoot.inference.hierarchical import subject_site, toe_subject_site
@@ -19,7 +20,10 @@ def test_default_is_dense_subject_blocks_for_one_posture():
     assert RunConfig(warmup=100).regularize_mass  # too few draws per window to estimate a block on its own
     joint = RunConfig(posture="all")  # its posture deviations' blocks (3 V values) need the regularisation
     assert joint.dense_mass and not joint.dense_population and joint.regularize_mass
-    assert RunConfig(dense_mass=True).dense_population  # --dense-mass alone: the population block too
+    assert RunConfig(dense_mass=True).dense_population  # dense_mass = true alone: the population block too
+    assert not RunConfig(dense_mass=False).dense_population
+    with pytest.raises(BayesfootError, match="dense_population needs dense_mass = true"):
+        RunConfig(dense_mass=False, dense_population=True)
 
 
 @pytest.mark.parametrize("flag, toml, expected", [([], "", False), ([], "[sampler]\nregularize_mass = true", True),

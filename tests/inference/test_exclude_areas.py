@@ -12,7 +12,7 @@ from bayesfoot.inference import RunConfig
 from bayesfoot.inference.hierarchical import model_inputs, posture_loglik
 from bayesfoot.inference.lsq import fit_lsq
 from bayesfoot.inference.observations import fitted_area_mask, observations_from_dataset
-from bayesfoot.inference.run import read_run
+from bayesfoot.inference.run_file import read_run
 from bayesfoot.models import get_model
 
 AREAS = get_model("fas8").outputs
@@ -50,7 +50,7 @@ def test_loglik_equals_independent_normal_sum_over_fitted_areas(dataset_factory)
 
     sigma = np.array([0.03, 0.04, 0.05, 0.06, 0.5])
     noise = {"sigma_t": sigma, "sigma_am": 0.2}
-    ll_subject, total = posture_loglik(batched, None, inputs, cfg, noise)
+    ll_subject, total = posture_loglik(batched, None, inputs, cfg.model_options(), noise)
     r = obs.t - t_pred
     keep = [a != "toes" for a in AREAS]
     want = np.array([

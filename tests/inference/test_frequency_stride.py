@@ -124,7 +124,7 @@ def test_residual_correlation_finds_each_areas_own():
 
 
 @pytest.mark.parametrize("discrepancy, says", [("none", "overstates what they tell"),
-                                                ("gain", "this run's --discrepancy gain models residuals")])
+                                                ("gain", "this run's discrepancy gain models residuals")])
 def test_summary_flags_correlated_areas_only(discrepancy, says):
     """The summary's lines: every area's correlation, and a flag for those at 0.3 or more that are fitted."""
     fake = _fake_run(np.random.default_rng(3), {"heel": 0.0, "toes": 0.8, "ankle": 0.6})

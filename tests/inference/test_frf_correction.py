@@ -76,11 +76,11 @@ def test_the_likelihood_sees_the_model_through_the_estimator(small_dataset):
     inputs = model_inputs(obs._replace(t=seen), cfg, np.ones(n_par), np.arange(n_par))
     assert inputs.n_t == nodes.size and inputs.t_stencil.shape == (obs.freqs.size, nodes.size)
     noise = {"sigma_t": jnp.full(len(AREAS), 0.01)}
-    ll_corrected = float(posture_loglik(batched, theta, inputs, cfg, noise)[1])
+    ll_corrected = float(posture_loglik(batched, theta, inputs, cfg.model_options(), noise)[1])
     off = cfg.__class__(**{**cfg.__dict__, "frf_correction": False})
     plain = model_inputs(obs._replace(t=seen), off, np.ones(n_par), np.arange(n_par))
     assert plain.t_stencil is None and plain.n_t == obs.freqs.size
-    ll_plain = float(posture_loglik(batched, theta, plain, off, noise)[1])
+    ll_plain = float(posture_loglik(batched, theta, plain, off.model_options(), noise)[1])
     # residuals exactly zero at the truth with the correction: each part's log density is −log(σ√(2π))
     n_parts = 2 * seen.size
     assert ll_corrected == pytest.approx(-n_parts * np.log(0.01 * np.sqrt(2 * np.pi)), rel=1e-9)

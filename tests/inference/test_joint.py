@@ -12,7 +12,8 @@ from bayesfoot.cli import main
 from bayesfoot.design.population import load_run_posterior
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import RunConfig, diagnose, write_run
-from bayesfoot.inference.hierarchical import new_subject_spread, subject_site, theta_from_pair_values
+from bayesfoot.inference.coordinates import new_subject_spread, theta_from_pair_values
+from bayesfoot.inference.hierarchical import subject_site
 from bayesfoot.inference.joint import (
     joint_postures,
     posture_deviation_inverse_mass,
@@ -168,7 +169,7 @@ def test_posture_deviation_prior_integrates_the_shared_effect(joint_data):
         value, _ = quad(integrand, -12 * scale, 12 * scale, points=[float(np.mean(x[v] - mu_p[:, v]))], limit=200)
         np.testing.assert_allclose(got[v], np.log(value), rtol=1e-6)
     theta = np.asarray(tr["theta"]["value"])
-    assert setup.pairs  # the site holds the additive pairs' values: θ = θ(v) (hierarchical.theta_from_pair_values)
+    assert setup.pairs  # the site holds the additive pairs' values: θ = θ(v) (coordinates.theta_from_pair_values)
     np.testing.assert_allclose(theta[:, 1, setup.varying],
                                np.asarray(theta_from_pair_values(jnp.asarray(x.T), setup.pairs)))
     dev = theta - np.asarray(tr["mu_posture"]["value"])[:, None, :]

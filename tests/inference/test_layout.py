@@ -34,7 +34,7 @@ def test_layout_varies_every_parameter_but_the_pooled_ones():
 
 def test_partial_centring_keeps_the_subject_distribution():
     """θ = μ + τ^(1−c)(θ̃ − cμ) with θ̃ ~ N(cμ, τ^c) is N(μ, τ) for every c."""
-    from bayesfoot.inference.hierarchical import tilde_from_theta
+    from bayesfoot.inference.coordinates import tilde_from_theta
 
     rng = np.random.default_rng(1)
     mu, tau = 1.3, 0.2
@@ -136,7 +136,7 @@ def test_two_cohorts_on_one_design_get_one_layout(dataset_factory):
     on the cohort; the centring also on the noise level alone: two cohorts with different values and one noise
     level get one layout, and a noisier cohort is centred less."""
     from bayesfoot.inference.lsq import fit_lsq
-    from bayesfoot.inference.run import run_layout
+    from bayesfoot.inference.start import run_layout
 
     m = get_model("fas8")
     cfg = RunConfig()
@@ -192,7 +192,7 @@ def test_pair_values_map():
     import jax
     import jax.numpy as jnp
 
-    from bayesfoot.inference.hierarchical import (
+    from bayesfoot.inference.coordinates import (
         pair_jacobian,
         pair_log_jacobian,
         pair_values_from_theta,
@@ -223,13 +223,8 @@ def test_pairs_leave_the_model_unchanged(small_dataset):
     from numpyro import handlers
     from numpyro.infer.util import log_density
 
-    from bayesfoot.inference.hierarchical import (
-        make_numpyro_model,
-        pair_log_jacobian,
-        subject_site,
-        theta_from_whitened,
-        whitened_from_theta,
-    )
+    from bayesfoot.inference.coordinates import pair_log_jacobian, theta_from_whitened, whitened_from_theta
+    from bayesfoot.inference.hierarchical import make_numpyro_model, subject_site
     from bayesfoot.inference.run import prepare_sampler
 
     ds, _ = small_dataset
@@ -242,7 +237,7 @@ def test_pairs_leave_the_model_unchanged(small_dataset):
     trace = handlers.trace(handlers.substitute(setup.model_fn, init)).get_trace()
     theta = np.asarray(trace["theta"]["value"])
     plain = make_numpyro_model(get_model("fas8").response_function("backward"), setup.prior,
-                               setup.inputs._replace(pairs=()), cfg)
+                               setup.inputs._replace(pairs=()), cfg.model_options())
     mu, tau, (sd, loc) = np.asarray(init["mu"])[setup.varying], np.asarray(init["tau_re"]), setup.inputs.whiten
     plain_init = dict(init)
     values = []
@@ -259,7 +254,7 @@ def test_pairs_leave_the_model_unchanged(small_dataset):
 def test_shrinkage_coordinates_keep_the_subject_distribution():
     """u ~ N(c*(μ − loc)/s, τ/s) and θ = μ + s·u − c*(μ − loc) give θ ~ N(μ, τ) for any design sd; the maps are
     inverse; u is the non-centred (θ − μ)/τ as τ → 0 and the centred (θ − loc)/sd as τ ≫ sd."""
-    from bayesfoot.inference.hierarchical import theta_from_whitened, whitened_from_theta, whitened_prior
+    from bayesfoot.inference.coordinates import theta_from_whitened, whitened_from_theta, whitened_prior
 
     rng = np.random.default_rng(5)
     mu, loc = 1.3, 0.9
@@ -278,7 +273,7 @@ def test_shrinkage_coordinates_whiten_the_normal_hierarchy():
     """With one subject's data worth N(θ̂, sd²), θ given (μ, τ) is N(c*θ̂ + (1 − c*)μ, s²); in u that is
     N(c*(θ̂ − loc)/s, 1) at every τ and μ: no funnel in τ and no coupling to μ. Centred or non-centred, θ̃'s sd
     s·τ^(c−1) changes more than fivefold between these τ."""
-    from bayesfoot.inference.hierarchical import shrinkage, whitened_from_theta
+    from bayesfoot.inference.coordinates import shrinkage, whitened_from_theta
 
     sd, loc, theta_hat = 0.05, 0.0, 0.4
     for tau in (0.002, 0.05, 0.6):
@@ -296,9 +291,10 @@ def test_shrinkage_coordinates_whiten_the_normal_hierarchy():
 def test_the_starting_mass_is_the_normal_hierarchys_posterior_in_shrinkage_coordinates():
     """For information F = diag(sd⁻²) (the design's) the subject blocks of the starting inverse mass are the
     identity in u at the start's τ."""
-    from bayesfoot.inference.hierarchical import Whitening, subject_site
+    from bayesfoot.inference.coordinates import Whitening
+    from bayesfoot.inference.hierarchical import subject_site
     from bayesfoot.inference.priors import population_prior
-    from bayesfoot.inference.run import initial_inverse_mass
+    from bayesfoot.inference.start import initial_inverse_mass
 
     prior = population_prior("fas8", "backward", 3.0, 0.3)
     sd = np.linspace(0.01, 0.4, 16)

@@ -3,7 +3,7 @@
 import numpy as np
 
 import bayesfoot._jax  # noqa: F401  (float64 in JAX)
-from bayesfoot.inference.hierarchical import gain_marginal_loglik
+from bayesfoot.inference.likelihood import gain_marginal_loglik
 
 
 def dense_complex_normal_logpdf(r, cov):
@@ -44,7 +44,7 @@ def test_gain_marginal_reduces_to_white_noise_without_gain():
 def test_white_noise_has_the_modelled_sd_and_no_correlation():
     import jax
 
-    from bayesfoot.inference.hierarchical import white_complex_noise
+    from bayesfoot.inference.likelihood import white_complex_noise
 
     sigma = np.array([0.5, 2.0])
     e = np.asarray(white_complex_noise(jax.random.PRNGKey(0), (4000, 30, 2), sigma))

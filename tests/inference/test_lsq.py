@@ -51,7 +51,7 @@ def _fits_with_sds(sds: np.ndarray):
 def test_population_informed_uses_the_median_subject_sd():
     """μ is informed when the median subject sd / √S is below half the prior sd. A parameter most subjects leave
     free is not, even when two subjects' local curvature would add up to a small summed-information sd."""
-    from bayesfoot.inference.run import POPULATION_INFORMED_RATIO, population_informed
+    from bayesfoot.inference.start import POPULATION_INFORMED_RATIO, population_informed
 
     n_sub, prior_sd = 16, np.array([1.0, 1.0, 1.0, 1.0])
     sds = np.empty((n_sub, 4))
@@ -88,7 +88,7 @@ def test_lsq_toe_factor_fits_each_subjects_toe_resonance(dataset_factory):
     the start of the sampler takes their median, and per subject their own."""
     from bayesfoot.inference.hierarchical import toe_subject_site
     from bayesfoot.inference.priors import population_prior
-    from bayesfoot.inference.run import initial_values, lsq_toe_values, with_subject_toe_start
+    from bayesfoot.inference.start import initial_values, lsq_toe_values, with_subject_toe_start
     from bayesfoot.models.soft_tissue import soft_tissue_factor
 
     ds, truth = dataset_factory(n_subjects=2, noise=0.0)

@@ -36,7 +36,7 @@ def test_loglik_is_the_normal_density_of_the_data(dataset_factory):
     inputs = model_inputs(obs, cfg, np.ones(16), np.arange(16))
     t_pred, batched = _fixed_prediction(obs, np.random.default_rng(1))
     sigma = np.array([0.01, 0.02, 0.03, 0.04, 0.05])
-    ll_subject, total = posture_loglik(batched, None, inputs, cfg, {"sigma_t": sigma})
+    ll_subject, total = posture_loglik(batched, None, inputs, cfg.model_options(), {"sigma_t": sigma})
     sd = np.broadcast_to(sigma, obs.t.shape)  # (S, F, A)
     r = obs.t - t_pred
     want = np.array([sum(norm.logpdf(part[s], scale=sd[s]).sum() for part in (r.real, r.imag))

@@ -15,7 +15,7 @@ from shared_runs import cli_output, read_with_config
 from bayesfoot.cli import main
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import RunConfig, diagnose, write_run
-from bayesfoot.inference.run import read_run
+from bayesfoot.inference.run_file import read_run
 from bayesfoot.models import get_model
 
 
@@ -63,7 +63,7 @@ def test_every_parameter_varies_with_its_design_centring(tiny_run):
 def test_run_records_what_the_data_inform(tiny_run):
     """The run file holds the least-squares start's judgement of μ (mu_informed) from its Laplace sds, and the
     console summary marks the population medians the data leave free."""
-    from bayesfoot.inference.run import POPULATION_INFORMED_RATIO
+    from bayesfoot.inference.start import POPULATION_INFORMED_RATIO
     from bayesfoot.inference.summary import format_summary
 
     idata, cfg = tiny_run

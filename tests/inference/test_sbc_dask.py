@@ -10,13 +10,8 @@ import time
 import pytest
 
 from bayesfoot.errors import BayesfootError
-from bayesfoot.inference.sbc import (
-    SbcConfig,
-    checkpoint_path,
-    load_checkpoints,
-    local_cluster,
-    run_sbc,
-)
+from bayesfoot.inference.sbc import checkpoint_path, load_checkpoints, local_cluster, run_sbc
+from bayesfoot.inference.sbc_config import SbcConfig
 from bayesfoot.inference.sbc_simulate import run_replication
 
 distributed = pytest.importorskip("dask.distributed")

@@ -5,7 +5,7 @@ import pytest
 
 from bayesfoot.data.schema import is_synthetic, transmissibility
 from bayesfoot.inference.priors import population_prior
-from bayesfoot.inference.sbc import SbcConfig
+from bayesfoot.inference.sbc_config import SbcConfig
 from bayesfoot.inference.sbc_simulate import (
     draw_population,
     draw_subjects,

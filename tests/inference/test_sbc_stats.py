@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from bayesfoot.inference.sbc import SbcConfig
+from bayesfoot.inference.sbc_config import SbcConfig
 from bayesfoot.inference.sbc_simulate import run_replication
 from bayesfoot.inference.sbc_stats import (
     chi2_uniformity,

@@ -10,11 +10,11 @@ from shared_runs import sample_config
 
 from bayesfoot.inference import RunConfig
 from bayesfoot.inference import run as run_module
+from bayesfoot.inference.coordinates import shear_shift
 from bayesfoot.inference.hierarchical import (
     make_joint_model,
     make_numpyro_model,
     model_inputs,
-    shear_shift,
     subject_site,
     toe_subject_site,
 )
@@ -54,7 +54,7 @@ def _models(ds, cfg: RunConfig | None = None, centred: np.ndarray = CENTRED, var
 
     def build(shear=None):
         inp = inputs if shear is None else sheared_inputs(inputs, shear)
-        return make_numpyro_model(FAS8.response_function("backward"), prior, inp, cfg)
+        return make_numpyro_model(FAS8.response_function("backward"), prior, inp, cfg.model_options())
 
     return obs, build
 
@@ -271,7 +271,7 @@ def test_posture_sheared_model_is_the_same_density(dataset_factory):
     m = get_model("fas8")
     inputs = [sheared_inputs(model_inputs(o, cfg, np.ones(n_var), setup.varying), shear) for o in obs]
     sheared_model = make_joint_model([m.response_function(p) for p in ("neutral", "backward")], setup.prior,
-                                     inputs, cfg, cfg.posture_effect_scale)
+                                     inputs, cfg.model_options(), cfg.posture_effect_scale)
 
     def density_and_values(model, values):
         lp, trace = log_density(model, (), {}, values)

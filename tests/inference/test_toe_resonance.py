@@ -7,12 +7,12 @@ from numpyro import handlers
 from scipy.stats import norm
 from shared_runs import read_with_config, sample_config
 
-from bayesfoot.data.synthetic import _sdof
+from bayesfoot.data.toe_tissue import sdof_factor
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import RunConfig
 from bayesfoot.inference.hierarchical import model_inputs, posture_loglik, subject_site, toe_subject_site
 from bayesfoot.inference.observations import observations_from_dataset
-from bayesfoot.inference.run import TOE_START_VARIANCE, lsq_toe_values, with_subject_toe_start
+from bayesfoot.inference.start import TOE_START_VARIANCE, lsq_toe_values, with_subject_toe_start
 from bayesfoot.models import get_model
 
 AREAS = get_model("fas8").outputs
@@ -32,10 +32,10 @@ def test_loglik_applies_the_factor_to_the_toes_only(dataset_factory):
         return t_pred, np.zeros(t_pred.shape[:2])
 
     sigma = np.array([0.03, 0.04, 0.05, 0.06, 0.2])
-    ll_subject, _ = posture_loglik(batched, None, inputs, cfg, {"sigma_t": sigma, "toe_fr_hz": 118.0,
-                                                                 "toe_zeta": 0.3})
+    noise = {"sigma_t": sigma, "toe_fr_hz": 118.0, "toe_zeta": 0.3}
+    ll_subject, _ = posture_loglik(batched, None, inputs, cfg.model_options(), noise)
     pred = t_pred.copy()
-    pred[..., TOES] *= _sdof(obs.freqs, 118.0, 0.3)[None, :]
+    pred[..., TOES] *= sdof_factor(obs.freqs, 118.0, 0.3)[None, :]
     r = obs.t - pred
     want = [sum(norm.logpdf(part[s], scale=sigma).sum() for part in (r.real, r.imag)) for s in range(2)]
     np.testing.assert_allclose(np.asarray(ll_subject), want, rtol=1e-10)
@@ -145,11 +145,11 @@ def test_per_subject_loglik_uses_each_subjects_resonance(dataset_factory):
 
     sigma = np.array([0.03, 0.04, 0.05, 0.06, 0.2])
     fr, zeta = np.array([112.0, 131.0]), np.array([0.12, 0.2])
-    ll_subject, _ = posture_loglik(batched, None, inputs, cfg, {"sigma_t": sigma, "toe_fr_hz": fr[:, None],
-                                                                 "toe_zeta": zeta[:, None]})
+    noise = {"sigma_t": sigma, "toe_fr_hz": fr[:, None], "toe_zeta": zeta[:, None]}
+    ll_subject, _ = posture_loglik(batched, None, inputs, cfg.model_options(), noise)
     for s in range(2):
         pred = t_pred[s].copy()
-        pred[:, TOES] *= _sdof(obs.freqs, fr[s], zeta[s])
+        pred[:, TOES] *= sdof_factor(obs.freqs, fr[s], zeta[s])
         r = obs.t[s] - pred
         want = sum(norm.logpdf(part, scale=sigma).sum() for part in (r.real, r.imag))
         np.testing.assert_allclose(float(ll_subject[s]), want, rtol=1e-10)
@@ -188,7 +188,7 @@ def test_run_with_per_subject_resonance_stores_and_predicts_with_it(options_run_
     """The shared options run (tests/shared_runs.py: per-subject toes with AR(1) residuals, no shear: the test
     above covers the shear)."""
     from bayesfoot.design.population import load_run_posterior
-    from bayesfoot.inference.run import write_run
+    from bayesfoot.inference.run_file import write_run
     from bayesfoot.inference.sampling import diagnose
     from bayesfoot.inference.summary import format_summary
 
@@ -205,7 +205,7 @@ def test_run_with_per_subject_resonance_stores_and_predicts_with_it(options_run_
     f = pp["frequency_full"].values
     t, _ = get_model("fas8").response_function("backward")(theta, float(idata.constant_data["body_mass_kg"][s]), f)
     got = (pp["t_subject_re"] + 1j * pp["t_subject_im"]).sel(chain=0, draw=d).values[s]
-    np.testing.assert_allclose(got[:, TOES], np.asarray(t)[:, TOES] * _sdof(f, fr, zeta), rtol=2e-4, atol=2e-5)
+    np.testing.assert_allclose(got[:, TOES], np.asarray(t)[:, TOES] * sdof_factor(f, fr, zeta), rtol=2e-4, atol=2e-5)
     assert "spread over subjects" in format_summary(idata, diagnose(idata, cfg))
     from bayesfoot.reports.runfile import posture_view
     from bayesfoot.reports.tables import diagnostics_table, noise_table

@@ -3,7 +3,7 @@
 import numpy as np
 
 import bayesfoot._jax  # noqa: F401  (float64 in JAX)
-from bayesfoot.data.synthetic import _sdof
+from bayesfoot.data.toe_tissue import sdof_factor
 from bayesfoot.models.soft_tissue import soft_tissue_factor, with_soft_tissue
 
 
@@ -20,7 +20,7 @@ def test_low_frequency_limit_and_peak():
 def test_matches_generator_sdof():
     f = np.linspace(10, 160, 151)
     for fr, zeta in ((125.0, 0.14), (95.0, 0.4)):
-        np.testing.assert_allclose(np.asarray(soft_tissue_factor(f, fr, zeta)), _sdof(f, fr, zeta), rtol=1e-13)
+        np.testing.assert_allclose(np.asarray(soft_tissue_factor(f, fr, zeta)), sdof_factor(f, fr, zeta), rtol=1e-13)
 
 
 def test_with_soft_tissue_changes_only_that_area():
@@ -29,4 +29,4 @@ def test_with_soft_tissue_changes_only_that_area():
     f = np.linspace(10, 100, 7)
     out = np.asarray(with_soft_tissue(t, f, 4, 120.0, 0.2))
     np.testing.assert_array_equal(out[..., :4], t[..., :4])
-    np.testing.assert_allclose(out[..., 4], t[..., 4] * _sdof(f, 120.0, 0.2), rtol=1e-13)
+    np.testing.assert_allclose(out[..., 4], t[..., 4] * sdof_factor(f, 120.0, 0.2), rtol=1e-13)

@@ -16,7 +16,7 @@ import xarray as xr
 
 from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.labels import readable_label, readable_labels, readable_text, resolution_decimals
-from bayesfoot.inference.run import read_run, write_run
+from bayesfoot.inference.run_file import read_run, write_run
 from bayesfoot.reports import settings, tables, verdict
 from bayesfoot.reports.report import REPORT_HTML, build_report
 from bayesfoot.reports.runfile import posture_view

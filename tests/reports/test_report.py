@@ -251,7 +251,7 @@ def test_report_missing_group_is_one_line_error(run_file, tmp_path):
 def test_population_table_shows_omega_of_a_posture_deviation_run(joint_cli_run_file, run_file):
     """The shared joint run has ``--posture-deviation``: each posture's table gives ω's median and 90 % interval
     for the random-effect parameters, and none for the pooled ones."""
-    from bayesfoot.inference.run import read_run
+    from bayesfoot.inference.run_file import read_run
 
     idata = read_run(joint_cli_run_file)
     pop = tables.population_table(posture_view(idata, "forward"), "fas8")
