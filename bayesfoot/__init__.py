@@ -2,8 +2,8 @@
 
 Physics lives in :mod:`bayesfoot.models` (pure JAX), data in :mod:`bayesfoot.data`,
 inference in :mod:`bayesfoot.inference`, figures in :mod:`bayesfoot.reports`.
-Importing this package loads no JAX; each of those subpackages enables float64 in JAX
-when it is first imported (:mod:`bayesfoot._jax`).
+Importing this package loads no JAX, and importing a subpackage changes no JAX setting: the functions that
+build or run models switch JAX to float64 when called (:mod:`bayesfoot._jax`).
 """
 
 from bayesfoot._compile_cache import quiet_xla_log_on_command_line

@@ -30,7 +30,9 @@ import time
 import jax
 import numpy as np
 
-import bayesfoot._jax  # noqa: F401  (float64 in JAX)
+from bayesfoot._jax import use_float64
+
+use_float64()  # the physics in float64 (bayesfoot._jax)
 
 SHAPES = [(2, 3, 19, 5), (2, 3, 95), (2, 285), (570,)]
 

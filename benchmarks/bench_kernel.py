@@ -46,13 +46,15 @@ from jax.flatten_util import ravel_pytree
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_response import dense_response  # noqa: E402
 
-import bayesfoot._jax  # noqa: E402, F401  (float64 in JAX)
+from bayesfoot._jax import use_float64  # noqa: E402
 from bayesfoot.data import load_default_cohort  # noqa: E402
 from bayesfoot.data.schema import is_synthetic  # noqa: E402
 from bayesfoot.inference.config import RunConfig  # noqa: E402
 from bayesfoot.inference.hierarchical import make_numpyro_model, model_inputs  # noqa: E402
 from bayesfoot.inference.run import prepare_sampler  # noqa: E402
 from bayesfoot.models import get_model  # noqa: E402
+
+use_float64()  # the physics in float64 (bayesfoot._jax)
 
 
 def median_time(fn, x, repeats: int) -> float:

@@ -19,8 +19,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-import bayesfoot._jax  # noqa: F401  (float64 in JAX)
+from bayesfoot._jax import use_float64
 from bayesfoot.models import get_model
+
+use_float64()  # the physics in float64 (bayesfoot._jax)
 
 
 def best_time(fn, repeats: int) -> float:

@@ -51,11 +51,13 @@ import numpy as np
 if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4").strip()
 
-import bayesfoot._jax  # noqa: E402, F401  (float64 in JAX)
+from bayesfoot._jax import use_float64  # noqa: E402
 from bayesfoot.data.generators import FAMILY, GENERATOR, CohortSpec, simulate  # noqa: E402
 from bayesfoot.inference.components import ATTR as COMPONENT_ATTR  # noqa: E402
 from bayesfoot.inference.sampling import ESS_MIN, RHAT_MAX  # noqa: E402
 from bayesfoot.inference.sbc_stats import rank_of_truth, thin, uniformity_verdict  # noqa: E402
+
+use_float64()  # the physics in float64 (bayesfoot._jax)
 
 #: version of the scores a job's JSON holds (part of the job hash: a change redoes every job)
 SCORE_VERSION = 1
@@ -183,7 +185,7 @@ def run_job(job: dict) -> dict:
     fit_log: list[str] = []
     try:
         from bayesfoot import __version__
-        from bayesfoot.inference.calibrate import calibrate
+        from bayesfoot.inference.calibration import calibrate
 
         ds, truth = simulate(spec, job["seed"])
         cfg = run_config(spec, job["seed"], job["overrides"])

@@ -20,11 +20,13 @@ import sys
 import arviz as az
 import numpy as np
 
-import bayesfoot._jax  # noqa: F401  (float64 in JAX)
+from bayesfoot._jax import use_float64
 from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.run_file import read_run
 from bayesfoot.inference.sampling import diagnose, population_summary
 from bayesfoot.inference.summary import diagnostics_line
+
+use_float64()  # the physics in float64 (bayesfoot._jax)
 
 
 def population_frame(idata: az.InferenceData):

@@ -40,9 +40,11 @@ import numpy as np
 import xarray as xr
 from scipy.stats import binomtest
 
-import bayesfoot._jax  # noqa: F401  (float64 in JAX)
+from bayesfoot._jax import use_float64
 from bayesfoot.data import default_cohort_path, load_measurements, read_truth
 from bayesfoot.reports.tables import Z90
+
+use_float64()  # the physics in float64 (bayesfoot._jax)
 
 
 def cohort_luck_z(true_theta: np.ndarray, true_mu: np.ndarray) -> np.ndarray:

@@ -33,13 +33,15 @@ import time
 if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4").strip()
 
-import bayesfoot._jax  # noqa: E402, F401  (float64 in JAX)
 import bayesfoot.inference.layout as layout  # noqa: E402
 import bayesfoot.inference.sampling as sampling  # noqa: E402
+from bayesfoot._jax import use_float64  # noqa: E402
+from bayesfoot.data.default_cohort import load_default_cohort
 from bayesfoot.data.generators import FAMILY, simulate  # noqa: E402
-from bayesfoot.data.synthetic import load_default_cohort  # noqa: E402
-from bayesfoot.inference.calibrate import calibrate
+from bayesfoot.inference.calibration import calibrate
 from bayesfoot.inference.config import RunConfig  # noqa: E402
+
+use_float64()  # the physics in float64 (bayesfoot._jax)
 
 MODES = ("default", "per-chain", "no-pairs")
 

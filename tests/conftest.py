@@ -49,13 +49,26 @@ def pytest_configure(config) -> None:
                                          SHARED_RUNS_VAR: str(root / "runs")})
     import jax
 
+    from bayesfoot._jax import use_float64
     from bayesfoot.inference.sampling import configure_host_devices
 
     configure_host_devices(TEST_HOST_DEVICES)  # importing JAX does not start its backend; this precedes that
+    use_float64()  # tests make arrays before they call bayesfoot's entry points, which switch it on themselves
     # in case JAX was imported before the variables were set (JAX reads them at import)
     jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
+#: the shared runs made only for integration tests: a test that reads one is marked so
+INTEGRATION_RUNS = {"options_run_file", "joint_cli_run_file"}
+
+
+@pytest.hookimpl(tryfirst=True)  # before -m deselects
+def pytest_collection_modifyitems(config, items) -> None:
+    for item in items:
+        if INTEGRATION_RUNS & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.integration)
 
 
 def pytest_unconfigure(config) -> None:
@@ -80,7 +93,7 @@ def options_run_file() -> Path:
 
 @pytest.fixture(scope="session")
 def cli_run_file() -> Path:
-    """``bayesfoot sample`` (``--discrepancy gain --exclude-areas toes``) on the same 3
+    """``bayesfoot sample`` (``shared_runs.CLI_ARGS``, ``CLI_CONFIG``) on the same 3
     SYNTHETIC subjects; ``shared_runs.cli_output``: its exit code and console output."""
     return shared_run("cli_run")
 

@@ -18,7 +18,6 @@ from pathlib import Path
 
 import numpy as np
 
-import bayesfoot._jax  # noqa: F401  (float64 in JAX)
 from bayesfoot.data.schema import AREAS, build_dataset
 from bayesfoot.models import POSTURES, get_model
 

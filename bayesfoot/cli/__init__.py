@@ -167,6 +167,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     if getattr(args, "watch_interrupts", False):
         watch_interrupts()
+    os.environ["JAX_ENABLE_X64"] = "1"  # float64 (bayesfoot._jax) from JAX's first array, here and in Dask workers
     try:
         return int(args.func(args) or 0)
     except BayesfootError as err:

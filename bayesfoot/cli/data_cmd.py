@@ -9,8 +9,8 @@ from bayesfoot.cli.defaults import SYNTHETIC_SEED, SYNTHETIC_SUBJECTS
 
 def _simulate(args: argparse.Namespace) -> int:
     from bayesfoot.data import simulate_cohort, write_truth
+    from bayesfoot.data.cohort_config import CohortConfig
     from bayesfoot.data.io import save_measurements
-    from bayesfoot.data.synthetic import CohortConfig
 
     config = CohortConfig(seed=args.seed, n_subjects=args.subjects)
     ds = simulate_cohort(config=config)

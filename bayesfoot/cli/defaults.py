@@ -11,7 +11,7 @@ BATCH_POSTURES: tuple[str, ...] = (*POSTURES, "all")
 #: bayesfoot.models.list_models() (the built-in models)
 MODELS: tuple[str, ...] = ("fas7", "fas8")
 DEFAULT_MODEL = "fas8"
-#: bayesfoot.data.synthetic.DEFAULT_SEED and N_SUBJECTS (the shipped SYNTHETIC cohort)
+#: bayesfoot.data.cohort_config.DEFAULT_SEED and N_SUBJECTS (the shipped SYNTHETIC cohort)
 SYNTHETIC_SEED = 2018
 SYNTHETIC_SUBJECTS = 21
 #: bayesfoot.data.frf.DEFAULT_OVERLAP (fraction of a Welch segment)

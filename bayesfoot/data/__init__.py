@@ -6,9 +6,10 @@ Everything that reads a file validates it here, once; errors are
 variable and the fault.
 """
 
-import bayesfoot._jax  # noqa: F401  (float64 in JAX before any array is made)
 from bayesfoot.data.areas import area_average, select_band
 from bayesfoot.data.channel_map import read_channel_map
+from bayesfoot.data.cohort_config import DEFAULT_SEED, CohortConfig
+from bayesfoot.data.default_cohort import default_cohort_path, load_default_cohort
 from bayesfoot.data.frf import FRFEstimate, h1_frf
 from bayesfoot.data.importers import import_csv, read_subjects_csv
 from bayesfoot.data.info import describe
@@ -26,18 +27,9 @@ from bayesfoot.data.schema import (
     transmissibility,
     validate,
 )
-from bayesfoot.data.synthetic import (
-    DEFAULT_SEED,
-    CohortConfig,
-    cohort_truth,
-    default_cohort_path,
-    load_default_cohort,
-    read_truth,
-    simulate_cohort,
-    true_transmissibility,
-    write_truth,
-)
+from bayesfoot.data.synthetic import simulate_cohort
 from bayesfoot.data.timeseries import Recording, frf_measurements, read_recording
+from bayesfoot.data.truth import cohort_truth, read_truth, true_transmissibility, write_truth
 
 __all__ = [
     "AREAS",

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 import xarray as xr
 
+from bayesfoot._jax import float64
 from bayesfoot.data.schema import AREA_MARKERS, AREAS, MARKERS, build_dataset, validate
 from bayesfoot.errors import BayesfootError
 
@@ -236,6 +237,7 @@ def band_regressor(freqs: np.ndarray, band_hz: tuple[float, float]) -> np.ndarra
     return (freqs - inside.mean()) / max(np.ptp(inside), 1e-12)
 
 
+@float64
 def simulate_prior(spec: CohortSpec, seed: int) -> tuple[xr.Dataset, dict]:
     """One SYNTHETIC cohort drawn from the default fit's whole prior (simulation-based calibration).
 
@@ -306,6 +308,7 @@ def cohort_dataset(spec: CohortSpec, seed: int, label: str, t: np.ndarray, locat
     return validate(ds, source=title), truth
 
 
+@float64
 def simulate(spec: CohortSpec, seed: int) -> tuple[xr.Dataset, dict]:
     """One SYNTHETIC cohort of ``spec`` and ``seed``: (dataset in the measurement schema, truth).
 

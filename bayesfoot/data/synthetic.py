@@ -27,129 +27,45 @@ the subjects drawn).
 from __future__ import annotations
 
 import json
-import os
-from dataclasses import asdict, dataclass, field
-from importlib import resources
-from pathlib import Path
+from dataclasses import asdict
 from typing import Any
 
 import numpy as np
 import xarray as xr
 
 from bayesfoot import __version__
+from bayesfoot._jax import float64
 from bayesfoot._reference import thesis
 from bayesfoot.data import sweep as sw
-from bayesfoot.data.frf import DEFAULT_OVERLAP, h1_frf
-from bayesfoot.data.io import atomic_write, load_measurements, save_measurements
+from bayesfoot.data.cohort_config import (
+    DEFAULT_SEED,
+    FINE_DF,
+    FREQS,
+    FREQS_AM,
+    GENERATOR,
+    MODEL,
+    N_SUBJECTS,
+    TOE_MARKERS,
+    CohortConfig,
+)
+from bayesfoot.data.frf import h1_frf
 from bayesfoot.data.schema import AREAS, MARKER_AREA, MARKERS, POSTURES, build_dataset
-from bayesfoot.data.toe_tissue import ToeResonance, sdof_factor
+from bayesfoot.data.toe_tissue import sdof_factor
 from bayesfoot.data.tuning import POPULATION_SHIFT, population_medians, tuning_report
 from bayesfoot.errors import BayesfootError
-
-DEFAULT_SEED = 2018
-N_SUBJECTS = 21
-MODEL = "fas8"
-GENERATOR = "bayesfoot.data.synthetic v1"
-COHORT_FILE = "synthetic_cohort_v1.nc"
-#: Transmissibility grid [Hz] and apparent-mass grid [Hz].
-FREQS = np.arange(10.0, 160.0 + 0.5, 1.0)
-FREQS_AM = np.arange(0.5, 20.0 + 0.125, 0.25)
-#: Grid [Hz] on which the true responses are evaluated before interpolation to the FFT grid.
-FINE_DF = 0.25
-
-#: Markers carrying the unmodelled toe resonance: tips (T*P1) fully, middle phalanges (T*P2) partly.
-TOE_MARKERS = tuple(m for m in MARKERS if m.endswith(("P1", "P2")))
 
 # Random-stream purposes (part of the seed; changing them changes every cohort).
 _ANTHRO, _EFFECTS, _MARKERS, _TOES, _AM, _NOISE = range(1, 7)
 
 
-@dataclass(frozen=True)
-class RandomEffects:
-    """Subject variation of the log-parameters (SDs of natural logs)."""
-
-    subject_sd_k: float = 0.15  # shared across postures, stiffnesses
-    subject_sd_c: float = 0.20  # shared across postures, dampings
-    posture_sd: float = 0.05  # subject x posture deviation
 
 
-@dataclass(frozen=True)
-class MarkerDeviation:
-    """Smooth complex marker-to-marker deviation (1 + a + b s) exp(i (phi + psi s)).
-
-    ``s = (f - 10) / 150`` clipped to [0, 1]; the deviations of an area's
-    markers are divided by their complex mean, so an area averages to its
-    model output exactly.
-    """
-
-    sd_gain: float = 0.08  # a
-    sd_gain_slope: float = 0.15  # b
-    sd_phase: float = 0.05  # phi [rad]
-    sd_phase_slope: float = 0.10  # psi [rad]
 
 
-@dataclass(frozen=True)
-class NoiseModel:
-    """LDV output noise, set by the coherence it gives on the population response.
-
-    Noise PSD at marker m: ``floor^2 + Sxx(f) |H_ref,m(f)|^2 (1 - c_m(f)) / c_m(f)``
-    with Sxx the sweep's PSD, H_ref,m the marker's population-median response
-    and c_m the target coherence: ``coherence`` everywhere, falling smoothly
-    (logistic, ``drop_width_hz``) to ``coherence_low`` above ``drop_hz`` at
-    ``low_markers`` (thesis: M4, L4, H1 about 0.6 above 130 Hz).
-    """
-
-    coherence: float = 0.985
-    coherence_low: float = 0.6
-    low_markers: tuple[str, ...] = ("M4", "L4", "H1")
-    drop_hz: float = 133.0
-    drop_width_hz: float = 3.0
-    floor: float = 1e-5  # [m/s/sqrt(Hz)]
-    plate_floor: float = 2e-5  # plate sensor noise [m/s/sqrt(Hz)]
 
 
-@dataclass(frozen=True)
-class ApparentMassModel:
-    """Model 2a parameter variation (lognormal SDs) and measurement noise."""
-
-    sd_k: float = 0.15
-    sd_c: float = 0.15
-    sd_m1: float = 0.05
-    sd_m2: float = 0.08
-    posture_k_factor: tuple[tuple[str, float], ...] = (
-        ("neutral", 1.0), ("forward", 1.04), ("backward", 0.96))
-    posture_sd: float = 0.03
-    noise_rel: float = 0.02
-    noise_abs: float = 0.005
 
 
-@dataclass(frozen=True)
-class CohortConfig:
-    """Everything that defines a synthetic cohort (the defaults make the shipped one)."""
-
-    seed: int = DEFAULT_SEED
-    n_subjects: int = N_SUBJECTS
-    postures: tuple[str, ...] = POSTURES
-    markers: tuple[str, ...] = MARKERS
-    effects: RandomEffects = field(default_factory=RandomEffects)
-    deviation: MarkerDeviation = field(default_factory=MarkerDeviation)
-    toes: ToeResonance = field(default_factory=ToeResonance)
-    noise: NoiseModel = field(default_factory=NoiseModel)
-    am: ApparentMassModel = field(default_factory=ApparentMassModel)
-    sweep: sw.SweepConfig = sw.PROTOCOL
-    welch_resolution_hz: float = 1.0
-    welch_overlap: float = DEFAULT_OVERLAP
-    welch_window: str = "hann"
-
-    def check(self) -> None:
-        if self.n_subjects < 1:
-            raise BayesfootError(f"synthetic cohort: n_subjects must be >= 1, got {self.n_subjects}")
-        for p in self.postures:
-            if p not in POSTURES:
-                raise BayesfootError(f"synthetic cohort: unknown posture {p!r}")
-        for m in self.markers:
-            if m not in MARKERS:
-                raise BayesfootError(f"synthetic cohort: unknown marker {m!r}")
 
 
 def _rng(seed: int, *key: int) -> np.random.Generator:
@@ -389,6 +305,7 @@ def simulate_h1(
 
 
 # ------------------------------------------------------------------ the cohort
+@float64
 def simulate_cohort(seed: int = DEFAULT_SEED, *, config: CohortConfig | None = None) -> xr.Dataset:
     """Simulate the synthetic reference cohort (schema dataset, ``synthetic=1``).
 
@@ -489,80 +406,17 @@ def _truth(cfg, model, mu, theta, masses, dev, toe_fr, toe_zeta, am_params) -> d
     }
 
 
-def cohort_truth(ds: xr.Dataset) -> dict[str, Any]:
-    """The ground truth stored in a synthetic dataset's ``truth`` attribute."""
-    if "truth" not in ds.attrs:
-        raise BayesfootError("dataset has no 'truth' attribute (not a bayesfoot synthetic cohort)")
-    return json.loads(ds.attrs["truth"])
 
 
-def true_transmissibility(ds: xr.Dataset, freqs=None) -> xr.DataArray:
-    """Noise-free marker transmissibility of a synthetic dataset, from its truth.
-
-    Returns a complex DataArray (subject, posture, location, frequency) on
-    ``freqs`` (default: the dataset's grid), for the dataset's markers.
-    """
-    truth = cohort_truth(ds)
-    f = np.asarray(ds["frequency"].values if freqs is None else freqs, dtype=float)
-    theta = np.asarray(truth["subject_log_params"])
-    postures = truth["postures"]
-    t_model = model_responses(theta, truth["body_mass_kg"], postures, f)
-    dev = np.asarray(truth["marker_deviation"]["values"])
-    fr = np.array([[np.nan if x is None else x for x in row]
-                   for row in truth["toe_resonance"]["fr_hz"]])
-    zeta = truth["toe_resonance"]["zeta"]
-    p2 = truth["toe_resonance"]["p2_fraction"]
-    locs = [str(x) for x in ds["location"].values]
-    keep = [MARKERS.index(m) for m in locs]
-    out = np.stack([np.stack([marker_responses(t_model[s, j], f, dev[s], fr[s], zeta[s], p2)[keep]
-                              for j in range(len(postures))]) for s in range(theta.shape[0])])
-    return xr.DataArray(out, dims=("subject", "posture", "location", "frequency"),
-                        coords={"subject": truth["subjects"], "posture": postures,
-                                "location": locs, "frequency": f})
 
 
-def write_truth(ds: xr.Dataset, path: str | os.PathLike) -> Path:
-    """Write the dataset's ground truth as an indented JSON file (atomic)."""
-    text = json.dumps(cohort_truth(ds), indent=1, sort_keys=True)
-    return atomic_write(path, lambda tmp: tmp.write_text(text + "\n", encoding="utf-8"))
 
 
-def read_truth(source: str | os.PathLike | xr.Dataset) -> dict[str, Any]:
-    """Ground truth from a truth JSON file, a synthetic NetCDF file or a dataset."""
-    if isinstance(source, xr.Dataset):
-        return cohort_truth(source)
-    path = Path(source)
-    if path.suffix.lower() == ".json":
-        try:
-            return json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError) as err:
-            raise BayesfootError(f"{path}: cannot be read as a truth JSON file: {err}") from err
-    return cohort_truth(load_measurements(path))
 
 
-# ------------------------------------------------------------------ default cohort
-def _cache_dir() -> Path:
-    root = os.environ.get("BAYESFOOT_CACHE") or os.environ.get("XDG_CACHE_HOME")
-    return Path(root) / "bayesfoot" if root else Path.home() / ".cache" / "bayesfoot"
 
 
-def shipped_cohort_path() -> Path:
-    """Where the package ships the default cohort (may be absent in a source checkout)."""
-    return Path(str(resources.files("bayesfoot.data").joinpath("cohort", COHORT_FILE)))
 
 
-def default_cohort_path() -> Path:
-    """Path of the default synthetic cohort (seed 2018), generated on first use if not shipped."""
-    shipped = shipped_cohort_path()
-    if shipped.is_file():
-        return shipped
-    cached = _cache_dir() / COHORT_FILE
-    if not cached.is_file():
-        cached.parent.mkdir(parents=True, exist_ok=True)
-        save_measurements(simulate_cohort(DEFAULT_SEED), cached)
-    return cached
 
 
-def load_default_cohort() -> xr.Dataset:
-    """Load (and validate) the default synthetic cohort."""
-    return load_measurements(default_cohort_path())

@@ -8,7 +8,6 @@ The insole physics (series Kelvin–Voigt layer, MODEL.md §6) is in
 identification (NumPyro) in :mod:`.identify`.
 """
 
-import bayesfoot._jax  # noqa: F401  (float64 in JAX before any array is made)
 from bayesfoot.design.materials import CATALOGUE, CONTACT_AREA_M2, LOAD_SHARE, MaterialClass, material_insole
 from bayesfoot.design.optimise import (
     DesignConfig,

@@ -42,6 +42,7 @@ from numpyro.infer import MCMC, NUTS
 from numpyro.infer.util import potential_energy
 
 from bayesfoot import __version__
+from bayesfoot._jax import float64
 from bayesfoot.data.schema import is_synthetic
 from bayesfoot.design.population import RunPosterior, design_response_function, draw_indices
 from bayesfoot.errors import BayesfootError
@@ -146,6 +147,7 @@ def foot_share(samples: np.ndarray) -> np.ndarray:
     return between / np.where(total > 0, total, 1.0)
 
 
+@float64
 def identify_insole(
     ds: xr.Dataset, run: RunPosterior, cfg: IdentifyConfig, source: str = "data", progress: bool = True,
     log: Callable[[str], None] = print,

@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.optimize import minimize
 
+from bayesfoot._jax import float64
 from bayesfoot.design.materials import (
     CONTACT_AREA_M2,
     LOAD_SHARE,
@@ -245,6 +246,7 @@ def _summaries(outputs, m_bare, m_ins) -> tuple[tuple[AreaSummary, ...], np.ndar
     return tuple(rows), red
 
 
+@float64
 def design_insole(
     run_path: str | os.PathLike | RunPosterior, cfg: DesignConfig, posture: str | None = None,
     expect_model: str | None = None, log: Callable[[str], None] = print, accept_failed_run: bool = False,
@@ -272,6 +274,7 @@ def design_insole(
     return evaluate_design(run, cfg, space, x, freqs, iterations=int(res.nit), message=str(res.message))
 
 
+@float64
 def evaluate_design(run: RunPosterior, cfg: DesignConfig, space: DesignSpace, x, freqs, iterations: int = 0,
                     message: str = "") -> DesignResult:
     """Posterior reductions of design ``x`` on independent new-subject draws."""

@@ -20,6 +20,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from bayesfoot._jax import float64
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference.coordinates import new_subject_spread
 from bayesfoot.inference.hierarchical import TOE_SUBJECT_SITES
@@ -98,6 +99,7 @@ def _choose_posture(attr_posture: str, requested: str | None, path: str, availab
     return attr_posture
 
 
+@float64
 def load_run_posterior(
     path: str | os.PathLike, posture: str | None = None, expect_model: str | None = None,
     accept_failed_run: bool = False,

@@ -1,10 +1,40 @@
-"""Inference: priors, the hierarchical NumPyro model, NUTS, the least-squares baseline."""
+"""Inference: the hierarchical NumPyro model, NUTS, the least-squares baseline.
 
-import bayesfoot._jax  # noqa: F401  (float64 in JAX before any array is made)
-from bayesfoot.inference.calibrate import calibrate
-from bayesfoot.inference.config import RunConfig
-from bayesfoot.inference.lsq import fit_lsq, thesis_epsilon
-from bayesfoot.inference.run_file import write_run
-from bayesfoot.inference.sampling import configure_host_devices, diagnose
+The public face, loaded on first use (so that ``bayesfoot.inference.config`` can be read without loading JAX)::
 
-__all__ = ["RunConfig", "calibrate", "configure_host_devices", "diagnose", "fit_lsq", "thesis_epsilon", "write_run"]
+    from bayesfoot.inference import RunConfig, calibrate, read_config_file, write_run
+    idata = calibrate(ds, RunConfig(posture="backward", **read_config_file("my_run.toml")))
+    write_run(idata, "run_backward.nc")
+"""
+
+from __future__ import annotations
+
+import importlib
+
+#: public name -> the module that defines it
+_PUBLIC = {
+    "ModelOptions": "config",
+    "RunConfig": "config",
+    "read_config_file": "config",
+    "calibrate": "calibration",
+    "fit_lsq": "lsq",
+    "thesis_epsilon": "lsq",
+    "read_run": "run_file",
+    "write_run": "run_file",
+    "configure_host_devices": "sampling",
+    "diagnose": "sampling",
+}
+
+__all__ = sorted(_PUBLIC)
+
+
+def __getattr__(name: str):
+    if name not in _PUBLIC:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{_PUBLIC[name]}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_PUBLIC))

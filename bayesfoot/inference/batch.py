@@ -210,7 +210,7 @@ def _quiet(_msg: str) -> None:
 def fit_job(job: FitJob, cfg: RunConfig, output: str | os.PathLike) -> dict:
     """Load, calibrate and write one run file (as ``bayesfoot sample``); returns its stored diagnostics."""
     from bayesfoot.data import load_measurements
-    from bayesfoot.inference.calibrate import calibrate
+    from bayesfoot.inference.calibration import calibrate
     from bayesfoot.inference.run_file import file_sha256, write_run
     from bayesfoot.inference.verdict import diagnostics_dict, stored_diagnostics
 

@@ -26,9 +26,8 @@ REMOVED_OPTIONS = ("random_effects", "informed_threshold", "pool_threshold", "ta
 BEFORE_OPTION = {"target_accept": 0.85, "frequency_stride": 1,
                  "frf_correction": False,
                  "posture_deviation": False}
-#: the shortest warm-up measured to estimate the subjects' dense blocks without regularisation: 300 on the bundled
-#: SYNTHETIC cohort converged with 15 steps per draw, as 500 does (BENCHMARKS.md §5, "The mass matrix's
-#: regularisation"; §2, "The subjects' own intervals")
+#: the shortest warm-up with which the subjects' dense blocks are estimated without regularisation (docs/method.md,
+#: "Sampler")
 FULL_WARMUP = 300
 #: the options of a configuration file's [model] table: what the model is (its physics, band, priors, components)
 MODEL_OPTIONS = ("model", "band_hz", "frequency_stride", "frf_correction", "prior_n", "tau_scale", "sigma_scale",
@@ -42,105 +41,52 @@ SAMPLER_OPTIONS = ("chains", "warmup", "draws", "seed", "target_accept", "max_tr
 
 @dataclass(frozen=True)
 class RunConfig:
-    """Everything that defines one posterior run; stored in the run file's attributes.
+    """Everything that defines one posterior run; stored in the run file's attributes. The method behind each
+    option, with its evidence, is in docs/method.md; docs/guide.md ("Configuration file") lists the keys.
 
-    Priors (MODEL.md §7): μ_j ~ Normal(log V0_j, log(n)/1.96), so the thesis's
-    hard bounds [V0/n, n·V0] are the central 95 % prior interval. Default
-    n = 10, the widest bound factor the thesis tried (§2.4.6: n from 0.5 to 10;
-    fits stable above 2): the thesis's own tables disagree with one another by
-    up to an order of magnitude (e.g. k_h 1.6 vs 19660 N/m, c_d 1299 vs 5608 N·s/m
-    in Tables 12 and 17), and Table 17 does not reproduce the published peak
-    features, so a prior that excluded a factor of 5 would be overconfident.
-    τ_j ~ HalfNormal(tau_scale) on the log scale, 0.3: thesis Table 13's single-subject SDs are 2–70 %, and a
-    spread of 70 % (0.53 log units) lies at the prior's 92nd percentile.
-    Random effects: every log-parameter varies between subjects except those named in ``pooled``; each is
-    sampled in shrinkage coordinates set by the design and the noise level, not by the fitted values
-    (inference.layout, coordinates.theta_from_whitened).
-    Discrepancy (``discrepancy``, default "gain"; "none" with the Student-t likelihood or coherence weighting,
-    which it cannot be combined with): each subject's area transmissibility is the model's times
-    1 + g0 + g1·x_f, a complex gain/phase error g0 constant over the band and a linear drift g1 (x_f the band
-    scaled to [−½, ½]), g0, g1 ~ CN(0, s²) with s ~ HalfNormal(0.1) per area, integrated out exactly
-    (likelihood.gain_marginal_loglik); s → 0 is the model without it. "none": white noise only.
-    Noise: one scale per area on real and imaginary parts, HalfNormal(sigma_scale),
-    and one for the apparent mass, independent from frequency to frequency.
-    ``frequency_stride`` (default 2): the likelihood uses every that-many-th
-    transmissibility frequency of the band. A Welch estimate with a Hann window (the synthetic cohort's and
-    ``bayesfoot frf``'s) has errors at neighbouring bins correlated by about 0.45 and two bins apart by 0.03
-    (BENCHMARKS.md §2, "Neighbouring frequencies"), so the white-noise likelihood over every bin counted about
-    twice the information the data hold, and every second bin holds nearly all of it. The run's summary prints
-    the residuals' lag-one correlation per area, so data on another grid can be checked; use 1 where it is near
-    0 at stride 1 (bins from a finer analysis, or independent estimates).
-    ``frf_correction`` (default on): where the data give the H1 estimator's kernel moments (a bayesfoot SYNTHETIC
-    cohort, or ``frf_moment*`` variables), the likelihood compares the data with what the estimator measures of
-    the model, E[H1] ≈ H + m1·H' + m2/2·H'' (bayesfoot.data.estimator), from the model at the fitted frequencies
-    and one fitted step either side (one bin where the kernel is skewed; observations.frf_stencil). On the
-    synthetic cohort that removes 98 % of the estimator's bias, which every
-    subject shares: up to 1.9 % in gain at the sweep's first bin, 0.1 % r.m.s. over the band (BENCHMARKS.md §2,
-    "The H1 estimator's bias"). Old run files read back as off. ``exclude_areas``: areas left out of the
-    likelihood (and the least-squares start), e.g. the toes, whose soft tissue
-    resonates above 100 Hz in a way fas8 cannot represent; they are still predicted.
-    ``toe_resonance``: multiply the toes' model response by a soft-tissue factor (bayesfoot.models.soft_tissue)
-    with population-level f_r and ζ and priors from the thesis's toe peaks (inference.priors.toe_resonance_prior).
-    ``toe_resonance_per_subject`` (default: with the toe resonance): each subject has its own f_r and ζ,
-    log-normal about the population's (centred: each subject's toes pin them down), with spread priors from
-    the thesis's toe peak band (inference.priors.toe_spread_prior); in a joint model each posture has its own
-    values, with one pair of spreads.
-    ``am_discrepancy``: the apparent mass is the model's times 1 + δ(f), δ a smooth complex function
-    (``am_discrepancy_basis`` cubic B-splines, weights ~ Normal(0, ``am_discrepancy_sd``)) shared by the subjects of
-    a posture (inference.am_discrepancy). The least-squares start is fitted without it.
-    Left unset, each of the two resolves to off here and :func:`bayesfoot.inference.calibrate` chooses it for the
-    data (inference.components: on where the least-squares fits with it gain ΔBIC > 10); the joint model has them
-    only with its posture deviations.
-    Joint model (posture "all"): posture log-changes δ ~ Normal(0, posture_effect_scale)
-    relative to neutral; 0.5 makes a change beyond ×/÷2.7 a 5 % prior event, while
-    thesis Table 17 changes reach 36 % (0.31 log units). Centred on no change, so
-    P(change > 0) starts at one half and is moved by the data alone.
-    ``posture_deviation`` (joint model only; default on for "all"): a subject's values differ between postures by
-    more than the population's change, θ_{s,p} = μ_p + b_s + e_{s,p} with e ~ Normal(0, ω) and ω learned per
-    parameter (its prior is τ's). Without it every subject changes exactly as the population does, which the
-    SYNTHETIC cohort's subject × posture deviations (sd 0.05 log units, DATA.md) contradict. On that cohort, then
-    without the toe factor and the shear, 22 of 32 true changes vs neutral lay inside their 90 % intervals (9
-    without it); with them 26 of 32 (BENCHMARKS.md §2b, runs F and G).
-    ``shear`` (default: on for one posture, and for "all" with the posture deviations): sample each subject's
-    site in coordinates sheared along the pooled parameters, with slopes from the Hessian at the posterior mode
-    (inference.shear);
-    the model is the same, only the sampler's coordinates change. Without it the default
-    of that time (the thesis's likelihood) failed a convergence check on three of
-    four SYNTHETIC cohorts, at the pooled μ[k_g]; with it every one passed, with and
-    without the toe factor and the apparent-mass discrepancy (BENCHMARKS.md §2).
-    The joint model (posture "all") has the toe factor (each subject's own), the shear and the apparent-mass
-    discrepancy by default when it has its posture deviations (the default). There the shear moves each subject's
-    values in every posture with every posture's pooled μ_p and samples them in units scaled to their sd at the
-    mode, above the floor of NumPyro's mass regularisation (inference.shear). With the toe factor but without the
-    shear every draw hit the maximum tree depth (R-hat 1.02; BENCHMARKS.md §2b, run E); with both it passed
-    every check in 18 minutes on the SYNTHETIC cohort and recovered its truth as E did (run G). Without the
-    posture deviations all three stay off: with them on it did not converge at full size (R-hat 1.07, 98 % of
-    draws at the maximum tree depth, BENCHMARKS.md §2b).
-    Mass matrix (``dense_mass``; default: a dense block per subject, the population
-    sites diagonal, ``dense_population`` False), started from the least-squares
-    Gauss–Newton information, each subject's toe logs at their variance at the shear's mode (shear.with_toe_start;
-    at 0.01 the warm-up's first 150 iterations took 69 % of one posture's leapfrog steps, BENCHMARKS.md §2), and
-    adapted in warm-up. ``dense_population`` True adds a dense block over the
-    population sites (the default when ``dense_mass`` is set without it). With NumPyro's regularisation the
-    diagonal one gave 1.6–1.7× the ESS per second of the dense blocks (BENCHMARKS.md §5); without it the
-    subjects' dense blocks took 15 steps per draw where the diagonal took 63.
-    ``regularize_mass`` (NumPyro's and Stan's; default on, except off for one posture's default dense subject blocks
-    with at least :data:`FULL_WARMUP` warm-up iterations): the warm-up's covariance estimate from a
-    window of n draws becomes (n/(n+5))·C + 10⁻³·(5/(n+5))·I, which puts a floor of about 2.4·10⁻⁵ (an sd of 0.005)
-    under every variance. The subjects' best-determined log-parameters have posterior sds of 0.001–0.004 on the
-    bundled SYNTHETIC cohort, so their mass is far too light and the step shrinks to fit them. False uses the
-    window's covariance as it is: the step rose from about 0.03 to 0.096 and the steps per draw fell from
-    127 to 63 (BENCHMARKS.md §5, "The mass matrix's regularisation"). It is kept on below FULL_WARMUP (300), the
-    shortest length measured without it, because a short warm-up's windows hold too few draws to estimate a dense
-    block on their own.
-    The joint model keeps it on: with the posture deviations a subject's block holds 3·V values and its toe logs
-    (42 on the bundled cohort), more than the 25 draws of the warm-up's first mass window, whose estimate is then
-    singular (sampling.check_mass_windows refuses that).
-    The least-squares start weights each area and the apparent mass by its estimated noise, as the likelihood
-    does (inference.lsq).
-    ``target_accept`` (default for one posture 0.9; 0.85 for "all"): with every
-    parameter varying, the weakly informed ones' hyperparameters made 13 divergent transitions at 0.85 and 1 at 0.9
-    on a 21-subject SYNTHETIC cohort of the calibration bench (docs/decisions.md).
+    Options left None are resolved in ``__post_init__`` for the posture and recorded in :attr:`defaulted`.
+
+    Model and data
+      ``model``, ``posture`` (one of POSTURES, or "all": one joint model), ``band_hz`` (transmissibility band
+      [Hz]); ``frequency_stride`` (default 2): the likelihood uses every that-many-th frequency of the band
+      (neighbouring Welch bins are correlated); ``frf_correction`` (default on): where the data carry the H1
+      estimator's kernel moments, the likelihood compares the data with E[H1] ≈ H + m1·H' + m2/2·H''
+      (bayesfoot.data.estimator); ``exclude_areas``: areas left out of the likelihood and the least-squares
+      start, still predicted; ``use_apparent_mass`` (default on).
+    Priors (MODEL.md §7)
+      μ_j ~ Normal(log V0_j, log(``prior_n``)/1.96): the thesis's bounds [V0/n, n·V0] are the central 95 %
+      interval (default n = 10, the widest the thesis tried, §2.4.6). τ_j ~ HalfNormal(``tau_scale`` = 0.3)
+      on the log scale (thesis Table 13: single-subject SDs 2–70 %). Every log-parameter varies between
+      subjects except those in ``pooled``; subject effects are sampled in shrinkage coordinates
+      (inference.layout, coordinates.theta_from_whitened).
+    Likelihood
+      ``likelihood`` "normal" or "student" (``student_df``); noise: one HalfNormal(``sigma_scale``) scale per
+      area on real and imaginary parts and one for the apparent mass. ``discrepancy`` (default "gain"; "none"
+      with the Student-t likelihood): each subject's area transmissibility is the model's times
+      1 + g0 + g1·x_f, x_f the band scaled to [−½, ½], g0, g1 ~ CN(0, s²), s ~ HalfNormal(GAIN_PRIOR_SCALE)
+      per area, integrated out exactly (likelihood.gain_marginal_loglik).
+    Optional components (left None: off here; :func:`bayesfoot.inference.calibrate` chooses them for the data,
+    on where the least-squares fit with one gains ΔBIC > 10, inference.components)
+      ``toe_resonance``: the toes' response times a soft-tissue factor with f_r, ζ (bayesfoot.models.soft_tissue;
+      priors inference.priors.toe_resonance_prior); ``toe_resonance_per_subject`` (default: with it): each
+      subject's own f_r, ζ, log-normal about the population's (in a joint model one pair per posture);
+      ``am_discrepancy``: the apparent mass times 1 + δ(f), δ complex, ``am_discrepancy_basis`` cubic B-splines
+      with weights ~ Normal(0, ``am_discrepancy_sd``), shared by a posture's subjects (inference.am_discrepancy).
+    Joint model (posture "all")
+      posture log-changes δ ~ Normal(0, ``posture_effect_scale`` = 0.5) relative to neutral;
+      ``posture_deviation`` (default on): θ_{s,p} = μ_p + b_s + e_{s,p}, e ~ Normal(0, ω), ω's prior τ's. The
+      toe factor, the apparent-mass discrepancy and the shear need the posture deviations.
+    Sampler
+      ``chains``, ``warmup``, ``draws``, ``seed``, ``max_tree_depth``, ``predictive_draws``; ``target_accept``
+      (default 0.9 for one posture, 0.85 for "all"); ``init`` "lsq" (the noise-weighted least-squares fits,
+      inference.start) or "prior"; ``shear`` (default: on where parameters are pooled): each subject's site in
+      coordinates sheared along the pooled parameters, slopes from the Hessian at the posterior mode
+      (inference.shear; the same model, other coordinates); ``dense_mass`` (default: a dense block per subject,
+      started from the least-squares information), ``dense_population`` (a dense block over the population
+      sites; default off, on when ``dense_mass`` is set without it, never with a diagonal mass);
+      ``regularize_mass``: NumPyro's shrinkage of each warm-up window's covariance, (n/(n+5))·C +
+      10⁻³·(5/(n+5))·I (default on, off for one posture's dense subject blocks with at least
+      :data:`FULL_WARMUP` warm-up iterations).
     Every run samples in float64.
     """
 
@@ -163,11 +109,11 @@ class RunConfig:
     max_tree_depth: int = 8
     dense_mass: bool | None = None  # None: dense subject blocks for one posture in float64, else diagonal
     dense_population: bool | None = None  # with dense_mass: a dense block over the population sites too
-    regularize_mass: bool | None = None  # NumPyro's shrinkage of the adapted covariance towards 1e-3 I (see above)
+    regularize_mass: bool | None = None  # NumPyro's shrinkage of the adapted covariance towards 1e-3 I
     predictive_draws: int = 200
     init: str = "lsq"
     pooled: tuple[str, ...] = ()  # parameters the user pools (one value for every subject); the others vary
-    discrepancy: str | None = None  # None: "gain", or "none" with the Student-t likelihood or coherence weighting
+    discrepancy: str | None = None  # None: "gain", or "none" with the Student-t likelihood
     posture_effect_scale: float = 0.5
     posture_deviation: bool | None = None  # None: on for "all"; each subject's values deviate per posture
     exclude_areas: tuple[str, ...] = ()
@@ -176,7 +122,7 @@ class RunConfig:
     am_discrepancy: bool | None = None  # None: chosen for the data by calibrate (inference.components)
     am_discrepancy_basis: int = 10
     am_discrepancy_sd: float = 0.25
-    shear: bool | None = None  # None: on ("all": with posture deviations)
+    shear: bool | None = None  # None: on where parameters are pooled ("all": with posture deviations)
     extra: dict = field(default_factory=dict)
     #: the options above that were left unset (None) and resolved for this posture; :meth:`for_job` redoes them
     defaulted: tuple[str, ...] = ()

@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.optimize import least_squares
 
+from bayesfoot._jax import float64
 from bayesfoot.inference.observations import Observations
 from bayesfoot.inference.priors import toe_resonance_prior
 from bayesfoot.models import get_model
@@ -171,6 +172,7 @@ def _one_fit(resid, jac, fn, theta0, lo, hi, names, mass, t_obs, am_obs, freqs, 
                   sol.x[n_par:])
 
 
+@float64
 def fit_lsq(
     obs: Observations,
     model: str,

@@ -10,6 +10,7 @@ import jax
 import numpy as np
 import xarray as xr
 
+from bayesfoot._jax import float64
 from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.coordinates import Whitening
 from bayesfoot.inference.hierarchical import estimator_nodes, make_numpyro_model, model_inputs
@@ -50,6 +51,7 @@ from bayesfoot.inference.verdict import stamp_diagnostics
 from bayesfoot.models import get_model
 
 
+@float64
 def prepare_sampler(
     ds: xr.Dataset, cfg: RunConfig, source: str = "data", log: Callable[[str], None] = print,
     lsq_start: LsqResult | None = None,

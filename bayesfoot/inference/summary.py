@@ -215,7 +215,7 @@ def diagnostics_line(diag: Diagnostics) -> str:
 @lru_cache(maxsize=1)
 def bundled_cohort_sha256() -> str | None:
     """sha256 of the cohort file the package ships (None where it ships none; nothing is generated here)."""
-    from bayesfoot.data.synthetic import shipped_cohort_path
+    from bayesfoot.data.default_cohort import shipped_cohort_path
     from bayesfoot.inference.run_file import file_sha256
 
     path = shipped_cohort_path()

@@ -6,7 +6,6 @@
                      body_mass=70.0, freqs=f)
 """
 
-import bayesfoot._jax  # noqa: F401  (float64 in JAX before any array is made)
 from bayesfoot.models import fas7, fas8  # noqa: F401  (register the built-in models)
 from bayesfoot.models.core import Model, get_model, list_models, register_model, response
 from bayesfoot.models.geometry import POSTURES, foot_segments, posture_angles_rad

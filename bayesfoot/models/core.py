@@ -7,6 +7,7 @@ from functools import cached_property
 import jax
 import numpy as np
 
+from bayesfoot._jax import float64
 from bayesfoot.errors import BayesfootError
 from bayesfoot.models.geometry import posture_angles_rad
 from bayesfoot.models.insole import Insole, validate_insole
@@ -71,6 +72,7 @@ class Model:
         """Constant matrices (G, P, M0, M1) of the model linearised in a posture."""
         return linearise(self.spec, posture_angles_rad(posture))
 
+    @float64
     def response_function(self, posture: str, am_method: str = "reaction") -> ResponseFn:
         """Pure JAX ``fn(log_params, body_mass_kg, freqs_hz, insole=None) -> (T, am)``.
 
@@ -105,6 +107,7 @@ def list_models() -> tuple[str, ...]:
     return tuple(sorted(_REGISTRY))
 
 
+@float64
 def get_model(name: str | Model) -> Model:
     """Look up a registered model by name (``fas8``, ``fas7``, …)."""
     if isinstance(name, Model):
@@ -140,6 +143,7 @@ def _check_inputs(model: Model, theta, body_mass, freqs) -> tuple[np.ndarray, fl
     return theta, float(mass), f
 
 
+@float64
 def response(
     model: str | Model,
     theta,

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from bayesfoot._jax import float64
 from bayesfoot._reference import thesis
 
 
@@ -25,6 +26,7 @@ def mg2a_defaults() -> dict[str, float]:
     }
 
 
+@float64
 def mg2a_apparent_mass(freqs, **overrides: float) -> jnp.ndarray:
     """Complex apparent mass of model 2a at ``freqs`` [Hz].
 

@@ -1,1 +1,1 @@
-import bayesfoot._jax  # noqa: F401  (float64 in JAX before any array is made)
+"""Figures and the self-contained HTML report of a run file."""

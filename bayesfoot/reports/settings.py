@@ -14,7 +14,7 @@ from pathlib import PurePath
 
 import pandas as pd
 
-from bayesfoot.data.synthetic import COHORT_FILE
+from bayesfoot.data.cohort_config import COHORT_FILE
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.summary import bundled_cohort_sha256

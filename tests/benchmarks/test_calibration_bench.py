@@ -183,6 +183,7 @@ def test_main_in_process_writes_jsons_and_summary(tmp_path, capsys):
     assert "--summary-only" in again.splitlines()[2] and "| toe_resonance | 2 |" in again
 
 
+@pytest.mark.integration
 def test_main_on_dask_worker(tmp_path, capsys):
     out = tmp_path / "bench"
     argv = ["--variants", "n8", "--seeds", "3", "--out", str(out), "--workers", "1", *TINY_COHORT]

@@ -8,7 +8,7 @@ from bayesfoot.cli import main
 from bayesfoot.data import load_default_cohort, save_measurements
 
 distributed = pytest.importorskip("dask.distributed")
-pytestmark = pytest.mark.timeout(600)  # stall guard, with room for a loaded machine
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(600)]  # stall guard, with room for a loaded machine
 
 #: tiny fits of a smaller model than the default (no shear, toes' factor or apparent-mass discrepancy): the
 #: command line's part, and the configuration file's

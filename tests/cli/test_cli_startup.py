@@ -139,8 +139,8 @@ def test_modulus_errors_are_in_mpa():
 
 def test_light_constants_agree_with_their_sources():
     from bayesfoot._reference import thesis
+    from bayesfoot.data.cohort_config import DEFAULT_SEED, N_SUBJECTS
     from bayesfoot.data.frf import DEFAULT_OVERLAP
-    from bayesfoot.data.synthetic import DEFAULT_SEED, N_SUBJECTS
     from bayesfoot.design.materials import CATALOGUE, CONTACT_AREA_M2
     from bayesfoot.design.weighting import WEIGHTINGS
     from bayesfoot.inference import config

@@ -77,6 +77,7 @@ def _model_response(command: list[str], **env) -> subprocess.CompletedProcess:
 SCRIPT = Path(sys.executable).with_name("bayesfoot")
 
 
+@pytest.mark.integration
 @pytest.mark.skipif(not SCRIPT.is_file(), reason="no bayesfoot console script beside this Python")
 def test_command_line_keeps_xla_errors_off_the_console():
     for command in ([str(SCRIPT)], [sys.executable, "-m", "bayesfoot"]):

@@ -9,7 +9,7 @@ import pytest
 
 from bayesfoot.cli import main
 from bayesfoot.data import load_measurements, save_measurements, transmissibility
-from bayesfoot.data.synthetic import default_cohort_path
+from bayesfoot.data.default_cohort import default_cohort_path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "data"))
 from data_factories import (  # noqa: E402

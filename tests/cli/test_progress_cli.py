@@ -12,7 +12,7 @@ import time
 import pytest
 from shared_runs import cli_output, make_dataset
 
-pytestmark = pytest.mark.timeout(400)
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(400)]
 
 #: the tiny run in the terminal: 2 chains x (20 + 20), no least-squares start (the stages after it are the same)
 PTY_ARGS = ["--posture", "backward", "--chains", "2", "--warmup", "20", "--draws", "20"]

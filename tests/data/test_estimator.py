@@ -79,7 +79,7 @@ def test_dataset_moments_from_variables_and_from_a_synthetic_cohorts_settings(sm
 
 def test_a_synthetic_cohort_gives_its_protocols_moments():
     from bayesfoot.data import load_default_cohort
-    from bayesfoot.data.synthetic import FREQS
+    from bayesfoot.data.cohort_config import FREQS
 
     ds = load_default_cohort()
     m = dataset_kernel_moments(ds)

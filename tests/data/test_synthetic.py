@@ -21,7 +21,10 @@ from bayesfoot.data import (
     simulate_cohort,
     transmissibility,
 )
+from bayesfoot.data import cohort_config as cfg_mod
+from bayesfoot.data import default_cohort as default_mod
 from bayesfoot.data import synthetic as syn
+from bayesfoot.data import truth as truth_mod
 from bayesfoot.data.tuning import POPULATION_SHIFT
 from bayesfoot.models import get_model
 
@@ -40,7 +43,7 @@ def small():
 
 def test_anthropometry_matches_published_mean_and_sd():
     ref = thesis()["cohort"]
-    a = syn.anthropometry(syn.DEFAULT_SEED, 21)
+    a = syn.anthropometry(cfg_mod.DEFAULT_SEED, 21)
     for name, key in (("age_years", "age_years"), ("height_cm", "height_cm"),
                       ("body_mass_kg", "mass_kg"), ("foot_length_cm", "foot_length_cm")):
         assert a[name].mean() == pytest.approx(ref[key]["mean"], rel=1e-12)
@@ -61,11 +64,11 @@ def test_shipped_cohort_has_the_study_shape_and_anthropometry(cohort):
     assert cohort["body_mass_kg"].values.std(ddof=1) == pytest.approx(14.0, rel=1e-12)
     assert cohort["height_cm"].values.std(ddof=1) == pytest.approx(ref["height_cm"]["sd"])
     assert cohort.attrs["synthetic"] == 1 and "SYNTHETIC" in cohort.attrs["title"]
-    assert cohort.attrs["seed"] == syn.DEFAULT_SEED
+    assert cohort.attrs["seed"] == cfg_mod.DEFAULT_SEED
 
 
 def test_truth_is_complete_and_consistent(cohort):
-    truth = syn.cohort_truth(cohort)
+    truth = truth_mod.cohort_truth(cohort)
     m = get_model("fas8")
     assert truth["param_names"] == list(m.param_names)
     for p in ("neutral", "forward", "backward"):
@@ -102,7 +105,7 @@ def test_marker_deviations_average_to_the_model_output_per_area():
 
 
 def test_toe_resonance_is_unmodelled_and_above_100_hz(cohort):
-    truth = syn.cohort_truth(cohort)
+    truth = truth_mod.cohort_truth(cohort)
     fr = np.array([[np.nan if x is None else x for x in row]
                    for row in truth["toe_resonance"]["fr_hz"]])
     toes = [MARKERS.index(m) for m in MARKERS if m.endswith("P1")]
@@ -129,7 +132,7 @@ def test_coherence_falls_above_130_hz_at_ankle_and_heel(cohort):
 
 
 def test_h1_estimate_is_close_to_truth_where_coherence_is_high(small):
-    true = syn.true_transmissibility(small)
+    true = truth_mod.true_transmissibility(small)
     est = transmissibility(small)
     good = small["coherence"] > 0.95
     rel = (np.abs(est - true) / np.abs(true)).where(good)
@@ -193,8 +196,8 @@ def test_regenerating_default_seed_reproduces_shipped_file(cohort, tmp_path):
     attributes exactly. Bytes are compared when this environment writes the same library
     versions (the ``_NCProperties`` attribute) and computed the very same floats.
     """
-    shipped = syn.shipped_cohort_path()
-    fresh = save_measurements(simulate_cohort(syn.DEFAULT_SEED), tmp_path / "fresh.nc")
+    shipped = default_mod.shipped_cohort_path()
+    fresh = save_measurements(simulate_cohort(cfg_mod.DEFAULT_SEED), tmp_path / "fresh.nc")
     again = load_measurements(fresh)
     same_floats = True
     for name in cohort.variables:
@@ -216,7 +219,7 @@ def test_regenerating_default_seed_reproduces_shipped_file(cohort, tmp_path):
 
 
 def test_default_cohort_generated_on_first_use_when_not_shipped(tmp_path, monkeypatch):
-    monkeypatch.setattr(syn, "shipped_cohort_path", lambda: tmp_path / "absent.nc")
+    monkeypatch.setattr(default_mod, "shipped_cohort_path", lambda: tmp_path / "absent.nc")
     monkeypatch.setenv("BAYESFOOT_CACHE", str(tmp_path / "cache"))
     calls = []
 
@@ -224,14 +227,14 @@ def test_default_cohort_generated_on_first_use_when_not_shipped(tmp_path, monkey
         calls.append(seed)
         return simulate_cohort(config=SMALL)
 
-    monkeypatch.setattr(syn, "simulate_cohort", fake)
-    path = syn.default_cohort_path()
-    assert path == tmp_path / "cache" / "bayesfoot" / syn.COHORT_FILE and path.is_file()
-    assert syn.default_cohort_path() == path and calls == [syn.DEFAULT_SEED]  # cached
+    monkeypatch.setattr(default_mod, "simulate_cohort", fake)
+    path = default_mod.default_cohort_path()
+    assert path == tmp_path / "cache" / "bayesfoot" / cfg_mod.COHORT_FILE and path.is_file()
+    assert default_mod.default_cohort_path() == path and calls == [cfg_mod.DEFAULT_SEED]  # cached
 
 
 def test_truth_file_round_trip(small, tmp_path):
-    path = syn.write_truth(small, tmp_path / "truth.json")
-    assert syn.read_truth(path) == syn.cohort_truth(small)
+    path = truth_mod.write_truth(small, tmp_path / "truth.json")
+    assert truth_mod.read_truth(path) == truth_mod.cohort_truth(small)
     nc = save_measurements(small, tmp_path / "s.nc")
-    assert syn.read_truth(nc) == syn.cohort_truth(small)
+    assert truth_mod.read_truth(nc) == truth_mod.cohort_truth(small)

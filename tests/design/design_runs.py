@@ -10,7 +10,6 @@ import arviz as az
 import numpy as np
 import xarray as xr
 
-import bayesfoot._jax  # noqa: F401  (float64 in JAX)
 from bayesfoot.models import get_model
 
 VARYING = ("k_a", "k_b", "k_e", "k_f", "k_h", "c_a", "c_b", "c_e", "c_h")  # as in a real run of the cohort

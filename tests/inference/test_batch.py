@@ -21,7 +21,7 @@ from bayesfoot.inference.batch import (
 from bayesfoot.inference.run_file import read_run
 
 distributed = pytest.importorskip("dask.distributed")
-pytestmark = pytest.mark.timeout(600)  # stall guard, with room for a loaded machine
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(600)]  # stall guard, with room for a loaded machine
 
 #: the plumbing needs a fit, not the default model: without the shear, the toes' factor and the apparent-mass
 #: discrepancy each worker compiles a smaller program

@@ -14,7 +14,7 @@ from bayesfoot.inference.batch import MANIFEST_NAME, plan_batch, run_batch
 from bayesfoot.inference.run_file import read_run
 
 distributed = pytest.importorskip("dask.distributed")
-pytestmark = pytest.mark.timeout(600)  # stall guard, with room for a loaded machine
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(600)]  # stall guard, with room for a loaded machine
 
 
 def _executing(dask_worker):

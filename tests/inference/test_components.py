@@ -7,7 +7,7 @@ import pytest
 
 from bayesfoot.data.generators import CohortSpec, simulate
 from bayesfoot.inference import RunConfig
-from bayesfoot.inference.calibrate import with_chosen_components
+from bayesfoot.inference.calibration import with_chosen_components
 from bayesfoot.inference.components import ATTR, BIC_THRESHOLD
 
 #: six subjects on a 2 Hz grid: enough for each component's evidence, a few seconds of least squares
@@ -23,6 +23,7 @@ def choose(spec: CohortSpec, cfg: RunConfig | None = None):
     return choose_with_fits(spec, cfg)[1:3]
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("user", [{}, {"toe_resonance": True}])
 def test_the_choice_fits_are_the_sampler_start_under_the_chosen_configuration(user):
     """The fits the choice ends on are what prepare_sampler fits for the chosen configuration, so the sampler
@@ -100,6 +101,7 @@ def test_run_file_stores_the_choice_and_the_summary_prints_it(tiny_run_file):
     assert "optional components, chosen by the least-squares fits" in format_summary(idata, diagnose(idata, cfg))
 
 
+@pytest.mark.integration
 def test_joint_model_sums_the_postures_and_needs_its_deviations():
     from shared_runs import joint_dataset
 

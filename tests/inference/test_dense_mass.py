@@ -77,6 +77,7 @@ def test_a_diagonal_mass_starts_at_the_start_blocks_diagonals(monkeypatch):
     assert sampling.diagonal_outside(start, [block])[block] is start[block]
 
 
+@pytest.mark.integration
 @pytest.mark.timeout(600)
 @pytest.mark.parametrize("toe_per_subject", [False, True])
 def test_dense_blocks_match_the_sites_and_sample(small_dataset, toe_per_subject):
@@ -141,6 +142,7 @@ def test_unregularised_blocks_larger_than_the_shortest_window_are_refused():
     check_mass_windows([(("theta_tilde_0",), 48)], 10)  # no slow window: the mass is not adapted
 
 
+@pytest.mark.integration
 def test_a_posture_deviation_run_with_unregularised_blocks_is_refused_before_sampling(dataset_factory):
     """--posture-deviation's subject blocks hold V values per posture: 32 with every parameter varying in two."""
     from bayesfoot.errors import BayesfootError

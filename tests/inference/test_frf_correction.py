@@ -111,6 +111,7 @@ def test_the_run_says_what_the_likelihood_compares(small_dataset):
     assert frf_note(True, plain, (12.0, 100.0), f) is None
 
 
+@pytest.mark.integration
 @pytest.mark.timeout(600)
 def test_a_run_with_moments_samples_through_the_stencil(dataset_factory):
     """End to end: NUTS on data that carry kernel moments logs the comparison and stores the option."""

@@ -2,7 +2,6 @@
 
 import numpy as np
 
-import bayesfoot._jax  # noqa: F401  (float64 in JAX)
 from bayesfoot.inference.likelihood import gain_marginal_loglik
 
 

@@ -152,7 +152,8 @@ def normal_model():
     numpyro.deterministic("total", x.sum())
 
 
-@pytest.mark.parametrize("chains, method", [(2, "parallel"), (2, "sequential"), (1, "sequential")])
+@pytest.mark.parametrize("chains, method", [
+    (2, "parallel"), pytest.param(2, "sequential", marks=pytest.mark.integration), (1, "sequential")])
 def test_chunked_draws_are_those_of_numpyro_mcmc(chains, method):
     """Same seed, no pooling: the chunked driver's draws and statistics equal MCMC's (parallel: pmap;
     sequential: the chains in turn, chunk by chunk)."""
@@ -264,6 +265,7 @@ print("MISSES", len(misses))
 """
 
 
+@pytest.mark.integration
 def test_a_reported_run_is_compiled_once_then_read_from_the_persistent_cache(tmp_path):
     """No compiled program holds a host callback: the first process writes every program it compiles (the NUTS
     chunk among them) to the cache, and a second process running the same reported sample compiles nothing."""

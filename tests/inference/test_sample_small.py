@@ -90,7 +90,7 @@ def test_predictive_is_thinned_float32(tiny_run):
                                rtol=1e-4, atol=1e-5)
 
 
-@pytest.mark.parametrize("run", ["tiny_run_file", "options_run_file"])
+@pytest.mark.parametrize("run", ["tiny_run_file", pytest.param("options_run_file", marks=pytest.mark.integration)])
 def test_predictive_matches_physics(run, request):
     """The stored subject curves equal the model response at the stored θ draws: the default's plain model, and
     with the toe resonance (the options run: toes times subject 1's own base-excited SDOF factor)."""

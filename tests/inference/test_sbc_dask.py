@@ -39,6 +39,7 @@ def _executing(dask_worker):
     return [ts.key for ts in dask_worker.state.executing]
 
 
+@pytest.mark.integration
 def test_killed_worker_replication_is_redone_and_nothing_lost(client, tmp_path):
     cfg = SbcConfig(fit="toy", seed=5, toy_delay_s=1.5)
     killed = {}

@@ -113,6 +113,7 @@ def test_shift_follows_a_ridge_of_elements_that_add():
         assert abs(float(shift(phi0 + dphi)) - exact) < 0.05 * abs(exact - slope * dphi)
 
 
+@pytest.mark.integration
 def test_slopes_are_the_conditional_slopes_at_the_mode(dataset_factory):
     """Blockwise finite-difference slopes = −H_ss⁻¹H_sφ from the full autodiff Hessian at the mode given τ."""
     ds, _ = dataset_factory(n_subjects=2, noise=0.02)
@@ -158,6 +159,7 @@ def test_nothing_to_shear_without_pooled_parameters():
     assert (model, init, shear) == ("model", {"mu": 0}, None) and "nothing to shear" in messages[0]
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize(("postures", "deviation"), [(["backward"], False), (["neutral", "backward"], False),
                                                      (["neutral", "backward"], True)])
 def test_prepared_sampler_starts_at_the_same_point(dataset_factory, postures, deviation, monkeypatch):
@@ -204,6 +206,7 @@ def test_cli_option():
     assert shear("--pool", "k_c") and RunConfig(pooled=("k_c",)).shear and not shear("--pool", "k_c", toml=off)
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("postures", [["backward"], ["neutral", "backward"]])
 def test_prepared_sampler_with_pooled_parameters_shears_along_them(dataset_factory, postures):
     """``--pool k_c c_f`` (single-posture and joint): the shear is on and keeps the log density at the transformed
@@ -235,6 +238,7 @@ def _posture_deviation_setup(ds, **options):
     return setup, obs
 
 
+@pytest.mark.integration
 def test_posture_directions_move_one_posture_value(dataset_factory):
     """Each direction moves one posture's pooled μ_p = μ + δ_p by one and no other posture's, nor anything else."""
     ds, _ = dataset_factory(n_subjects=2, noise=0.02, postures=["neutral", "forward", "backward"])
@@ -252,6 +256,7 @@ def test_posture_directions_move_one_posture_value(dataset_factory):
         assert np.count_nonzero(move) == np.count_nonzero(move[np.r_[index["mu"], index["delta"].ravel()]])
 
 
+@pytest.mark.integration
 def test_posture_sheared_model_is_the_same_density(dataset_factory):
     """Posture deviations: log p_sheared(u, …) = log p_plain(θ = d·u + h(μ_p), …) + Σ log d, and θ and the toe
     values are the same, for arbitrary slopes, reference and units d (the toe site's too)."""
@@ -315,6 +320,7 @@ def test_with_toe_start_sets_the_toe_logs_only():
     assert with_toe_start(inv_mass, None) is inv_mass and with_toe_start(None, var) is None
 
 
+@pytest.mark.integration
 def test_one_posture_toe_variance_is_the_modes(dataset_factory, monkeypatch):
     """One posture with each subject's toe factor: the slopes are still the values' own (toe logs held), the toe
     logs' variance is diag(H_bb⁻¹) over the subject's values and toe logs from the full autodiff Hessian at the
@@ -347,6 +353,7 @@ def test_one_posture_toe_variance_is_the_modes(dataset_factory, monkeypatch):
         assert np.all(start[:-n_toe, -n_toe:] == 0.0)
 
 
+@pytest.mark.integration
 def test_posture_slopes_are_the_conditional_slopes_at_the_mode(dataset_factory):
     """Posture deviations with each subject's toe site: the slopes are the value rows of −H_bb⁻¹ H_bφ from the
     full autodiff Hessian, b = the subject's values and toe site, φ = every posture's pooled μ_p; the sites'

@@ -3,7 +3,7 @@
 import pytest
 from shared_runs import read_with_config
 
-from bayesfoot.data.synthetic import shipped_cohort_path
+from bayesfoot.data.default_cohort import shipped_cohort_path
 from bayesfoot.inference import diagnose
 from bayesfoot.inference.run_file import file_sha256
 from bayesfoot.inference.summary import bundled_cohort_sha256, format_summary, synthetic_banner

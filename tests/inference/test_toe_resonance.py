@@ -82,6 +82,7 @@ def test_the_joint_model_defaults():
     assert back == RunConfig() and not back.toe_resonance and not back.shear  # and back again
 
 
+@pytest.mark.integration
 def test_joint_model_has_a_resonance_per_posture(dataset_factory):
     from bayesfoot.inference.joint import prepare_joint_sampler
 
@@ -164,6 +165,7 @@ def test_per_subject_option_errors():
     assert not RunConfig(toe_resonance=False).toe_resonance_per_subject
 
 
+@pytest.mark.integration
 def test_mode_search_holds_the_toe_spread(dataset_factory):
     """The shear's mode search holds the subjects' spread of f_r and ζ at its start, as it holds τ
     (a centred hierarchy has no joint mode: its density grows without bound as the spread shrinks)."""

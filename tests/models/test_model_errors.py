@@ -4,7 +4,6 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import bayesfoot._jax  # noqa: F401  (float64 in JAX)
 from bayesfoot.errors import BayesfootError
 from bayesfoot.models import Insole, get_model, response
 

@@ -6,7 +6,6 @@ import numpy as np
 import numpy_reference as R
 import pytest
 
-import bayesfoot._jax  # noqa: F401  (float64 in JAX)
 from bayesfoot._reference import thesis
 from bayesfoot.models import get_model, mg2a_apparent_mass, response
 

@@ -2,7 +2,6 @@
 
 import numpy as np
 
-import bayesfoot._jax  # noqa: F401  (float64 in JAX)
 from bayesfoot.data.toe_tissue import sdof_factor
 from bayesfoot.models.soft_tissue import soft_tissue_factor, with_soft_tissue
 

@@ -8,6 +8,7 @@ from collections.abc import Callable
 import arviz as az
 import xarray as xr
 
+from bayesfoot._jax import float64
 from bayesfoot.inference import components
 from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.joint import calibrate_joint, joint_postures
@@ -25,6 +26,7 @@ from bayesfoot.models import get_model
 ALL_POSTURES = "all"
 
 
+@float64
 def calibrate(
     ds: xr.Dataset, cfg: RunConfig, source: str = "data", data_sha256: str = "", progress: bool = True,
     log: Callable[[str], None] = say,
