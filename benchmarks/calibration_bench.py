@@ -21,7 +21,7 @@ the wall time.
 
 The summary (``OUT/summary.md``, also printed; ``--summary-only`` re-reads the JSONs) has one row per variant,
 and for the "prior" variant (truth drawn from the fit's own prior: simulation-based calibration) with at least
-10 replications the per-parameter rank-uniformity p-values (``bayesfoot.inference.sbc_stats``) and their
+10 replications the per-parameter rank-uniformity p-values (``bayesfoot.orchestration.sbc_stats``) and their
 Bonferroni verdict. Everything here is SYNTHETIC.
 
 Usage:
@@ -55,7 +55,7 @@ from bayesfoot._jax import use_float64  # noqa: E402
 from bayesfoot.data.generators import FAMILY, GENERATOR, CohortSpec, simulate  # noqa: E402
 from bayesfoot.inference.components import ATTR as COMPONENT_ATTR  # noqa: E402
 from bayesfoot.inference.sampling import ESS_MIN, RHAT_MAX  # noqa: E402
-from bayesfoot.inference.sbc_stats import rank_of_truth, thin, uniformity_verdict  # noqa: E402
+from bayesfoot.orchestration.sbc_stats import rank_of_truth, thin, uniformity_verdict  # noqa: E402
 
 use_float64()  # the physics in float64 (bayesfoot._jax)
 
@@ -139,7 +139,7 @@ def is_done(job: dict) -> bool:
 
 def write_json(path: Path, doc: dict) -> Path:
     """Write ``doc`` to ``path`` atomically (a temporary file beside it, then os.replace)."""
-    from bayesfoot.data.io import atomic_write
+    from bayesfoot._files import atomic_write
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -386,7 +386,7 @@ def run_bench(jobs: Sequence[dict], *, workers: int = 1, scheduler: str | None =
         raise SystemExit(f"--workers must be >= 0, got {workers}")
     from dask.distributed import as_completed
 
-    from bayesfoot.inference.cluster import dask_client, describe_client
+    from bayesfoot.orchestration.cluster import dask_client, describe_client
 
     _register_by_value(job_fn)
     with dask_client(max(workers, 1), scheduler, client) as dask:
@@ -602,7 +602,7 @@ def summary_markdown(results: dict[str, list[dict]], command: str) -> str:
 def write_summary(out: Path, command: str, variants: Sequence[str] | None = None,
                   seeds: Sequence[int] | None = None) -> str:
     """Read the JSONs, write ``OUT/summary.md`` atomically and return its text."""
-    from bayesfoot.data.io import atomic_write
+    from bayesfoot._files import atomic_write
 
     text = summary_markdown(read_results(out, variants, seeds), command)
     Path(out).mkdir(parents=True, exist_ok=True)

@@ -26,7 +26,7 @@ import tempfile
 from pathlib import Path
 
 import pytest
-from shared_runs import SHARED_RUNS_VAR, shared_run
+from shared_runs import SHARED_RUNS_VAR, make_dataset, shared_run
 
 TEST_HOST_DEVICES = 2
 _CACHE_ENV = {
@@ -103,3 +103,23 @@ def joint_cli_run_file() -> Path:
     """``bayesfoot sample --posture all`` with ``shared_runs.JOINT_ARGS`` on 2 SYNTHETIC subjects;
     ``shared_runs.cli_output``: as above."""
     return shared_run("joint_cli_run")
+
+
+@pytest.fixture(scope="session")
+def dataset_factory():
+    """``shared_runs.make_dataset``: small SYNTHETIC area-level datasets."""
+    return make_dataset
+
+
+@pytest.fixture(scope="session")
+def small_dataset():
+    return make_dataset()
+
+
+@pytest.fixture(scope="session")
+def small_data_file(tmp_path_factory, small_dataset):
+    from bayesfoot.data import save_measurements
+
+    path = tmp_path_factory.mktemp("data") / "small.nc"
+    save_measurements(small_dataset[0], path)
+    return path

@@ -65,7 +65,7 @@ def batch_base_config(args: argparse.Namespace, postures: list[str]) -> RunConfi
 def run_batch_cmd(args: argparse.Namespace) -> int:
     from bayesfoot._compile_cache import enable_compile_cache
     from bayesfoot.data import default_cohort_path
-    from bayesfoot.inference.batch import MANIFEST_NAME, plan_batch, run_batch
+    from bayesfoot.orchestration.batch import MANIFEST_NAME, plan_batch, run_batch
 
     enable_compile_cache()  # before the first compilation; workers started here inherit it
 

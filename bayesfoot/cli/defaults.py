@@ -6,7 +6,7 @@ that every pair agrees.
 
 #: bayesfoot.models.geometry.POSTURES
 POSTURES: tuple[str, ...] = ("neutral", "forward", "backward")
-#: bayesfoot.inference.batch.BATCH_POSTURES
+#: bayesfoot.orchestration.batch.BATCH_POSTURES
 BATCH_POSTURES: tuple[str, ...] = (*POSTURES, "all")
 #: bayesfoot.models.list_models() (the built-in models)
 MODELS: tuple[str, ...] = ("fas7", "fas8")

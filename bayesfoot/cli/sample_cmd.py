@@ -76,7 +76,7 @@ def load_data(args):
 
 
 def remove_partial_writes(out: Path) -> None:
-    """Delete this process's half-written temporary files of ``out`` (``bayesfoot.data.io.atomic_write`` names)."""
+    """Delete this process's half-written temporary files of ``out`` (``bayesfoot._files.atomic_write`` names)."""
     for tmp in out.resolve().parent.glob(f".{out.name}.{os.getpid()}.*.tmp"):
         tmp.unlink(missing_ok=True)
 

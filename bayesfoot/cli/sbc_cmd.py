@@ -48,8 +48,8 @@ def run_sbc_cmd(args: argparse.Namespace) -> int:
 
     enable_compile_cache()  # before the first compilation; workers started here inherit it
 
-    from bayesfoot.inference.sbc import rank_table, run_sbc, summarise, write_summary
-    from bayesfoot.inference.sbc_config import SbcConfig
+    from bayesfoot.orchestration.sbc import rank_table, run_sbc, summarise, write_summary
+    from bayesfoot.orchestration.sbc_config import SbcConfig
     from bayesfoot.reports.sbc_figure import plot_ecdf_differences, plot_rank_histograms
 
     if not 0 < args.alpha < 1:

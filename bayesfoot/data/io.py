@@ -10,14 +10,12 @@ gzip level 4 and byte-shuffle).
 
 from __future__ import annotations
 
-import contextlib
 import os
-import uuid
-from collections.abc import Callable
 from pathlib import Path
 
 import xarray as xr
 
+from bayesfoot._files import atomic_write
 from bayesfoot.data.schema import validate
 from bayesfoot.errors import BayesfootError
 
@@ -62,27 +60,6 @@ def _encoding(ds: xr.Dataset) -> dict:
             e.update(compression="gzip", compression_opts=4, shuffle=True)
         enc[name] = e
     return enc
-
-
-def atomic_write(path: str | os.PathLike, write: Callable[[Path], None]) -> Path:
-    """Call ``write(tmp)`` for a temporary file beside ``path``, then rename it to ``path``.
-
-    On any error the temporary file is removed and ``path`` is left untouched.
-    """
-    path = Path(path)
-    directory = path.parent if str(path.parent) else Path(".")
-    if not directory.is_dir():
-        raise BayesfootError(f"{path}: directory {directory} does not exist")
-    # A fresh name (not mkstemp) so the file gets the usual permissions.
-    tmp = directory / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp"
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
-    return path
 
 
 def write_netcdf(ds: xr.Dataset, path: str | os.PathLike) -> Path:

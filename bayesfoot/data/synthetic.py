@@ -58,16 +58,6 @@ from bayesfoot.errors import BayesfootError
 _ANTHRO, _EFFECTS, _MARKERS, _TOES, _AM, _NOISE = range(1, 7)
 
 
-
-
-
-
-
-
-
-
-
-
 def _rng(seed: int, *key: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([seed, *key]))
 
@@ -404,19 +394,5 @@ def _truth(cfg, model, mu, theta, masses, dev, toe_fr, toe_zeta, am_params) -> d
         "noise": asdict(cfg.noise),
         "tuning_report": tuning_report(model),
     }
-
-
-
-
-
-
-
-
-
-
-
-
-
-
 
 

@@ -11,8 +11,9 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from bayesfoot._files import atomic_write
 from bayesfoot._jax import float64
-from bayesfoot.data.io import atomic_write, load_measurements
+from bayesfoot.data.io import load_measurements
 from bayesfoot.data.schema import MARKERS
 from bayesfoot.data.synthetic import marker_responses, model_responses
 from bayesfoot.errors import BayesfootError

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from bayesfoot import __version__
-from bayesfoot.data.io import atomic_write
+from bayesfoot._files import atomic_write
 from bayesfoot.design.materials import CATALOGUE, LOAD_SHARE
 from bayesfoot.design.optimise import DesignResult, design_material, predictive_bands
 from bayesfoot.errors import BayesfootError

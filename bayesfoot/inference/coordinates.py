@@ -10,6 +10,8 @@ import numpy as np
 import numpyro.distributions as dist
 import scipy.special
 
+from bayesfoot.errors import BayesfootError
+
 
 class Whitening(NamedTuple):
     """Subject sites in shrinkage coordinates (:func:`theta_from_whitened`): for the varying parameters, one
@@ -132,3 +134,13 @@ def new_subject_spread(tau, omega=None):
     """sd of a new subject's log-values about the population's in one posture: τ, or √(τ² + ω²) with a joint
     model's subject × posture deviations (:func:`sample_posture_subject_effects`)."""
     return tau if omega is None else np.sqrt(tau**2 + omega**2)
+
+
+def stack_posture_pairs(per_posture: list[tuple]) -> tuple:
+    """One posture's additive pairs with log a per posture ((n_post,) arrays), from every posture's own pairs
+    (the same (i, j) in each)."""
+    if not per_posture[0]:
+        return ()
+    if any([(i, j) for i, j, _ in p] != [(i, j) for i, j, _ in per_posture[0]] for p in per_posture):
+        raise BayesfootError("the postures' additive pairs differ; a joint model needs the same in each")
+    return tuple((i, j, np.array([p[k][2] for p in per_posture])) for k, (i, j, _) in enumerate(per_posture[0]))

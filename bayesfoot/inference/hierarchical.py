@@ -45,6 +45,7 @@ from bayesfoot.inference.coordinates import (
     posture_shear_shift,
     shear_shift,
     split_site_units,
+    stack_posture_pairs,
     theta_from_pair_values,
     theta_from_whitened,
     whitened_prior,
@@ -342,16 +343,6 @@ def make_numpyro_model(response_fn, prior: PopulationPrior, inputs: ModelInputs,
         numpyro.factor("likelihood", total)
 
     return model
-
-
-def stack_posture_pairs(per_posture: list[tuple]) -> tuple:
-    """One posture's additive pairs with log a per posture ((n_post,) arrays), from every posture's own pairs
-    (the same (i, j) in each)."""
-    if not per_posture[0]:
-        return ()
-    if any([(i, j) for i, j, _ in p] != [(i, j) for i, j, _ in per_posture[0]] for p in per_posture):
-        raise BayesfootError("the postures' additive pairs differ; a joint model needs the same in each")
-    return tuple((i, j, np.array([p[k][2] for p in per_posture])) for k, (i, j, _) in enumerate(per_posture[0]))
 
 
 def make_joint_model(

@@ -24,12 +24,17 @@ import xarray as xr
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import am_discrepancy
 from bayesfoot.inference.config import RunConfig
-from bayesfoot.inference.coordinates import Whitening, new_subject_spread, pair_jacobian, pair_values_from_theta
+from bayesfoot.inference.coordinates import (
+    Whitening,
+    new_subject_spread,
+    pair_jacobian,
+    pair_values_from_theta,
+    stack_posture_pairs,
+)
 from bayesfoot.inference.hierarchical import (
     estimator_nodes,
     make_joint_model,
     model_inputs,
-    stack_posture_pairs,
     subject_site,
 )
 from bayesfoot.inference.layout import design_layout

@@ -14,7 +14,7 @@ import numpy as np
 import xarray as xr
 
 from bayesfoot import __version__
-from bayesfoot.data.io import atomic_write
+from bayesfoot._files import atomic_write
 from bayesfoot.data.schema import is_synthetic
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import am_discrepancy

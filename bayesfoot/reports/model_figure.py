@@ -6,7 +6,7 @@ import os
 
 import numpy as np
 
-from bayesfoot.data.io import atomic_write
+from bayesfoot._files import atomic_write
 
 
 def save_figure_atomic(fig, path: str, **kwargs) -> None:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bayesfoot.inference.sbc_stats import default_bins, ecdf_band, ecdf_difference, histogram_band, rank_histogram
+from bayesfoot.orchestration.sbc_stats import default_bins, ecdf_band, ecdf_difference, histogram_band, rank_histogram
 from bayesfoot.reports.model_figure import save_figure_atomic
 
 

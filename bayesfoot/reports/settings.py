@@ -63,8 +63,6 @@ def _am_discrepancy(c: RunConfig) -> str:
             f"{c.am_discrepancy_sd:g}, shared by the subjects" + (" of a posture" if _joint(c) else ""))
 
 
-
-
 def _toes(c: RunConfig) -> str:
     if not c.toe_resonance:
         return "off"

@@ -70,7 +70,7 @@ def test_batch_end_to_end_and_resume(cohort_file, tmp_path, capsys, tiny):
 
 def test_failed_fit_exits_1_and_names_it(cohort_file, tmp_path, capsys, monkeypatch, tiny):
     """A fit that raises on the worker (in-process worker threads, so the monkeypatch reaches them)."""
-    import bayesfoot.inference.batch as batch
+    import bayesfoot.orchestration.batch as batch
 
     def crash(job, cfg, output):
         raise RuntimeError(f"simulated sampler crash in {job.posture}")

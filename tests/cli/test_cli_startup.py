@@ -144,8 +144,8 @@ def test_light_constants_agree_with_their_sources():
     from bayesfoot.design.materials import CATALOGUE, CONTACT_AREA_M2
     from bayesfoot.design.weighting import WEIGHTINGS
     from bayesfoot.inference import config
-    from bayesfoot.inference.batch import BATCH_POSTURES
     from bayesfoot.models import POSTURES, list_models
+    from bayesfoot.orchestration.batch import BATCH_POSTURES
 
     assert d.POSTURES == POSTURES and d.BATCH_POSTURES == BATCH_POSTURES
     assert set(d.MODELS) == set(list_models()) and d.DEFAULT_MODEL == config.RunConfig().model

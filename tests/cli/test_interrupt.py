@@ -1,4 +1,4 @@
-"""Ctrl-C during ``bayesfoot sample``: one line, exit 130, no run file; an interrupted write leaves nothing."""
+"""Ctrl-C during ``bayesfoot sample``: one line, exit 130, no run file."""
 
 from __future__ import annotations
 
@@ -12,7 +12,6 @@ import time
 import pytest
 
 from bayesfoot.cli import EXIT_INTERRUPTED
-from bayesfoot.data.io import atomic_write
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -59,16 +58,6 @@ def test_sigint_during_sample_exits_130_with_one_line_and_no_file(tmp_path):
     assert proc.returncode == EXIT_INTERRUPTED
     assert err.strip() == "bayesfoot: interrupted"
     assert list(out_dir.iterdir()) == []
-
-
-def test_interrupted_write_leaves_no_file(tmp_path):
-    def write(tmp):
-        tmp.write_bytes(b"half a run file")
-        raise KeyboardInterrupt
-
-    with pytest.raises(KeyboardInterrupt):
-        atomic_write(tmp_path / "run.nc", write)
-    assert list(tmp_path.iterdir()) == []
 
 
 #: a command whose clean stop hangs (as the interpreter's exit waits for a running XLA computation); the

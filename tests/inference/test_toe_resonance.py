@@ -63,7 +63,7 @@ def test_the_joint_model_defaults():
     """Posture "all": the posture deviations on; the same model otherwise as for one posture (every parameter
     varying, the gain discrepancy, no toe factor, apparent-mass discrepancy or shear); the start, stride and dense
     blocks as for one posture, the blocks regularised, target 0.85, 1000 draws."""
-    from bayesfoot.inference.batch import FitJob
+    from bayesfoot.orchestration.batch import FitJob
 
     joint = RunConfig(posture="all")
     assert not (joint.toe_resonance or joint.shear or joint.am_discrepancy) and joint.discrepancy == "gain"

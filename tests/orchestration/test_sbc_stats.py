@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from bayesfoot.inference.sbc_config import SbcConfig
-from bayesfoot.inference.sbc_simulate import run_replication
-from bayesfoot.inference.sbc_stats import (
+from bayesfoot.orchestration.sbc_config import SbcConfig
+from bayesfoot.orchestration.sbc_simulate import run_replication
+from bayesfoot.orchestration.sbc_stats import (
     chi2_uniformity,
     ecdf_band,
     ecdf_difference,

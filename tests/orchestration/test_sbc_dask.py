@@ -10,9 +10,9 @@ import time
 import pytest
 
 from bayesfoot.errors import BayesfootError
-from bayesfoot.inference.sbc import checkpoint_path, load_checkpoints, local_cluster, run_sbc
-from bayesfoot.inference.sbc_config import SbcConfig
-from bayesfoot.inference.sbc_simulate import run_replication
+from bayesfoot.orchestration.sbc import checkpoint_path, load_checkpoints, local_cluster, run_sbc
+from bayesfoot.orchestration.sbc_config import SbcConfig
+from bayesfoot.orchestration.sbc_simulate import run_replication
 
 distributed = pytest.importorskip("dask.distributed")
 pytestmark = pytest.mark.timeout(600)  # stall guard, with room for a loaded machine
@@ -22,7 +22,7 @@ pytestmark = pytest.mark.timeout(600)  # stall guard, with room for a loaded mac
 def client():
     cluster = local_cluster(2, allowed_failures=3)
     with distributed.Client(cluster) as c:
-        c.run(importlib.import_module, "bayesfoot.inference.sbc_simulate")  # workers warm: JAX imported
+        c.run(importlib.import_module, "bayesfoot.orchestration.sbc_simulate")  # workers warm: JAX imported
         yield c
     cluster.close()
 

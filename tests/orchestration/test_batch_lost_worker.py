@@ -10,8 +10,8 @@ import pytest
 
 from bayesfoot.data import save_measurements
 from bayesfoot.inference import RunConfig
-from bayesfoot.inference.batch import MANIFEST_NAME, plan_batch, run_batch
 from bayesfoot.inference.run_file import read_run
+from bayesfoot.orchestration.batch import MANIFEST_NAME, plan_batch, run_batch
 
 distributed = pytest.importorskip("dask.distributed")
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(600)]  # stall guard, with room for a loaded machine
@@ -22,7 +22,7 @@ def _executing(dask_worker):
 
 
 def test_killed_worker_fit_is_redone(dataset_factory, tmp_path):
-    from bayesfoot.inference.cluster import local_cluster
+    from bayesfoot.orchestration.cluster import local_cluster
 
     ds, _ = dataset_factory(n_subjects=2, posture="backward")
     save_measurements(ds.isel(frequency=slice(None, None, 2)), tmp_path / "one.nc")

@@ -1,4 +1,4 @@
-"""The configuration of a simulation-based calibration experiment (inference.sbc)."""
+"""The configuration of a simulation-based calibration experiment (orchestration.sbc)."""
 
 from __future__ import annotations
 

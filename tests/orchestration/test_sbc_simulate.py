@@ -5,8 +5,9 @@ import pytest
 
 from bayesfoot.data.schema import is_synthetic, transmissibility
 from bayesfoot.inference.priors import population_prior
-from bayesfoot.inference.sbc_config import SbcConfig
-from bayesfoot.inference.sbc_simulate import (
+from bayesfoot.models import get_model
+from bayesfoot.orchestration.sbc_config import SbcConfig
+from bayesfoot.orchestration.sbc_simulate import (
     draw_population,
     draw_subjects,
     frequency_grid,
@@ -14,7 +15,6 @@ from bayesfoot.inference.sbc_simulate import (
     run_replication,
     simulate_dataset,
 )
-from bayesfoot.models import get_model
 
 pytestmark = pytest.mark.timeout(600)  # stall guard, with room for a loaded machine
 

@@ -11,14 +11,14 @@ from shared_runs import sample_config
 from bayesfoot.data import save_measurements
 from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import RunConfig, calibrate
-from bayesfoot.inference.batch import (
+from bayesfoot.inference.run_file import read_run
+from bayesfoot.orchestration.batch import (
     MANIFEST_NAME,
     FitJob,
     plan_batch,
     run_batch,
     run_fit_task,
 )
-from bayesfoot.inference.run_file import read_run
 
 distributed = pytest.importorskip("dask.distributed")
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(600)]  # stall guard, with room for a loaded machine
@@ -47,7 +47,7 @@ def data_dir(tmp_path_factory, dataset_factory):
 @pytest.fixture(scope="module")
 def finished(tmp_path_factory, data_dir, dataset_factory):
     """4 fits on 2 worker processes; other.nc is rewritten after planning, so its 2 fits fail on the worker."""
-    from bayesfoot.inference.cluster import local_cluster
+    from bayesfoot.orchestration.cluster import local_cluster
 
     work = tmp_path_factory.mktemp("batch_run")
     other = shutil.copy(data_dir / "other.nc", work / "other.nc")

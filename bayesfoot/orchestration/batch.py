@@ -17,7 +17,7 @@ diagnostics, seconds, worker pid and output path.
 - Failures: a fit that raises is recorded as failed (with the message) and the
   others go on. A lost worker's fit is rescheduled by the scheduler
   (``allowed-failures``); exceptions outside the fit are retried (``retries``),
-  as in SBC (:mod:`bayesfoot.inference.cluster`).
+  as in SBC (:mod:`bayesfoot.orchestration.cluster`).
 """
 
 from __future__ import annotations
@@ -34,10 +34,10 @@ from pathlib import Path
 import xarray as xr
 
 from bayesfoot import __version__
-from bayesfoot.data.io import atomic_write
+from bayesfoot._files import atomic_write
 from bayesfoot.errors import BayesfootError
-from bayesfoot.inference.cluster import dask_client, describe_client
 from bayesfoot.inference.config import RunConfig
+from bayesfoot.orchestration.cluster import dask_client, describe_client
 
 #: postures a batch accepts; "all" is the joint model of every posture in a file
 BATCH_POSTURES = ("neutral", "forward", "backward", "all")

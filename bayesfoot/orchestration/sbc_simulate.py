@@ -25,8 +25,8 @@ import time
 import numpy as np
 import xarray as xr
 
-from bayesfoot.inference.sbc_config import SbcConfig
-from bayesfoot.inference.sbc_stats import rank_of_truth, thin
+from bayesfoot.orchestration.sbc_config import SbcConfig
+from bayesfoot.orchestration.sbc_stats import rank_of_truth, thin
 
 
 def replication_rng(seed: int, index: int, stream: int = 0) -> np.random.Generator:
@@ -85,7 +85,7 @@ def simulate_dataset(
         transmissibility=t, coherence=np.full(t.shape, 0.99), frequency=freqs,
         subjects=[f"SBC{s + 1:02d}" for s in range(n_s)], postures=[posture], locations=list(m.outputs),
         anthropometry={"body_mass_kg": mass}, apparent_mass=am, frequency_am=freqs_am,
-        attrs={"synthetic": 1, "title": title, "source": "bayesfoot.inference.sbc_simulate (SYNTHETIC)"},
+        attrs={"synthetic": 1, "title": title, "source": "bayesfoot.orchestration.sbc_simulate (SYNTHETIC)"},
     )
     return validate(ds, source=title)
 

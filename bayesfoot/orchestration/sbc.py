@@ -3,11 +3,11 @@
 Talts et al. (2018, arXiv:1804.06788): draw parameters from the prior, simulate
 data from the model, fit, and record the rank of each true population parameter
 among L thinned posterior draws; a calibrated sampler + model gives uniform ranks.
-One replication = one Dask task (:func:`bayesfoot.inference.sbc_simulate.run_replication`).
+One replication = one Dask task (:func:`bayesfoot.orchestration.sbc_simulate.run_replication`).
 
 - Cluster: an embedded ``LocalCluster`` (worker processes, one thread each, so one
   JAX process per worker; XLA/BLAS/OpenMP threads pinned to 1 through the worker
-  environment) or an existing scheduler by address (``bayesfoot.inference.cluster``).
+  environment) or an existing scheduler by address (``bayesfoot.orchestration.cluster``).
 - Checkpoints: each finished replication is written atomically to
   ``OUT/replications/rep_XXXX.json`` by the client as it arrives; a restarted run
   skips the ones present (same configuration hash, else an error). Replications
@@ -25,12 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
-from bayesfoot.data.io import atomic_write
+from bayesfoot._files import atomic_write
 from bayesfoot.errors import BayesfootError
-from bayesfoot.inference.cluster import WORKER_ENV, dask_client, describe_client, local_cluster  # noqa: F401 (re-export)
-from bayesfoot.inference.sbc_config import SbcConfig
-from bayesfoot.inference.sbc_simulate import run_replication
-from bayesfoot.inference.sbc_stats import uniformity_verdict
+from bayesfoot.orchestration.cluster import WORKER_ENV, dask_client, describe_client, local_cluster  # noqa: F401 (re-export)
+from bayesfoot.orchestration.sbc_config import SbcConfig
+from bayesfoot.orchestration.sbc_simulate import run_replication
+from bayesfoot.orchestration.sbc_stats import uniformity_verdict
 
 # --------------------------------------------------------------------------- checkpoints
 
