@@ -25,7 +25,7 @@ def register(subparsers) -> None:
     p.add_argument("--rank-draws", type=int, default=49, metavar="L", help="thinned draws the truth is ranked among")
     p.add_argument("--max-tree-depth", type=int, default=8, metavar="D",
                    help="NUTS maximum tree depth: at most 2^D leapfrog steps per draw")
-    p.add_argument("--dense-mass", action="store_true", help="dense mass blocks per subject, as sample --dense-mass")
+    p.add_argument("--dense-mass", action="store_true", help="dense mass blocks per subject, as sample's default")
     p.add_argument("--prior-n", type=float, default=2.0, metavar="N",
                    help="prior bound factor n, both to draw the truth and to fit (sample's default is 10)")
     p.add_argument("--tau-scale", type=float, default=0.2, metavar="S",

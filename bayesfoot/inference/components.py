@@ -148,4 +148,4 @@ def describe(choice: ComponentChoice) -> str | None:
     if not parts:
         return None
     return (f"optional components, chosen by the least-squares fits (on where ΔBIC > {BIC_THRESHOLD:g}; "
-            f"--[no-]toe-resonance, --[no-]am-discrepancy set them): " + ", ".join(parts))
+            f"toe_resonance and am_discrepancy in [model] of --config set them): " + ", ".join(parts))

@@ -59,13 +59,14 @@ from bayesfoot.inference.run_file import (
     run_attributes,
 )
 from bayesfoot.inference.sampling import diagnose, subject_block
-from bayesfoot.inference.shear import apply_shear, scaled_inverse_mass, sheared_inputs
+from bayesfoot.inference.shear import apply_shear, scaled_inverse_mass, sheared_inputs, with_toe_start
 from bayesfoot.inference.start import (
     LSQ_NOISE_PASSES,
     SamplerSetup,
     initial_inverse_mass,
     lsq_errors,
     lsq_toe_values,
+    lsq_toe_variance,
     noise_start,
     population_informed,
     start_from_fits,
@@ -160,6 +161,9 @@ def prepare_joint_sampler(
                     if cfg.posture_deviation
                     else initial_inverse_mass(fisher.sum(axis=0), init, varying, centred, prior, n_obs=n_obs,
                                               pairs=inputs[0].pairs, whiten=whiten))
+        toe_var = [lsq_toe_variance(r) for r in lsq] if cfg.toe_resonance_per_subject else [None]
+        if all(v is not None for v in toe_var):  # (S, n_post·2): each subject's toe logs (n_post, 2), row-major
+            inv_mass = with_toe_start(inv_mass, np.stack(toe_var, axis=1).reshape(len(toe_var[0]), -1))
     if cfg.shear:  # after the dense-mass start, which it puts in the sheared sites' units (with the deviations)
         model_fn, init, shear = apply_shear(
             model_fn, lambda sh: make_joint_model([m.response_function(p) for p in postures], prior,

@@ -50,6 +50,7 @@ class LsqFit(NamedTuple):
     at_bound: tuple[str, ...]  # parameters that ended on a bound
     success: bool
     toe: np.ndarray = np.zeros(0)  # (log f_r, log ζ) of the toes' factor with ``toe_factor``, else empty
+    toe_information: np.ndarray = np.zeros((0, 0))  # (2, 2) Gauss–Newton information of ``toe``, θ profiled out
 
 
 class LsqResult(NamedTuple):
@@ -95,6 +96,14 @@ def marginal_laplace(fisher: np.ndarray, n_par: int) -> tuple[np.ndarray, np.nda
     except np.linalg.LinAlgError:
         info, sd = f_pp, np.full(n_par, np.nan)
     return sd, 0.5 * (info + info.T)
+
+
+def profiled_information(fisher: np.ndarray, n_par: int) -> np.ndarray:
+    """Information of the parameters after the first ``n_par`` (the toes' factor), those profiled out:
+    F_tt − F_tp F_pp⁺ F_pt, with F_pp⁺ the pseudo-inverse (a parameter the data leave free adds nothing)."""
+    f_pp, f_pt, f_tt = fisher[:n_par, :n_par], fisher[:n_par, n_par:], fisher[n_par:, n_par:]
+    info = f_tt - f_pt.T @ np.linalg.pinv(f_pp, hermitian=True) @ f_pt if f_tt.size else f_tt
+    return 0.5 * (info + info.T)
 
 
 def _residual_builder(
@@ -164,12 +173,14 @@ def _one_fit(resid, jac, fn, theta0, lo, hi, names, mass, t_obs, am_obs, freqs, 
     eps_am = float(thesis_epsilon(np.asarray(am[n_t:]), am_obs)) if len(freqs_am) else float("nan")
     dof = max(sol.fun.size - sol.x.size, 1)
     s2 = max(2 * sol.cost / dof, 1e-300)
-    sd, fisher = marginal_laplace(sol.jac.T @ sol.jac / s2, n_par)
+    information = sol.jac.T @ sol.jac / s2
+    sd, fisher = marginal_laplace(information, n_par)
+    toe_info = profiled_information(information, n_par)
     tol = 1e-6
     labels = tuple(names) + tuple(toe_resonance_prior())[: sol.x.size - n_par]
     bound = tuple(n for n, v, a, b in zip(labels, sol.x, lo, hi) if v <= a + tol or v >= b - tol)
     return LsqFit(sol.x[:n_par], eps, eps_am, float(sol.cost), sd, fisher, bound, bool(sol.success),
-                  sol.x[n_par:])
+                  sol.x[n_par:], toe_info)
 
 
 @float64

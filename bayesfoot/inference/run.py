@@ -42,6 +42,7 @@ from bayesfoot.inference.start import (
     initial_inverse_mass,
     initial_values,
     lsq_toe_values,
+    lsq_toe_variance,
     population_informed,
     run_layout,
     subject_laplace_sds,
@@ -99,9 +100,17 @@ def prepare_sampler(
         fisher = np.array([f.fisher for f in lsq.subjects])
         inv_mass = initial_inverse_mass(fisher, init, varying, centred, prior, n_obs=n_obs, pairs=inputs.pairs,
                                         whiten=whiten)
-        inv_mass = with_toe_start(inv_mass, None if shear is None else shear.toe_variance)  # the mode's
+        inv_mass = with_toe_start(inv_mass, subject_toe_variance(cfg, lsq, shear))
     return SamplerSetup(obs, prior, model_fn, init, inv_mass, lsq, design_sd, centring, varying, use_am, lsq_seconds,
                         area_mask, population_informed(lsq, prior.scale), inputs, inputs.pairs)
+
+
+def subject_toe_variance(cfg: RunConfig, lsq: LsqResult, shear) -> np.ndarray | None:
+    """(S, 2) starting variances of the subjects' toe logs (``toe_resonance_per_subject``): at the shear's mode
+    where the sites are sheared, else from the least-squares fits (:func:`~.start.lsq_toe_variance`)."""
+    if not cfg.toe_resonance_per_subject:
+        return None
+    return lsq_toe_variance(lsq) if shear is None else shear.toe_variance
 
 
 def log_layout(m, setup: SamplerSetup, cfg: RunConfig, n_subjects: int, log: Callable[[str], None]) -> None:

@@ -229,10 +229,10 @@ def with_toe_start(inverse_mass: dict | None, toe_variance: np.ndarray | None) -
     ``sampling.subject_block`` orders it) start at ``toe_variance[s]`` (S, T), uncorrelated with the values.
 
     The variances are the mode's (:attr:`Shear.toe_variance`; in a posture-deviation shear's units,
-    :data:`UNIT_VARIANCE` by definition). The start's own guess, ``start.TOE_START_VARIANCE`` (an sd of 0.1), is up
-    to 10⁵ times that, and held the warm-up's first 100–150 iterations at a step of 0.001–0.005 (BENCHMARKS.md §2
-    and §2b, "early warm-up"). A subject whose entry is not finite (its block at the mode was not positive
-    definite) keeps its start. Unchanged without either.
+    :data:`UNIT_VARIANCE` by definition) or, unsheared, the least-squares fits' (``start.lsq_toe_variance``). The
+    data pin a toe's log f_r to an sd of about 0.001, and the start's own guess, ``start.TOE_START_VARIANCE`` (an
+    sd of 0.1), held the warm-up's first window at a step of 0.001–0.005. A subject whose entry is not finite (its
+    block at the mode was not positive definite) keeps its start. Unchanged without either.
     """
     if inverse_mass is None or toe_variance is None or toe_variance.shape[1] == 0:
         return inverse_mass

@@ -105,6 +105,17 @@ def lsq_toe_values(lsq: LsqResult) -> np.ndarray | None:
     return toe if toe.size else None
 
 
+def lsq_toe_variance(lsq: LsqResult) -> np.ndarray | None:
+    """(S, 2) starting variances of the subjects' toe logs (log f_r, log ζ): diag((F_toe + I/v₀)⁻¹), F_toe a fit's
+    information of its toe factor (``LsqFit.toe_information``) and v₀ = :data:`TOE_START_VARIANCE`, the start
+    without data; None if the fits had no toe factor."""
+    info = [f.toe_information for f in lsq.subjects]
+    if not info[0].size:
+        return None
+    prior = np.eye(len(info[0])) / TOE_START_VARIANCE
+    return np.array([np.diag(np.linalg.inv(f + prior)) for f in info])
+
+
 def with_subject_toe_start(init: dict, n_sub: int, toe_start: np.ndarray | None = None) -> dict:
     """``init`` plus the start of ``toe_resonance_per_subject``: each subject at its least-squares f_r and ζ
     (``toe_start``, (S, 2) logs; (n_post, S, 2) in a joint model), or without those at the population's."""

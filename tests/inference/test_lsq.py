@@ -83,6 +83,34 @@ def test_marginal_laplace_profiles_out_the_extra_parameters():
     np.testing.assert_allclose(sd_all, np.sqrt(np.diag(cov)), rtol=1e-10)
 
 
+def test_profiled_information_is_the_inverse_of_the_last_block_of_the_covariance():
+    from bayesfoot.inference.lsq import profiled_information
+
+    a = np.random.default_rng(4).normal(size=(6, 6))
+    fisher = a @ a.T + 0.1 * np.eye(6)
+    np.testing.assert_allclose(profiled_information(fisher, 4), np.linalg.inv(np.linalg.inv(fisher)[4:, 4:]),
+                               rtol=1e-8)
+    assert profiled_information(fisher, 6).shape == (0, 0)
+
+
+def test_lsq_toe_variance_shrinks_the_start_by_the_fits_information():
+    """diag((F_toe + I/v0)⁻¹): v0 where a fit has no toe information, far below it where the toes are pinned."""
+    from bayesfoot.inference.lsq import LsqFit, LsqResult
+    from bayesfoot.inference.start import TOE_START_VARIANCE, lsq_toe_variance
+
+    def fit(toe_information):
+        return LsqFit(np.zeros(2), np.zeros(5), np.nan, 0.0, np.ones(2), np.eye(2), (), True, np.zeros(2),
+                      toe_information)
+
+    info = np.array([[1e6, 2e3], [2e3, 1e2]])
+    res = LsqResult(fit(np.zeros(2)), (fit(np.zeros((2, 2))), fit(info)), 3.0)
+    var = lsq_toe_variance(res)
+    np.testing.assert_allclose(var[0], TOE_START_VARIANCE)
+    np.testing.assert_allclose(var[1], np.diag(np.linalg.inv(info + np.eye(2) / TOE_START_VARIANCE)))
+    assert var[1, 0] < 1e-5
+    assert lsq_toe_variance(LsqResult(fit(np.zeros((0, 0))), (fit(np.zeros((0, 0))),), 3.0)) is None
+
+
 def test_lsq_toe_factor_fits_each_subjects_toe_resonance(dataset_factory):
     """Noise-free toes with a soft-tissue resonance: the toe factor finds each subject's f_r and ζ and fits them;
     the start of the sampler takes their median, and per subject their own."""
@@ -105,6 +133,7 @@ def test_lsq_toe_factor_fits_each_subjects_toe_resonance(dataset_factory):
         assert fit.theta.shape == (16,) and fit.laplace_sd.shape == (16,) and fit.fisher.shape == (16, 16)
         assert np.all(fit.epsilon < 1e-4)  # the toes included
         np.testing.assert_allclose(np.exp(fit.toe), [fr[s], zeta[s]], rtol=1e-3)
+        assert fit.toe_information.shape == (2, 2) and np.all(np.linalg.eigvalsh(fit.toe_information) > 0)
         well = fit.laplace_sd < 0.05
         np.testing.assert_allclose(fit.theta[well], truth[s][well], atol=1e-3)
     np.testing.assert_allclose(lsq_toe_values(res), np.log(np.column_stack([fr, zeta])), atol=1e-3)

@@ -12,7 +12,7 @@ from bayesfoot.errors import BayesfootError
 from bayesfoot.inference import RunConfig
 from bayesfoot.inference.hierarchical import model_inputs, posture_loglik, subject_site, toe_subject_site
 from bayesfoot.inference.observations import observations_from_dataset
-from bayesfoot.inference.start import TOE_START_VARIANCE, lsq_toe_values, with_subject_toe_start
+from bayesfoot.inference.start import TOE_START_VARIANCE, lsq_toe_values, lsq_toe_variance, with_subject_toe_start
 from bayesfoot.models import get_model
 
 AREAS = get_model("fas8").outputs
@@ -117,7 +117,12 @@ def test_joint_model_has_each_subjects_resonance_per_posture(dataset_factory):
     for s in range(2):
         block = setup.inverse_mass[(subject_site(s), toe_subject_site(s))]
         assert block.shape == (2 * n_var + 4,) * 2  # θ in 2 postures, then 2 postures × (log f_r, log ζ)
-        np.testing.assert_allclose(block[-4:, -4:], TOE_START_VARIANCE * np.eye(4))
+        # each posture's toe logs start at that posture's fit's variance (start.lsq_toe_variance; the reference
+        # posture's fits are setup.lsq), below the start without data and uncorrelated with the values
+        toe_block = block[-4:, -4:]
+        np.testing.assert_array_equal(toe_block, np.diag(np.diag(toe_block)))
+        np.testing.assert_allclose(np.diag(toe_block)[:2], lsq_toe_variance(setup.lsq)[s], rtol=1e-12)
+        assert np.all(np.diag(toe_block) < TOE_START_VARIANCE) and np.all(block[-4:, :-4] == 0)
     # the likelihood of posture p is that posture's own with each subject's factor
     theta = np.asarray(trace["theta"]["value"])
     fr, zeta = (np.asarray(trace[k]["value"]) for k in ("toe_fr_subject_hz", "toe_zeta_subject"))
@@ -168,7 +173,8 @@ def test_per_subject_option_errors():
 @pytest.mark.integration
 def test_mode_search_holds_the_toe_spread(dataset_factory):
     """The shear's mode search holds the subjects' spread of f_r and ζ at its start, as it holds τ
-    (a centred hierarchy has no joint mode: its density grows without bound as the spread shrinks)."""
+    (a centred hierarchy has no joint mode: its density grows without bound as the spread shrinks); unsheared, the
+    toe logs' starting inverse mass is the least-squares fits'."""
     from bayesfoot.inference.hierarchical import toe_subject_site
     from bayesfoot.inference.potential import flat_potential
     from bayesfoot.inference.run import prepare_sampler
@@ -178,6 +184,10 @@ def test_mode_search_holds_the_toe_spread(dataset_factory):
     cfg = RunConfig(toe_resonance=True, toe_resonance_per_subject=True, use_apparent_mass=False, shear=False)
     setup = prepare_sampler(ds, cfg, source="test", log=lambda s: None)
     assert setup.init[toe_subject_site(0)].shape == (2,)
+    for s in range(2):  # unsheared, the toe logs start at the fits' variance (start.lsq_toe_variance)
+        block = setup.inverse_mass[(subject_site(s), toe_subject_site(s))]
+        np.testing.assert_allclose(np.diag(block)[-2:], lsq_toe_variance(setup.lsq)[s], rtol=1e-12)
+        assert np.all(block[-2:, :-2] == 0) and block[-2, -1] == 0
     shear = shear_slopes(setup.model_fn, setup.init, setup.varying, 16, 2, max_iter=200)
     _, x0, index = flat_potential(setup.model_fn, setup.init)
     for site in ("tau_re", "toe_fr_sd", "toe_zeta_sd"):
