@@ -21,27 +21,27 @@ from bayesfoot._jax import use_float64
 use_float64()  # the physics in float64 (bayesfoot._jax)
 
 import jax  # noqa: E402
-from jax.flatten_util import ravel_pytree  # noqa: E402
-from numpyro.infer import init_to_value  # noqa: E402
-from numpyro.infer.util import initialize_model  # noqa: E402
 
 from bayesfoot.data import load_default_cohort, load_measurements  # noqa: E402
 from bayesfoot.data.schema import POSTURES  # noqa: E402
 from bayesfoot.inference.calibration import with_chosen_components  # noqa: E402
 from bayesfoot.inference.config import RunConfig, read_config_file  # noqa: E402
+from bayesfoot.inference.potential import flat_potential  # noqa: E402
 from bayesfoot.inference.run import prepare_sampler  # noqa: E402
 
 
-def dense_inverse_mass(inverse_mass: dict, offsets: dict[str, tuple[int, int]], n: int) -> np.ndarray:
-    """(n, n) starting inverse mass in ``ravel_pytree``'s order from blocks of sites; a site in no block: 1."""
+def dense_inverse_mass(inverse_mass: dict, index: dict[str, np.ndarray], n: int) -> np.ndarray:
+    """(n, n) starting inverse mass on the flat vector of :func:`~bayesfoot.inference.potential.flat_potential`
+    (``index``: each site's positions) from blocks of sites; a site in no block: 1."""
     out = np.zeros((n, n))
     for block, mat in inverse_mass.items():
-        idx = np.concatenate([np.arange(*offsets[k]) for k in block])
+        idx = np.concatenate([index[k].ravel() for k in block])
         mat = np.asarray(mat)
         out[np.ix_(idx, idx)] = mat if mat.ndim == 2 else np.diag(mat)
-    for a, b in offsets.values():
-        if not out[a:b].any():
-            out[a:b, a:b] = np.eye(b - a)
+    for idx in index.values():
+        idx = idx.ravel()
+        if not out[idx].any():
+            out[np.ix_(idx, idx)] = np.eye(idx.size)
     return out
 
 
@@ -56,18 +56,14 @@ def main() -> None:
     cfg = RunConfig(posture=args.posture, **options)
     cfg, _, lsq = with_chosen_components(ds, cfg, source="data", log=print)
     setup = prepare_sampler(ds, cfg, log=print, lsq_start=lsq[0] if lsq else None)
-    info, potential_fn, _, _ = initialize_model(jax.random.PRNGKey(0), setup.model_fn,
-                                                 init_strategy=init_to_value(values=setup.init))
-    flat, unravel = ravel_pytree(info.z)
-    offsets, pos = {}, 0
-    for k in sorted(info.z):  # ravel_pytree's order of a dict: sorted keys
-        offsets[k] = (pos, pos + int(np.size(info.z[k])))
-        pos = offsets[k][1]
-    names = [f"{k}[{q - a}]" for k, (a, b) in offsets.items() for q in range(a, b)]
-    minv = dense_inverse_mass(setup.inverse_mass or {}, offsets, flat.size)
+    potential, x0, index = flat_potential(setup.model_fn, setup.init)
+    names = np.empty(x0.size, dtype=object)
+    for k, idx in index.items():
+        names[idx.ravel()] = [f"{k}[{q}]" for q in range(idx.size)]
+    minv = dense_inverse_mass(setup.inverse_mass or {}, index, x0.size)
     t0 = time.perf_counter()
-    hess = np.asarray(jax.jit(jax.hessian(lambda x: potential_fn(unravel(x))))(flat))
-    print(f"{flat.size} unconstrained coordinates; Hessian in {time.perf_counter() - t0:.0f} s")
+    hess = np.asarray(jax.jit(jax.hessian(potential))(x0))
+    print(f"{x0.size} unconstrained coordinates; Hessian in {time.perf_counter() - t0:.0f} s")
     chol = np.linalg.cholesky(0.5 * (minv + minv.T))
     lam, vec = np.linalg.eigh(chol.T @ (0.5 * (hess + hess.T)) @ chol)
     print(f"largest eigenvalues of L'HL: {np.round(lam[-8:][::-1], 1)}; stable step below about "
