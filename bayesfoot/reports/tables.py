@@ -242,11 +242,6 @@ def sampler_table(idata: az.InferenceData, max_tree_depth: int | None) -> pd.Dat
     return pd.DataFrame(rows)
 
 
-def _data_cohort_mean(view: PostureView) -> np.ndarray:
-    t = complex_var(view.observed, "transmissibility").transpose("subject", "frequency", "area").values
-    return t.mean(axis=0)  # (F, A) complex mean of the subjects, as the thesis averaged
-
-
 def epsilon_table(view: PostureView) -> pd.DataFrame:
     """Thesis error ε = sqrt(mean_f |T̃ − T|²) per area in the band (thesis §2.4.4).
 
