@@ -8,6 +8,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 import numpyro.distributions as dist
+import scipy.linalg
 import scipy.special
 
 from bayesfoot.errors import BayesfootError
@@ -48,6 +49,57 @@ def whitened_from_theta(theta, mu, tau, sd, loc):
     """Inverse of :func:`theta_from_whitened`: u = (θ − μ + c*(μ − loc))/s."""
     s, c = shrinkage(tau, sd)
     return (theta - mu + c * (mu - loc)) / s
+
+
+def posture_basis(n_post: int) -> np.ndarray:
+    """Orthonormal (n_post, n_post) Helmert matrix H: row 0 is the mean direction 1ᵀ/√n, the others contrasts."""
+    return scipy.linalg.helmert(n_post, full=True)
+
+
+def posture_component_sd(tau, omega, n_post: int):
+    """(V, n_post) sds of z = H·θ_v, one subject's values of parameter v over the postures rotated by
+    :func:`posture_basis`, when θ_v ~ N(μ_v, τ_v²J + ω_v²I): √(n·τ² + ω²) along the mean, ω along each contrast
+    (H J Hᵀ = n·e₁e₁ᵀ), the components independent."""
+    mean = jnp.sqrt(n_post * tau**2 + omega**2)[:, None]
+    return jnp.concatenate([mean, jnp.broadcast_to(omega[:, None], (omega.shape[0], n_post - 1))], axis=1)
+
+
+def _posture_rotation(mu_posture_v, tau, omega, loc):
+    """(H, the components' means H·μ_v, their sds, the reference H·(loc·1)) for (V, n_post) posture means."""
+    n_post = mu_posture_v.shape[-1]
+    h = jnp.asarray(posture_basis(n_post))
+    return h, mu_posture_v @ h.T, posture_component_sd(tau, omega, n_post), loc[:, None] * h.sum(axis=1)[None, :]
+
+
+def posture_whitened_prior(mu_posture_v, tau, omega, sd, loc):
+    """Prior of a subject's posture-deviation site u (V, n_post) in shrinkage coordinates: per rotated component
+    z_k (:func:`posture_component_sd`), :func:`whitened_prior` with its sd in place of τ and the design sd ``sd``
+    (V,), so that θ = :func:`theta_from_posture_whitened` (u) is N(μ_v, τ²J + ω²I) per parameter."""
+    _, mean, comp_sd, ref = _posture_rotation(mu_posture_v, tau, omega, loc)
+    return whitened_prior(mean, comp_sd, sd[:, None], ref)
+
+
+def theta_from_posture_whitened(u, mu_posture_v, tau, omega, sd, loc):
+    """θ_v = Hᵀ z_v with z = :func:`theta_from_whitened` (u) per rotated component; u (..., V, n_post).
+
+    The contrasts have sd ω, the mean √(nτ² + ω²): each is non-centred where one subject's data (sd) leave it
+    weak and centred where they pin it down, so neither ω → 0 nor τ → 0 is a funnel."""
+    h, mean, comp_sd, ref = _posture_rotation(mu_posture_v, tau, omega, loc)
+    return theta_from_whitened(u, mean, comp_sd, sd[:, None], ref) @ h
+
+
+def posture_whitened_from_theta(theta, mu_posture_v, tau, omega, sd, loc):
+    """Inverse of :func:`theta_from_posture_whitened`."""
+    h, mean, comp_sd, ref = _posture_rotation(mu_posture_v, tau, omega, loc)
+    return whitened_from_theta(theta @ h.T, mean, comp_sd, sd[:, None], ref)
+
+
+def posture_whitened_jacobian(tau, omega, sd, n_post: int) -> np.ndarray:
+    """(V, n_post, n_post) ∂θ_v/∂u_v = Hᵀ·diag(s_v) of :func:`theta_from_posture_whitened`, s the components'
+    conditional sds (:func:`shrinkage`) (numpy)."""
+    s, _ = shrinkage(np.asarray(posture_component_sd(jnp.asarray(tau), jnp.asarray(omega), n_post)),
+                     np.asarray(sd)[:, None])
+    return posture_basis(n_post).T[None, :, :] * s[:, None, :]
 
 
 def tilde_from_theta(theta, mu, tau, centred):

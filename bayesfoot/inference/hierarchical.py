@@ -1,15 +1,13 @@
 """The hierarchical NumPyro model: population μ, τ; subject effects in shrinkage coordinates; likelihood.
 
-θ_s = μ + τ ⊙ z_s (+ β·log(M_s / M̄) with the mass covariate), z_s ~ N(0, I), for every
-parameter but those the user pools (one value for all subjects). Each subject's varying parameters are
-sampled as u ~ N(c*(μ − loc)/s, τ/s), θ = μ + s·u − c*·(μ − loc), with s = (τ⁻² + sd⁻²)^(−½) and
+θ_s ~ N(μ, τ) for every parameter but those the user pools (one value for all subjects). Each subject's varying
+parameters are sampled as u ~ N(c*(μ − loc)/s, τ/s), θ = μ + s·u − c*·(μ − loc), with s = (τ⁻² + sd⁻²)^(−½) and
 c* = τ²/(τ² + sd²) functions of τ and of one subject's design sd (:mod:`.layout`), loc the prior's centre
-(:func:`theta_from_whitened`). That is θ ~ N(μ, τ) exactly for every sd; in the normal hierarchy u given τ has
-unit sd and does not move with μ, non-centred as τ → 0 and centred as τ ≫ sd. A fixed partial centring
-c ∈ [0, 1], θ̃ ~ N(c·μ, τ^c), θ = μ + τ^(1−c)·(θ̃ − c·μ), remains for the joint model's posture deviations and
-for tests.
-Each subject's site is its own, so NUTS can adapt a dense mass block
-per subject (``dense_mass``).
+(:func:`theta_from_whitened`): θ ~ N(μ, τ) exactly for every sd; in the normal hierarchy u given τ has unit sd and
+does not move with μ. The joint model's posture deviations use the same map on each subject's values rotated into
+their mean over postures and contrasts (:func:`theta_from_posture_whitened`). A fixed partial centring c ∈ [0, 1],
+θ̃ ~ N(c·μ, τ^c), θ = μ + τ^(1−c)·(θ̃ − c·μ), remains for tests. Each subject's site is
+its own, so NUTS can adapt a dense mass block per subject (``dense_mass``).
 
 Where the data give the H1 estimator's kernel moments and ``frf_correction`` is on, the model's
 transmissibility is evaluated at the stencil's nodes and turned into what the estimator measures at the
@@ -43,10 +41,12 @@ from bayesfoot.inference.coordinates import (
     pair_log_jacobian,
     posture_offsets,
     posture_shear_shift,
+    posture_whitened_prior,
     shear_shift,
     split_site_units,
     stack_posture_pairs,
     theta_from_pair_values,
+    theta_from_posture_whitened,
     theta_from_whitened,
     whitened_prior,
 )
@@ -188,14 +188,15 @@ def sample_subject_effects(mu, c, idx: np.ndarray, tau_scale, n_sub: int, shear=
 
 
 def sample_posture_subject_effects(mu_posture, idx: np.ndarray, tau_scale, n_sub: int, shear=None,
-                                   shear_ref=None, scale=None, pairs: tuple = ()):
+                                   shear_ref=None, scale=None, pairs: tuple = (), whiten: Whitening | None = None):
     """Sample τ and ω of the varying parameters and each subject's own value in every posture; θ (n_post, S, P).
 
     θ_{s,p,v} = μ_{p,v} + b_{s,v} + e_{s,p,v} with a subject effect b ~ Normal(0, τ_v) that every posture
-    shares and a subject × posture deviation e ~ Normal(0, ω_v). b is integrated out: subject s's site holds
-    θ_{s,·,v} (V, n_post), multivariate normal about μ_{·,v} with covariance τ_v²·J + ω_v²·I (J all ones).
-    Every varying parameter is sampled centred (whatever the layout's centring), because each posture's data
-    pin the subject's values down where they vary at all. ω's prior is τ's.
+    shares and a subject × posture deviation e ~ Normal(0, ω_v). b is integrated out: subject s's values
+    θ_{s,·,v} (V, n_post) are multivariate normal about μ_{·,v} with covariance τ_v²·J + ω_v²·I (J all ones).
+    ω's prior is τ's. With ``whiten`` (and no shear) subject s's site holds the shrinkage coordinates u (V, n_post)
+    of the values' mean over postures and of their contrasts (:func:`theta_from_posture_whitened`); otherwise
+    the values themselves (centred).
 
     With ``shear`` the site holds u_s = (θ_s − h_s) / d_s (:func:`posture_shear_shift`), with fixed units d_s
     (``scale`` (S, V·n_post), default 1): h_s depends on the pooled μ_p only, so the map's Jacobian is the
@@ -212,7 +213,12 @@ def sample_posture_subject_effects(mu_posture, idx: np.ndarray, tau_scale, n_sub
     cov = (tau_re[:, None, None] ** 2 * jnp.ones((n_post, n_post))
            + omega_re[:, None, None] ** 2 * jnp.eye(n_post))  # (V, n_post, n_post)
     loc = mu_posture[:, idx].T
-    if shear is None:
+    if shear is None and whiten is not None:
+        sd, ref = jnp.asarray(whiten.sd), jnp.asarray(whiten.loc)
+        prior_u = posture_whitened_prior(loc, tau_re, omega_re, sd, ref)
+        values = theta_from_posture_whitened(jnp.stack([numpyro.sample(subject_site(s), prior_u)
+                                                        for s in range(n_sub)]), loc, tau_re, omega_re, sd, ref)
+    elif shear is None:
         prior_s = dist.MultivariateNormal(loc, covariance_matrix=cov)
         values = jnp.stack([numpyro.sample(subject_site(s), prior_s) for s in range(n_sub)])  # (S, V, n_post)
     else:
@@ -376,7 +382,7 @@ def make_joint_model(
         numpyro.deterministic("mu_posture", mu + offsets)
         if options.posture_deviation:
             theta = sample_posture_subject_effects(mu + offsets, ref.varying, prior.tau_scale, n_sub, ref.shear,
-                                                   ref.shear_ref, values_scale, posture_pairs)
+                                                   ref.shear_ref, values_scale, posture_pairs, ref.whiten)
         else:
             theta = sample_subject_effects(mu, ref.centred, ref.varying, prior.tau_scale, n_sub, ref.shear,
                                            ref.shear_ref, ref.pairs, ref.whiten)[None] + offsets[:, None, :]

@@ -29,6 +29,11 @@ from bayesfoot.inference.coordinates import (
     new_subject_spread,
     pair_jacobian,
     pair_values_from_theta,
+    posture_component_sd,
+    posture_offsets,
+    posture_whitened_from_theta,
+    posture_whitened_jacobian,
+    shrinkage,
     stack_posture_pairs,
 )
 from bayesfoot.inference.hierarchical import (
@@ -157,10 +162,13 @@ def prepare_joint_sampler(
             init |= posture_deviation_start(theta, varying, posture_pairs)
         fisher = np.array([[f.fisher for f in r.subjects] for r in lsq])  # (n_post, S, P, P)
         n_obs = 2 * sum(o.t.shape[0] * o.t.shape[1] for o in obs)
-        inv_mass = (posture_deviation_inverse_mass(fisher, init, varying, prior, n_obs, posture_pairs)
+        inv_mass = (posture_deviation_inverse_mass(fisher, init, varying, prior, n_obs, posture_pairs,
+                                                   None if cfg.shear else whiten)
                     if cfg.posture_deviation
                     else initial_inverse_mass(fisher.sum(axis=0), init, varying, centred, prior, n_obs=n_obs,
                                               pairs=inputs[0].pairs, whiten=whiten))
+        if cfg.posture_deviation and not cfg.shear:
+            init = whitened_posture_start(init, varying, len(obs[0].subjects), whiten)
         toe_var = [lsq_toe_variance(r) for r in lsq] if cfg.toe_resonance_per_subject else [None]
         if all(v is not None for v in toe_var):  # (S, n_post·2): each subject's toe logs (n_post, 2), row-major
             inv_mass = with_toe_start(inv_mass, np.stack(toe_var, axis=1).reshape(len(toe_var[0]), -1))
@@ -194,25 +202,49 @@ def posture_deviation_start(theta: np.ndarray, varying: np.ndarray, pairs: tuple
     return out
 
 
+def whitened_posture_start(init: dict, varying: np.ndarray, n_sub: int, whiten: Whitening) -> dict:
+    """``init`` with each subject's posture-deviation site, there its values (V, n_post), in the shrinkage
+    coordinates u the model samples (:func:`~bayesfoot.inference.coordinates.posture_whitened_from_theta`) at the
+    start's μ_p = μ + δ_p, τ and ω."""
+    mu_v = (np.asarray(init["mu"]) + np.asarray(posture_offsets(init["delta"])))[:, varying].T
+    args = (mu_v, np.asarray(init["tau_re"]), np.asarray(init["omega_re"]), whiten.sd, whiten.loc)
+    return init | {subject_site(s): np.asarray(posture_whitened_from_theta(init[subject_site(s)], *args))
+                   for s in range(n_sub)}
+
+
 def posture_deviation_inverse_mass(
-    fisher: np.ndarray, init: dict, varying: np.ndarray, prior: PopulationPrior, n_obs: int, pairs: tuple = ()
+    fisher: np.ndarray, init: dict, varying: np.ndarray, prior: PopulationPrior, n_obs: int, pairs: tuple = (),
+    whiten: Whitening | None = None,
 ) -> dict[tuple[str, ...], np.ndarray]:
     """Starting inverse mass of ``posture_deviation`` with dense subject blocks, from per-posture fits.
 
-    Subject s's site holds its values θ_{s,p,v} as (V, n_post), flattened row-major (index v·n_post + p). Its
+    ``init`` holds subject s's values θ_{s,p,v} as (V, n_post), flattened row-major (index v·n_post + p). Their
     precision is each posture's Gauss–Newton information F_{s,p} (``fisher`` (n_post, S, P, P)) on that
     posture's values plus the prior's, (τ_v²·J + ω_v²·I)⁻¹ over the postures of each parameter v, at the start's
-    τ and ω. The population sites get :func:`~bayesfoot.inference.start.initial_inverse_mass`'s guess with every
-    varying parameter centred, as this layout samples them, except the posture offsets δ_p of the varying
-    parameters: given the subjects' values, μ_p − μ_ref is their mean deviation, of variance 2ω²/S. The guess's
-    2τ²/S was up to 450 times that, the start's stiffest direction once the toes' was mended (BENCHMARKS.md §2b,
-    "The joint run's early warm-up").
+    τ and ω. With ``whiten`` the site is the shrinkage coordinate u, θ_v = a_v + A_v·u_v
+    (:func:`~bayesfoot.inference.coordinates.posture_whitened_jacobian`), and the precision is AᵀPA.
+
+    The population sites get :func:`~bayesfoot.inference.start.initial_inverse_mass`'s guess. A varying
+    parameter counts as centred where the data decide its values: always for centred sites, and in u where the
+    mean component's weight c* (:func:`~bayesfoot.inference.coordinates.shrinkage`) exceeds ½. The posture
+    offsets δ_p of the varying parameters get their variance given the subjects' sites: 2ω²/S where the subjects'
+    values hold them (centred sites, or a contrast's c* > ½), else 2·sd²/S, what S subjects' data leave of a
+    contrast; log ω gets log τ's rule with the contrasts' c*.
     """
     n_post, n_sub = fisher.shape[:2]
     tau, omega = np.asarray(init["tau_re"]), np.asarray(init["omega_re"])
     n_var = tau.size
-    out = initial_inverse_mass(fisher.sum(axis=0), init, varying, np.ones(n_var), prior, n_obs=n_obs,
-                               delta_var_varying=2.0 * omega**2 / n_sub)
+    jac = None
+    centred, contrast_held = np.ones(n_var), np.ones(n_var, dtype=bool)
+    if whiten is not None:
+        jac = scipy.linalg.block_diag(*posture_whitened_jacobian(tau, omega, whiten.sd, n_post))
+        comp_sd = np.asarray(posture_component_sd(tau, omega, n_post))
+        centred = (shrinkage(comp_sd[:, 0], whiten.sd)[1] > 0.5).astype(float)
+        contrast_held = shrinkage(omega, whiten.sd)[1] > 0.5
+    spread = np.where(contrast_held, omega, np.inf if whiten is None else whiten.sd)
+    out = initial_inverse_mass(fisher.sum(axis=0), init, varying, centred, prior, n_obs=n_obs,
+                               delta_var_varying=2.0 * spread**2 / n_sub,
+                               log_omega_var=np.where(contrast_held, 1.0 / (2 * n_sub), 0.5))
     prior_prec = np.linalg.inv(tau[:, None, None] ** 2 * np.ones((n_post, n_post))
                                + omega[:, None, None] ** 2 * np.eye(n_post))  # (V, n_post, n_post)
     prec_prior = scipy.linalg.block_diag(*prior_prec)  # row-major (v, p): one (n_post, n_post) block per v
@@ -225,6 +257,8 @@ def posture_deviation_inverse_mass(
                 g = pair_jacobian(init[subject_site(s)][:, p], [(i, j, log_a[p]) for i, j, log_a in pairs])
                 f_vv = g.T @ f_vv @ g
             prec[np.ix_(idx, idx)] += f_vv
+        if jac is not None:
+            prec = jac.T @ prec @ jac
         cov = with_toe_block(np.linalg.inv(prec), init, s)
         out[subject_block(s, init)] = 0.5 * (cov + cov.T)
     return out

@@ -185,6 +185,7 @@ TOE_START_VARIANCE = 0.01
 def initial_inverse_mass(
     fisher: np.ndarray, init: dict, varying: np.ndarray, centred: np.ndarray, prior: PopulationPrior, n_obs: int,
     delta_var_varying: np.ndarray | None = None, pairs: tuple = (), whiten: Whitening | None = None,
+    log_omega_var: np.ndarray | None = None,
 ) -> dict[tuple[str, ...], np.ndarray]:
     """Starting inverse mass matrix (approximate posterior covariance) from the LSQ fits.
 
@@ -192,7 +193,8 @@ def initial_inverse_mass(
     precision D·F·D + diag(τ^(−2c)), F the Gauss–Newton information of the varying
     parameters, D = diag(τ^(1−c)). Population-level sites get a diagonal guess (log
     scale for τ and the noise scales; posture offsets δ of a joint model get twice
-    the variance of μ, or ``delta_var_varying`` (V,) for the varying parameters). ``fisher``: (S, P, P)
+    the variance of μ, or ``delta_var_varying`` (V,) for the varying parameters; log ω of a joint model's posture
+    deviations ``log_omega_var`` (V,), by default 1/(2S)). ``fisher``: (S, P, P)
     per-subject information (summed over postures for a joint model). Warm-up adaptation refines all of it; a
     good start shortens the early, costly trees. With additive ``pairs`` F is taken to the pairs' values v,
     GᵀFG with G = ∂θ/∂v at the start. With ``whiten`` the sites are the shrinkage coordinates u: D = diag(s) and
@@ -230,6 +232,8 @@ def initial_inverse_mass(
             if delta_var_varying is not None:
                 var_delta[varying] = delta_var_varying
             pop.append(np.tile(var_delta, np.shape(init[k])[0]))
+        elif k == "omega_re" and log_omega_var is not None:
+            pop.append(np.asarray(log_omega_var, dtype=float))
         elif k.startswith("rho"):  # logit scale
             pop.append(np.full(np.size(init[k]), 0.1))
         elif k.startswith("toe_"):

@@ -148,9 +148,13 @@ def test_cli_sample_all_end_to_end(joint_cli_run_file):
 # --- --posture-deviation: each subject's values deviate per posture from its shared effect ---------------------
 
 def test_posture_deviation_prior_integrates_the_shared_effect(joint_data):
-    """Each subject site's density is ∫ N(b; 0, τ) Π_p N(θ_p − μ_p − b; 0, ω) db, the shared effect b integrated
-    out (here by quadrature, independently of the model's closed-form covariance τ²J + ω²I)."""
+    """Each subject's values x = θ(u) of its site u (shrinkage coordinates) have the density
+    ∫ N(b; 0, τ) Π_p N(x_p − μ_p − b; 0, ω) db, the shared effect b integrated out (here by quadrature,
+    independently of the model's rotation into the mean over postures and contrasts): the site's density less
+    log |det ∂x/∂u|."""
     import jax.numpy as jnp
+
+    from bayesfoot.inference.coordinates import posture_whitened_jacobian, theta_from_posture_whitened
 
     ds, _ = joint_data
     cfg = RunConfig(posture="all", init="prior", posture_deviation=True, **TINY)
@@ -158,18 +162,23 @@ def test_posture_deviation_prior_integrates_the_shared_effect(joint_data):
     tr = handlers.trace(handlers.seed(setup.model_fn, 4)).get_trace()
     mu_p = np.asarray(tr["mu_posture"]["value"])[:, setup.varying]  # (n_post, V)
     tau, omega = (np.asarray(tr[k]["value"]) for k in ("tau_re", "omega_re"))
+    sd, loc = setup.design_sd[setup.varying], setup.prior.loc[setup.varying]
     site = tr[subject_site(1)]
-    x = np.asarray(site["value"])  # (V, n_post)
-    assert x.shape == (len(setup.varying), len(postures))
-    got = np.asarray(site["fn"].log_prob(site["value"]))
+    u = np.asarray(site["value"])  # (V, n_post)
+    assert u.shape == (len(setup.varying), len(postures))
+    x = np.asarray(theta_from_posture_whitened(jnp.asarray(u), jnp.asarray(mu_p.T), jnp.asarray(tau),
+                                               jnp.asarray(omega), jnp.asarray(sd), jnp.asarray(loc)))
+    log_det = np.linalg.slogdet(posture_whitened_jacobian(tau, omega, sd, len(postures)))[1]
+    got = np.asarray(site["fn"].log_prob(site["value"])).sum(axis=-1) - log_det
     for v in range(x.shape[0]):
         def integrand(b, v=v):
             return norm.pdf(b, 0, tau[v]) * np.prod(norm.pdf(x[v] - mu_p[:, v] - b, 0, omega[v]))
         scale = max(tau[v], omega[v])
-        value, _ = quad(integrand, -12 * scale, 12 * scale, points=[float(np.mean(x[v] - mu_p[:, v]))], limit=200)
+        centre = float(np.mean(x[v] - mu_p[:, v]))
+        value, _ = quad(integrand, centre - 12 * scale, centre + 12 * scale, points=[centre], limit=200)
         np.testing.assert_allclose(got[v], np.log(value), rtol=1e-6)
     theta = np.asarray(tr["theta"]["value"])
-    assert setup.pairs  # the site holds the additive pairs' values: θ = θ(v) (coordinates.theta_from_pair_values)
+    assert setup.pairs  # the values are the additive pairs' values: θ = θ(x) (coordinates.theta_from_pair_values)
     np.testing.assert_allclose(theta[:, 1, setup.varying],
                                np.asarray(theta_from_pair_values(jnp.asarray(x.T), setup.pairs)))
     dev = theta - np.asarray(tr["mu_posture"]["value"])[:, None, :]
@@ -220,6 +229,47 @@ def test_posture_deviation_inverse_mass_is_the_inverse_hessian_of_the_subject_de
         hess = jax.hessian(neg_log_density)(jnp.zeros(len(varying) * n_post))
         np.testing.assert_allclose(out[(subject_site(s),)], np.linalg.inv(np.asarray(hess)), rtol=1e-9, atol=1e-12)
     assert any("omega_re" in k for k in out)  # ω joins the population block
+
+
+def test_whitened_posture_deviation_inverse_mass_is_the_inverse_hessian_in_shrinkage_coordinates():
+    """With the sites in shrinkage coordinates u each block is the inverse Hessian over u of −log p(u) plus each
+    posture's quadratic misfit of θ(u) (differentiated through the model's own maps), and the start's sites map
+    back to the values they were made from."""
+    import jax
+    import jax.numpy as jnp
+
+    from bayesfoot.inference.coordinates import Whitening, posture_whitened_prior, theta_from_posture_whitened
+    from bayesfoot.inference.joint import whitened_posture_start
+    from bayesfoot.inference.priors import population_prior
+
+    rng = np.random.default_rng(2)
+    n_post, n_sub, n_par = 3, 2, 16
+    varying = np.array([0, 3, 5])
+    root = rng.normal(size=(n_post, n_sub, n_par, n_par))
+    fisher = np.einsum("psij,pskj->psik", root, root) + np.eye(n_par)
+    prior = population_prior("fas8", "neutral", 10.0, 0.5)
+    init = {"mu": prior.loc + 0.1, "tau_re": np.array([0.3, 0.1, 0.2]), "omega_re": np.array([0.05, 0.02, 0.1]),
+            "sigma_t": np.full((n_post, 5), 0.02), "delta": rng.normal(scale=0.1, size=(n_post - 1, n_par))}
+    values = rng.normal(size=(n_sub, len(varying), n_post))
+    init |= {subject_site(s): values[s] for s in range(n_sub)}
+    whiten = Whitening(np.array([0.02, 0.3, 0.1]), prior.loc[varying])
+    out = posture_deviation_inverse_mass(fisher, init, varying, prior, n_obs=100, whiten=whiten)
+    mu_v = jnp.asarray((init["mu"] + np.vstack([np.zeros(n_par), init["delta"]]))[:, varying].T)
+    args = (mu_v, jnp.asarray(init["tau_re"]), jnp.asarray(init["omega_re"]), jnp.asarray(whiten.sd),
+            jnp.asarray(whiten.loc))
+    start = whitened_posture_start(init, varying, n_sub, whiten)
+    for s in range(n_sub):
+        np.testing.assert_allclose(np.asarray(theta_from_posture_whitened(jnp.asarray(start[subject_site(s)]),
+                                                                          *args)), values[s], atol=1e-10)
+        f_vv = jnp.asarray(fisher[:, s][:, varying][:, :, varying])
+
+        def neg_log_density(flat, f_vv=f_vv):
+            u = flat.reshape(len(varying), n_post)
+            x = theta_from_posture_whitened(u, *args)
+            return -posture_whitened_prior(*args).log_prob(u).sum() + 0.5 * jnp.einsum("pi,pij,pj->", x.T, f_vv, x.T)
+
+        hess = jax.hessian(neg_log_density)(jnp.zeros(len(varying) * n_post))
+        np.testing.assert_allclose(out[(subject_site(s),)], np.linalg.inv(np.asarray(hess)), rtol=1e-8, atol=1e-12)
 
 
 def test_posture_deviation_inverse_mass_gives_the_offsets_their_variance_given_the_subjects():
