@@ -32,7 +32,7 @@ def add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", metavar="TOML", help="file of further options (default: none)")
     p.add_argument("--chains", type=int, metavar="N", help="NUTS chains, run in parallel (default: 4)")
     p.add_argument("--warmup", type=int, metavar="N", help="warm-up steps per chain (default: 500)")
-    p.add_argument("--draws", type=int, metavar="N", help="draws per chain after warm-up (default: 1000)")
+    p.add_argument("--draws", type=int, metavar="N", help="draws/chain, more if unconverged (default: 1000)")
     p.add_argument("--seed", type=int, metavar="N", help="random seed (default: 0)")
     p.add_argument("--pool", nargs="+", metavar="P", help="parameters pooled over subjects (default: none)")
     p.add_argument("--exclude-areas", nargs="+", metavar="A", help="areas not fitted, still predicted (default: none)")

@@ -24,6 +24,7 @@ or one chain) the keys, the initialisation and the transitions are those of ``nu
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import jax
@@ -98,11 +99,14 @@ def chunk_fn(kernel, size: int):
 
 
 def run_chunked(kernel, seed: int, chains: int, warmup: int, draws: int, parallel: bool,
-                report: Report | None = None, pool: bool = True) -> ChunkedRun:
+                report: Report | None = None, pool: bool = True,
+                more: Callable[[dict], int] | None = None) -> ChunkedRun:
     """Run ``chains`` chains of NUTS ``kernel`` (built on a model without arguments), ``warmup`` + ``draws``
     iterations each; ``report``: called after every chunk (see the module doc). ``parallel``: under
     ``jax.pmap`` (needs a device per chain), else the chains in turn on one device, chunk by chunk.
-    ``pool``: the chains' mass-matrix statistics are pooled before each slow window's end (module doc)."""
+    ``pool``: the chains' mass-matrix statistics are pooled before each slow window's end (module doc).
+    ``more``: given the draws so far (chain, draw, ...), how many more each chain is to draw (0: stop); the
+    chains continue from their last state, so their draws are those of one longer run."""
     key = jax.random.PRNGKey(seed)
     keys = key[None] if chains == 1 else jax.random.split(key, chains)  # as MCMC.run splits them
     pool_at = tuple(pooling_points(warmup)) if pool and chains > 1 else ()
@@ -117,6 +121,12 @@ def run_chunked(kernel, seed: int, chains: int, warmup: int, draws: int, paralle
         one = jax.jit(init)
         chunk, states = in_turn(jax.jit(chunk), chains), jax.tree.map(lambda *x: jnp.stack(x), *[one(k) for k in keys])
     states, out = drive(chunk, states, schedule, warmup, report, pool_at)
+    done = warmup + draws
+    while more is not None and (n := more(out["z"])) > 0:
+        if hasattr(report, "extend"):
+            report.extend(done - warmup + n)
+        states, new = drive(chunk, states, chunk_schedule(0, n, size), 0, report, start=done)
+        out, done = jax.tree.map(lambda a, b: np.concatenate([a, b], axis=1), out, new), done + n
     last = states if chains > 1 else jax.tree.map(lambda x: x[0], states)
     return ChunkedRun(out.pop("z"), out, last)
 
@@ -180,13 +190,13 @@ def pool_mass_statistics(states):
     return states._replace(adapt_state=states.adapt_state._replace(mm_state=pooled))
 
 
-def drive(chunk, states, schedule: list[int], warmup: int, report: Report | None, pool_at: tuple[int, ...] = ()
-          ) -> tuple[Any, dict]:
-    """Run ``chunk`` (chains on the leading axis) through ``schedule``; (last states, draws after the warm-up
-    as host arrays (chain, draw, ...)). Each chunk is dispatched before the previous one is read, so the
-    device never waits for the host, except after the ``pool_at`` iteration counts, where the chains' mass-matrix
-    statistics are pooled (:func:`pool_mass_statistics`)."""
-    kept, done, dispatched, pending = [], 0, 0, None
+def drive(chunk, states, schedule: list[int], warmup: int, report: Report | None, pool_at: tuple[int, ...] = (),
+          start: int = 0) -> tuple[Any, dict]:
+    """Run ``chunk`` (chains on the leading axis) through ``schedule`` from iteration ``start``; (last states,
+    draws after the warm-up as host arrays (chain, draw, ...)). Each chunk is dispatched before the previous one
+    is read, so the device never waits for the host, except after the ``pool_at`` iteration counts, where the
+    chains' mass-matrix statistics are pooled (:func:`pool_mass_statistics`)."""
+    kept, done, dispatched, pending = [], start, start, None
     for n in schedule:
         states, out = chunk(states, jnp.int32(n), jnp.bool_(dispatched >= warmup))
         dispatched += n

@@ -35,7 +35,7 @@ MODEL_OPTIONS = ("model", "band_hz", "frequency_stride", "frf_correction", "prio
                  "posture_deviation", "exclude_areas", "toe_resonance", "toe_resonance_per_subject",
                  "am_discrepancy", "am_discrepancy_basis", "am_discrepancy_sd")
 #: the options of its [sampler] table: how the posterior is sampled
-SAMPLER_OPTIONS = ("chains", "warmup", "draws", "seed", "target_accept", "max_tree_depth", "dense_mass",
+SAMPLER_OPTIONS = ("chains", "warmup", "draws", "max_draws", "seed", "target_accept", "max_tree_depth", "dense_mass",
                    "dense_population", "regularize_mass", "shear", "init", "predictive_draws")
 
 
@@ -77,7 +77,10 @@ class RunConfig:
       ``posture_deviation`` (default on): θ_{s,p} = μ_p + b_s + e_{s,p}, e ~ Normal(0, ω), ω's prior τ's. The
       toe factor, the apparent-mass discrepancy and the shear need the posture deviations.
     Sampler
-      ``chains``, ``warmup``, ``draws``, ``seed``, ``max_tree_depth``, ``predictive_draws``; ``target_accept``
+      ``chains``, ``warmup``, ``draws``, ``seed``, ``max_tree_depth``, ``predictive_draws``; ``max_draws``
+      (default 3 × ``draws``): after ``draws`` the chains go on in chunks, each as long as the bulk ESS's growth
+      predicts, until the convergence checks on R-hat and bulk ESS pass or ``max_draws`` per chain are drawn
+      (sampling.more_draws; ``max_draws = draws``: exactly ``draws``); ``target_accept``
       (default 0.9 for one posture, 0.85 for "all"); ``init`` "lsq" (the noise-weighted least-squares fits,
       inference.start) or "prior"; ``shear`` (default: on where parameters are pooled): each subject's site in
       coordinates sheared along the pooled parameters, slopes from the Hessian at the posterior mode
@@ -104,6 +107,7 @@ class RunConfig:
     chains: int = 4
     warmup: int = 500
     draws: int = 1000
+    max_draws: int | None = None  # None: 3 × draws; more draws than ``draws`` only while the checks fail
     seed: int = 0
     target_accept: float | None = None  # None: one posture 0.9; 0.85 for "all"
     max_tree_depth: int = 8
@@ -152,6 +156,7 @@ class RunConfig:
         use_default("regularize_mass", not (single and self.dense_mass and not self.dense_population
                                             and self.warmup >= FULL_WARMUP))
         use_default("target_accept", 0.9 if single else 0.85)
+        use_default("max_draws", 3 * self.draws)
         object.__setattr__(self, "defaulted", tuple(sorted(defaulted)))
         lo, hi = self.band_hz
         if not (0 < lo < hi):
@@ -166,6 +171,8 @@ class RunConfig:
         for name in ("chains", "warmup", "draws"):
             if getattr(self, name) < 1:
                 raise BayesfootError(f"{name} must be at least 1, got {getattr(self, name)}")
+        if self.max_draws < self.draws:
+            raise BayesfootError(f"max_draws ({self.max_draws}) must be at least draws ({self.draws})")
         if len(set(self.pooled)) != len(self.pooled):
             raise BayesfootError(f"pooled names a parameter twice: {', '.join(self.pooled)}")
         if self.discrepancy not in DISCREPANCIES:
@@ -237,6 +244,7 @@ class RunConfig:
         stored = {k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(text).items()
                   if k not in REMOVED_OPTIONS}
         stored["defaulted"] = tuple(k for k in stored.get("defaulted", ()) if k not in REMOVED_OPTIONS)
+        stored.setdefault("max_draws", stored.get("draws", cls.draws))  # made before it existed: exactly draws
         return cls(**(BEFORE_OPTION | stored))
 
 

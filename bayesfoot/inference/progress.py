@@ -111,6 +111,15 @@ class ChainMonitor:
         self._said: set[tuple] = set()
         self._failed = False
 
+    def extend(self, draws: int) -> None:
+        """The chains go on to ``draws`` draws each (sampling.more_draws)."""
+        with self._lock:
+            self.draws, self.total = draws, self.warmup + draws
+            for st in self._state:
+                if st.bar is not None:
+                    st.bar.total = self.total
+            self._said = {k for k in self._said if k[0] != "sampling"}
+
     def phase(self, done: int) -> str:
         """``"warm-up"`` or ``"sampling"`` after ``done`` iterations."""
         return "warm-up" if done < self.warmup else "sampling"

@@ -132,7 +132,8 @@ def log_layout(m, setup: SamplerSetup, cfg: RunConfig, n_subjects: int, log: Cal
             f"model's misfit): {', '.join(m.param_names[j] for j in np.flatnonzero(flat))}")
     if cfg.exclude_areas:
         log(f"areas left out of the likelihood (predicted only): {', '.join(cfg.exclude_areas)}")
-    log(f"NUTS: {cfg.chains} chains x ({cfg.warmup} warm-up + {cfg.draws} draws), model {cfg.model}, "
+    more = f", up to {cfg.max_draws} while the checks fail" if cfg.max_draws > cfg.draws else ""
+    log(f"NUTS: {cfg.chains} chains x ({cfg.warmup} warm-up + {cfg.draws} draws{more}), model {cfg.model}, "
         f"posture {cfg.posture}, band {cfg.band_hz[0]:g}-{cfg.band_hz[1]:g} Hz, {n_subjects} subjects")
 
 
@@ -148,18 +149,19 @@ def sample_posterior(setup: SamplerSetup, cfg: RunConfig, progress: bool, log: C
     stage(log, f"compiling the sampler (NUTS, {cfg.chains} chain{'s' if cfg.chains > 1 else ''}, float64)"
           + ("" if progress else "; then warm-up and sampling, progress not shown (--no-progress)"))
     try:
-        return sample_model(setup.model_fn, cfg, setup.init, setup.inverse_mass, monitor if progress else None)
+        return sample_model(setup.model_fn, cfg, setup.init, setup.inverse_mass, monitor if progress else None, log)
     finally:
         monitor.close()
 
 
 def sample_model(model_fn, cfg: RunConfig, init: dict | None, inverse_mass: dict | None,
-                 progress: Report | bool | None) -> tuple[dict, dict, float]:
+                 progress: Report | bool | None, log: Callable[[str], None] | None = None
+                 ) -> tuple[dict, dict, float]:
     """NUTS on ``model_fn``: (samples by chain, sampler statistics, seconds).
 
-    ``progress``: as :func:`~bayesfoot.inference.sampling.run_nuts`'s."""
+    ``progress`` and ``log``: as :func:`~bayesfoot.inference.sampling.run_nuts`'s."""
     t1 = time.perf_counter()
-    mcmc = run_nuts(model_fn, cfg, init_values=init, inverse_mass=inverse_mass, progress=progress)
+    mcmc = run_nuts(model_fn, cfg, init_values=init, inverse_mass=inverse_mass, progress=progress, log=log)
     samples = jax.block_until_ready(mcmc.get_samples(group_by_chain=True))  # JAX dispatches asynchronously
     t_sample = time.perf_counter() - t1
     extra = mcmc.get_extra_fields(group_by_chain=True)

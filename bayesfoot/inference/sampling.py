@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import warnings
+from collections.abc import Callable
 from typing import NamedTuple
 
 import arviz as az
@@ -97,7 +98,7 @@ def check_mass_windows(blocks: list[tuple[tuple[str, ...], int]], warmup: int) -
 
 def run_nuts(
     model_fn, cfg: RunConfig, init_values: dict | None = None, inverse_mass: dict | None = None,
-    progress: Report | bool | None = None,
+    progress: Report | bool | None = None, log: Callable[[str], None] | None = None,
 ) -> ChunkedRun:
     """Sample the posterior: diagonal mass, or (``cfg.dense_mass``) dense blocks per subject and population.
 
@@ -105,7 +106,8 @@ def run_nuts(
     ``progress``: called on the host with each chain's progress between chunks of iterations
     (:mod:`~bayesfoot.inference.chunked`); True: shown by a :class:`~bayesfoot.inference.progress.ChainMonitor`
     (bars on a terminal); None or False: not reported. The draws do not depend on it, and are those of
-    ``numpyro.infer.MCMC`` for the seed.
+    ``numpyro.infer.MCMC`` for the seed. After ``cfg.draws`` the chains go on while :func:`more_draws` asks for
+    more, up to ``cfg.max_draws``; each extension is announced through ``log``.
     """
     trace = model_trace(model_fn) if cfg.dense_mass else None  # one trace for the blocks and their sizes
     dense = mass_blocks(model_fn, cfg, trace)
@@ -124,7 +126,8 @@ def run_nuts(
     monitor = ChainMonitor(cfg.chains, cfg.warmup, cfg.draws, progress_mode(True)) if progress is True else None
     report = monitor or progress or None
     try:
-        return run_chunked(kernel, cfg.seed, cfg.chains, cfg.warmup, cfg.draws, parallel, report)
+        return run_chunked(kernel, cfg.seed, cfg.chains, cfg.warmup, cfg.draws, parallel, report,
+                           more=lambda draws: more_draws(draws, cfg.max_draws, log))
     finally:
         if monitor is not None:
             monitor.close()
@@ -163,6 +166,43 @@ def population_summary(idata: az.InferenceData, sites: tuple[str, ...] = POPULAT
 
 #: the convergence checks' limits: worst R-hat, lowest bulk ESS, share of draws at the maximum tree depth, lowest E-BFMI
 RHAT_MAX, ESS_MIN, DEPTH_SHARE_MAX, EBFMI_MIN = 1.01, 400.0, 0.05, 0.3
+#: an extension of the draws aims at this multiple of the bulk ESS the checks need, and adds at least this share of
+#: the draws so far (:func:`more_draws`)
+EXTEND_MARGIN, EXTEND_MIN_SHARE = 1.1, 0.25
+
+
+def draws_convergence(draws: dict) -> tuple[float, float, str] | None:
+    """(max R-hat, min bulk ESS, the site of the lowest ESS) of the population sites in ``draws`` (chain, draw,
+    ...), as :func:`diagnose` computes them from a run file (a joint model's ``mu`` is ``mu_posture``); None for a
+    model without them."""
+    post = {k: np.asarray(draws["mu_posture" if k == "mu" and "mu_posture" in draws else k])
+            for k in POPULATION_SITES if k in draws}
+    if not post:
+        return None
+    summ = population_summary(az.from_dict(posterior=post), kind="diagnostics")
+    return float(summ["r_hat"].max()), float(summ["ess_bulk"].min()), str(summ["ess_bulk"].idxmin())
+
+
+def more_draws(draws: dict, max_draws: int, log: Callable[[str], None] | None = None,
+               rhat_max: float = RHAT_MAX, ess_min: float = ESS_MIN) -> int:
+    """How many more draws each chain takes before the checks on R-hat and bulk ESS (:func:`draws_convergence`)
+    are judged again: 0 when they pass, when ``max_draws`` per chain are drawn or when the model has no population
+    sites. Else, with n draws so far and bulk
+    ESS e, n·(ess_min/e)·:data:`EXTEND_MARGIN` − n (the ESS grows in proportion to the draws), at least
+    :data:`EXTEND_MIN_SHARE`·n, at most ``max_draws`` − n."""
+    n = next(iter(draws.values())).shape[1]
+    checks = draws_convergence(draws) if n < max_draws else None
+    if checks is None:
+        return 0
+    rhat, ess, worst = checks
+    if rhat <= rhat_max and ess >= ess_min:
+        return 0
+    target = n * max(ess_min / max(ess, 1.0), 1.0) * EXTEND_MARGIN
+    extra = int(min(max(np.ceil(target - n), np.ceil(EXTEND_MIN_SHARE * n)), max_draws - n))
+    if log is not None:
+        log(f"stage: after {n} draws per chain R-hat {rhat:.3f}, bulk ESS {ess:.0f} ({worst}): "
+            f"going on to {n + extra} (max_draws {max_draws})")
+    return extra
 
 
 def diagnose(idata: az.InferenceData, cfg: RunConfig, rhat_max: float = RHAT_MAX, ess_min: float = ESS_MIN

@@ -66,7 +66,8 @@ class SbcConfig:
         return RunConfig(
             model=self.model, posture=self.posture, band_hz=(self.freq_hz[0], self.freq_hz[1]),
             prior_n=self.prior_n, tau_scale=self.tau_scale, sigma_scale=self.sigma_scale,
-            chains=self.chains, warmup=self.warmup, draws=self.draws, max_tree_depth=self.max_tree_depth,
+            chains=self.chains, warmup=self.warmup, draws=self.draws, max_draws=self.draws,  # ranks among a fixed set
+            max_tree_depth=self.max_tree_depth,
             dense_mass=self.dense_mass,
             toe_resonance=False, am_discrepancy=False, discrepancy="none",  # the simulator draws none of them
             frequency_stride=1,  # the simulator's noise is independent from frequency to frequency

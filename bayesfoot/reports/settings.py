@@ -117,8 +117,9 @@ CONFIG_ROWS: tuple[Row, ...] = (
     ("priors", "prior bound factor n", ("prior_n",), lambda c: f"{c.prior_n:g} (μ's 95 % interval V0/n … n·V0)"),
     ("priors", "subject spread τ prior", ("tau_scale",), lambda c: f"HalfNormal({c.tau_scale:g}) on log scale"),
     ("priors", "noise prior", ("sigma_scale",), lambda c: f"HalfNormal({c.sigma_scale:g})"),
-    ("sampler", "chains × (warm-up + draws)", ("chains", "warmup", "draws"),
-     lambda c: f"{c.chains} × ({c.warmup} + {c.draws})"),
+    ("sampler", "chains × (warm-up + draws)", ("chains", "warmup", "draws", "max_draws"),
+     lambda c: f"{c.chains} × ({c.warmup} + {c.draws})"
+     + (f", up to {c.max_draws} draws while the checks fail" if c.max_draws > c.draws else "")),
     ("sampler", "target acceptance", ("target_accept",), lambda c: f"{c.target_accept:g}"),
     ("sampler", "max tree depth", ("max_tree_depth",), lambda c: str(c.max_tree_depth)),
     ("sampler", "mass matrix", ("dense_mass", "dense_population", "regularize_mass"), _mass),

@@ -125,7 +125,7 @@ def test_progress_does_not_change_the_draws():
     from bayesfoot.inference import RunConfig
     from bayesfoot.inference.sampling import mass_blocks, run_nuts
 
-    cfg = RunConfig(posture="backward", chains=2, warmup=30, draws=30, max_tree_depth=5, seed=3)
+    cfg = RunConfig(posture="backward", chains=2, warmup=30, draws=30, max_draws=30, max_tree_depth=5, seed=3)
     assert jax.local_device_count() >= 2 and mass_blocks(hierarchical_toy(), cfg)  # parallel, dense
     reports = []
     plain = run_nuts(hierarchical_toy(), cfg, progress=None)
@@ -180,6 +180,57 @@ def test_chunked_draws_are_those_of_numpyro_mcmc(chains, method):
     np.testing.assert_allclose(jax.tree.leaves(run.last_state.z), jax.tree.leaves(mcmc.last_state.z), rtol=1e-12)
     assert [r[1] for r in reports if not r[3]][-1] == 100
     assert {r[0] for r in reports} == set(range(chains))  # every chain reports its own number
+
+
+def test_more_draws_continue_the_same_chains():
+    """Draws added by ``more`` are those of one longer run: MCMC's with 50 + 70 for a run of 50 + 50 that asks for
+    20 more; the report learns the new total and counts on to 120."""
+    import jax
+    from numpyro.infer import MCMC, NUTS
+
+    from bayesfoot.inference.chunked import run_chunked
+
+    mcmc = MCMC(NUTS(normal_model), num_warmup=50, num_samples=70, num_chains=1, progress_bar=False)
+    mcmc.run(jax.random.PRNGKey(4))
+    asked, reports, totals = [], [], []
+
+    class Report:
+        def __call__(self, *r):
+            reports.append(r)
+
+        def extend(self, draws):
+            totals.append(draws)
+
+    def more(draws):
+        asked.append(draws["x"].shape[1])
+        return 20 if draws["x"].shape[1] < 70 else 0
+
+    run = run_chunked(NUTS(normal_model), 4, 1, 50, 50, False, Report(), pool=False, more=more)
+    np.testing.assert_allclose(run.get_samples(group_by_chain=True)["x"], mcmc.get_samples(group_by_chain=True)["x"],
+                               rtol=1e-12, atol=0)
+    assert asked == [50, 70] and totals == [70] and reports[-1][1] == 120
+    assert run.get_extra_fields(group_by_chain=True)["diverging"].shape == (1, 70)
+
+
+def test_more_draws_asks_for_what_the_bulk_ess_needs():
+    """Slowly mixing draws (AR(1), ρ = 0.9): n·(400/ESS)·1.1 − n more per chain, the ESS as the run's own check
+    computes it, capped by max_draws; nothing once the checks pass or max_draws are drawn; a log line says why."""
+    from bayesfoot.inference.sampling import draws_convergence, more_draws
+
+    rng = np.random.default_rng(0)
+    n = 250
+    x = np.zeros((4, n, 2))
+    for t in range(1, n):
+        x[:, t] = 0.9 * x[:, t - 1] + np.sqrt(1 - 0.81) * rng.standard_normal((4, 2))
+    draws = {"mu": x, "theta": np.zeros((4, n, 3, 2))}  # theta is not a population site
+    rhat, ess, worst = draws_convergence(draws)
+    assert 20 < ess < 200 and worst.startswith("mu")
+    lines = []
+    extra = more_draws(draws, max_draws=10_000, log=lines.append)
+    assert extra == int(np.ceil(n * (400 / ess) * 1.1 - n)) and f"going on to {n + extra}" in lines[0]
+    assert more_draws(draws, max_draws=300) == 50 and more_draws(draws, max_draws=n) == 0
+    iid = {"mu": rng.standard_normal((4, 1000, 2)), "tau": np.zeros((4, 1000, 2))}  # τ ≡ 0: a pooled parameter
+    assert draws_convergence(iid)[1] > 400 and more_draws(iid, max_draws=3000) == 0
 
 
 def test_pooled_welford_is_the_statistics_of_all_chains_draws():

@@ -36,8 +36,9 @@ def test_run_groups_and_names(tiny_run):
     assert post["tau"].dims == ("chain", "draw", "parameter")
     assert post["theta"].dims == ("chain", "draw", "subject", "parameter")
     assert list(post["parameter"].values) == names
-    assert post["mu"].shape == (2, SHARED["draws"], 16)
-    assert post["theta"].shape == (2, SHARED["draws"], 3, 16)
+    assert post["mu"].shape[0] == 2 and post["mu"].shape[2] == 16
+    assert SHARED["draws"] <= post.sizes["draw"] <= 3 * SHARED["draws"]  # more while the checks fail (max_draws)
+    assert post["theta"].shape == (2, post.sizes["draw"], 3, 16)
     assert np.all(post["tau"].values >= 0)
     assert idata.log_likelihood["log_lik"].dims == ("chain", "draw", "subject")
     assert json.loads(post.attrs["run_config"])["draws"] == SHARED["draws"]

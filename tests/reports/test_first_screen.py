@@ -143,7 +143,7 @@ def test_report_run_table_is_the_stored_configuration(run_file, tmp_path):
     assert rows["frequency stride"] == "every bin" and rows["FRF correction"] == "off"
     assert "precision" not in rows and rows["mass matrix"].startswith("diagonal")
     assert rows["seed"] == "11" and rows["target acceptance"] == "0.9" and rows["max tree depth"] == "6"
-    assert rows["chains × (warm-up + draws)"] == "3 × (40 + 30)"
+    assert rows["chains × (warm-up + draws)"] == "3 × (40 + 30), up to 90 draws while the checks fail"
     assert rows["apparent mass"] == "fitted"
     page = (out / REPORT_HTML).read_text(encoding="utf-8")
     run = page.split('<section id="run">', 1)[1].split("</section>", 1)[0]
