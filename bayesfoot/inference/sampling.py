@@ -179,7 +179,7 @@ def draws_convergence(draws: dict) -> tuple[float, float, str] | None:
             for k in POPULATION_SITES if k in draws}
     if not post:
         return None
-    summ = population_summary(az.from_dict(posterior=post), kind="diagnostics")
+    summ = population_summary(az.from_dict(posterior=post), kind="diagnostics", round_to="none")
     return float(summ["r_hat"].max()), float(summ["ess_bulk"].min()), str(summ["ess_bulk"].idxmin())
 
 
@@ -187,9 +187,8 @@ def more_draws(draws: dict, max_draws: int, log: Callable[[str], None] | None = 
                rhat_max: float = RHAT_MAX, ess_min: float = ESS_MIN) -> int:
     """How many more draws each chain takes before the checks on R-hat and bulk ESS (:func:`draws_convergence`)
     are judged again: 0 when they pass, when ``max_draws`` per chain are drawn or when the model has no population
-    sites. Else, with n draws so far and bulk
-    ESS e, n·(ess_min/e)·:data:`EXTEND_MARGIN` − n (the ESS grows in proportion to the draws), at least
-    :data:`EXTEND_MIN_SHARE`·n, at most ``max_draws`` − n."""
+    sites. Else, with n draws so far and bulk ESS e, n·(ess_min/e)·:data:`EXTEND_MARGIN` − n (the ESS grows in
+    proportion to the draws), at least :data:`EXTEND_MIN_SHARE`·n, at most ``max_draws`` − n."""
     n = next(iter(draws.values())).shape[1]
     checks = draws_convergence(draws) if n < max_draws else None
     if checks is None:
@@ -207,7 +206,7 @@ def more_draws(draws: dict, max_draws: int, log: Callable[[str], None] | None = 
 
 def diagnose(idata: az.InferenceData, cfg: RunConfig, rhat_max: float = RHAT_MAX, ess_min: float = ESS_MIN
              ) -> Diagnostics:
-    summ = population_summary(idata, kind="diagnostics")
+    summ = population_summary(idata, kind="diagnostics", round_to="none")  # R-hat 1.0149 must not pass as 1.01
     stats = idata.sample_stats
     div = int(stats["diverging"].sum())
     depth = np.log2(stats["n_steps"].values + 1)
