@@ -39,6 +39,27 @@ def test_lines_say_each_tenth_of_each_phase_without_carriage_returns():
     assert "left" in lines[5] and "left" not in lines[-1]
 
 
+def test_lines_and_bars_follow_more_draws():
+    """After ``extend`` the lines count the sampling phase against the new total, each tenth once, and a bar's
+    total grows."""
+    lines = []
+    monitor = ChainMonitor(2, 30, 20, "lines", log=lines.append)
+    feed(monitor, [0, 1], 50)
+    monitor.extend(40)
+    for i in range(51, 71):
+        for c in (0, 1):
+            monitor(c, i, 0.01, False)
+    after = [int(m) for m in re.findall(r"^stage: sampling (\d+)/40 ", "\n".join(lines), re.M)]
+    assert after == [20, 24, 28, 32, 36, 40] and "left" not in lines[-1]
+    stream = io.StringIO()
+    bars = ChainMonitor(1, 2, 2, "bars", stream=stream)
+    feed(bars, [0], 4)
+    bars.extend(5)
+    bars(0, 7, 0.1, False)
+    assert "7/7" in stream.getvalue()
+    bars.close()
+
+
 def test_lines_follow_the_slowest_chain():
     lines = []
     monitor = ChainMonitor(2, 10, 10, "lines", log=lines.append)
