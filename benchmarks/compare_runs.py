@@ -31,7 +31,7 @@ use_float64()  # the physics in float64 (bayesfoot._jax)
 
 def population_frame(idata: az.InferenceData):
     """ArviZ summary (mean, sd, MCSE) of the population-level quantities that have spread."""
-    return population_summary(idata, stat_focus="mean", round_to="none")
+    return population_summary(idata, stat_focus="mean")
 
 
 def run_line(label: str, path: str, idata: az.InferenceData) -> str:

@@ -151,7 +151,8 @@ class Diagnostics(NamedTuple):
 
 
 def population_summary(idata: az.InferenceData, sites: tuple[str, ...] = POPULATION_SITES, **summary_options):
-    """``az.summary`` of those of ``sites`` the run holds that vary over the draws (``summary_options`` passed on).
+    """``az.summary`` of those of ``sites`` the run holds that vary over the draws (``summary_options`` passed on),
+    unrounded (ArviZ rounds to two decimals by default, which would pass an R-hat of 1.0149 as 1.01).
 
     Pooled parameters have τ ≡ 0: their R-hat is 0/0, and there is nothing to diagnose or compare.
     """
@@ -159,7 +160,7 @@ def population_summary(idata: az.InferenceData, sites: tuple[str, ...] = POPULAT
     names = [v for v in sites if v in post]
     with warnings.catch_warnings():  # the 0/0 R-hats of τ ≡ 0, dropped below
         warnings.simplefilter("ignore", RuntimeWarning)
-        summ = az.summary(idata, var_names=names, **summary_options)
+        summ = az.summary(idata, var_names=names, **({"round_to": "none"} | summary_options))
     spread = np.concatenate([post[v].std(("chain", "draw")).values.ravel() for v in names])
     return summ[spread > 0]
 
@@ -179,7 +180,7 @@ def draws_convergence(draws: dict) -> tuple[float, float, str] | None:
             for k in POPULATION_SITES if k in draws}
     if not post:
         return None
-    summ = population_summary(az.from_dict(posterior=post), kind="diagnostics", round_to="none")
+    summ = population_summary(az.from_dict(posterior=post), kind="diagnostics")
     return float(summ["r_hat"].max()), float(summ["ess_bulk"].min()), str(summ["ess_bulk"].idxmin())
 
 
@@ -206,7 +207,7 @@ def more_draws(draws: dict, max_draws: int, log: Callable[[str], None] | None = 
 
 def diagnose(idata: az.InferenceData, cfg: RunConfig, rhat_max: float = RHAT_MAX, ess_min: float = ESS_MIN
              ) -> Diagnostics:
-    summ = population_summary(idata, kind="diagnostics", round_to="none")  # R-hat 1.0149 must not pass as 1.01
+    summ = population_summary(idata, kind="diagnostics")
     stats = idata.sample_stats
     div = int(stats["diverging"].sum())
     depth = np.log2(stats["n_steps"].values + 1)

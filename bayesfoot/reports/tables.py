@@ -185,7 +185,7 @@ def diagnostics_table(idata: az.InferenceData) -> pd.DataFrame:
     """R-hat, bulk/tail ESS and MCSE of every population-level quantity (pooled τ ≡ 0 left out),
     worst first (highest R-hat): ``quantity`` the ArviZ label, ``label`` as people read it
     (:func:`bayesfoot.inference.labels.readable_labels`), ``site`` the variable."""
-    summ = population_summary(idata, POPULATION_SITES, kind="diagnostics", round_to="none")
+    summ = population_summary(idata, POPULATION_SITES, kind="diagnostics")
     summ = summ.rename(columns={"r_hat": "R-hat", "ess_bulk": "ESS bulk", "ess_tail": "ESS tail",
                                 "mcse_mean": "MCSE mean", "mcse_sd": "MCSE sd"})
     summ.index.name = "quantity"

@@ -246,6 +246,9 @@ def test_more_draws_asks_for_what_the_bulk_ess_needs():
     draws = {"mu": x, "theta": np.zeros((4, n, 3, 2))}  # theta is not a population site
     rhat, ess, worst = draws_convergence(draws)
     assert 20 < ess < 200 and worst.startswith("mu")
+    import arviz as az
+
+    np.testing.assert_allclose(rhat, max(float(az.rhat(x[..., i])) for i in range(2)), rtol=1e-12)  # unrounded
     lines = []
     extra = more_draws(draws, max_draws=10_000, log=lines.append)
     assert extra == int(np.ceil(n * (400 / ess) * 1.1 - n)) and f"going on to {n + extra}" in lines[0]
