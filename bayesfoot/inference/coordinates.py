@@ -16,10 +16,26 @@ from bayesfoot.errors import BayesfootError
 
 class Whitening(NamedTuple):
     """Subject sites in shrinkage coordinates (:func:`theta_from_whitened`): for the varying parameters, one
-    subject's design sd of each log-value and the reference the sites are measured from (the prior's centre)."""
+    subject's sd of each log-value from its data alone and the reference the sites are measured from
+    (:func:`site_reference`)."""
 
-    sd: np.ndarray  # (V,) design sd (layout.design_layout)
-    loc: np.ndarray  # (V,) reference log-values
+    sd: np.ndarray  # (V,) data-only sd (layout.data_only_sd of the design sd)
+    loc: np.ndarray  # (V,) reference site values; (V, n_post) per posture in the joint model
+
+
+def site_reference(values: np.ndarray | None, fallback: np.ndarray) -> np.ndarray:
+    """The reference ``loc`` of the shrinkage coordinates: the median over subjects (axis −2) of the sites'
+    values in the subjects' least-squares fits, ``values`` (..., S, V); ``fallback`` (the prior's centre) without
+    fits.
+
+    The model does not depend on it (any fixed loc is an affine change of coordinates with a constant
+    Jacobian). The sampler does: in the normal hierarchy u given τ has mean m = c*(θ̂ − loc)/s, and
+    ∂m/∂log τ = m·sd²/(τ² + sd²), so every subject's u moves with τ alike when the subjects sit away from loc
+    (m large and of one sign), a direction that no per-subject mass block holds. About the subjects' median,
+    m is of the order of their spread, of both signs."""
+    if values is None:
+        return np.asarray(fallback, dtype=float)
+    return np.median(np.asarray(values, dtype=float), axis=-2)
 
 
 def shrinkage(tau, sd):
@@ -65,10 +81,12 @@ def posture_component_sd(tau, omega, n_post: int):
 
 
 def _posture_rotation(mu_posture_v, tau, omega, loc):
-    """(H, the components' means H·μ_v, their sds, the reference H·(loc·1)) for (V, n_post) posture means."""
+    """(H, the components' means H·μ_v, their sds, the rotated reference H·loc_v) for (V, n_post) posture means;
+    ``loc`` (V,) (the same in every posture) or (V, n_post)."""
     n_post = mu_posture_v.shape[-1]
     h = jnp.asarray(posture_basis(n_post))
-    return h, mu_posture_v @ h.T, posture_component_sd(tau, omega, n_post), loc[:, None] * h.sum(axis=1)[None, :]
+    loc_posture = jnp.broadcast_to(jnp.asarray(loc).reshape(loc.shape[0], -1), mu_posture_v.shape)
+    return h, mu_posture_v @ h.T, posture_component_sd(tau, omega, n_post), loc_posture @ h.T
 
 
 def posture_whitened_prior(mu_posture_v, tau, omega, sd, loc):

@@ -34,6 +34,7 @@ from bayesfoot.inference.coordinates import (
     posture_whitened_from_theta,
     posture_whitened_jacobian,
     shrinkage,
+    site_reference,
     stack_posture_pairs,
 )
 from bayesfoot.inference.hierarchical import (
@@ -42,7 +43,7 @@ from bayesfoot.inference.hierarchical import (
     model_inputs,
     subject_site,
 )
-from bayesfoot.inference.layout import design_layout
+from bayesfoot.inference.layout import data_only_sd, design_layout
 from bayesfoot.inference.lsq import fit_lsq
 from bayesfoot.inference.observations import (
     Observations,
@@ -103,6 +104,19 @@ def joint_postures(ds: xr.Dataset, source: str) -> tuple[str, ...]:
     return tuple(ordered)
 
 
+def joint_whitening(data_sd: np.ndarray, varying: np.ndarray, prior_loc: np.ndarray, lsq: list, pairs: list,
+                    per_posture: bool = True) -> Whitening:
+    """The joint model's shrinkage coordinates: the data-only sds (P,) of the varying parameters and the
+    reference (:func:`~bayesfoot.inference.coordinates.site_reference`): with ``per_posture`` (the posture
+    deviations' sites) one per parameter and posture (V, n_post), the median over subjects of that posture's
+    least-squares site values (the pairs' values with that posture's a); else (one shared site per subject,
+    in the reference posture) the reference posture's (V,). Without fits (``lsq`` empty) the prior's centre."""
+    fitted = None if not lsq else np.stack([  # (n_post, S, V)
+        pair_values_from_theta(np.array([f.theta for f in r.subjects])[:, varying], pp) for r, pp in zip(lsq, pairs)])
+    loc = site_reference(fitted, prior_loc[varying])
+    return Whitening(data_sd[varying], loc if fitted is None else loc.T if per_posture else loc[0])
+
+
 def prepare_joint_sampler(
     ds: xr.Dataset, cfg: RunConfig, source: str = "data", log: Callable[[str], None] = print,
     lsq_starts: list | None = None,
@@ -139,7 +153,8 @@ def prepare_joint_sampler(
         cfg.model, postures, [(o.freqs, o.freqs_am if use_am and o.am_per_subject else np.zeros(0)) for o in obs],
         area_mask, cfg.tau_scale, cfg.pooled, noise, cfg.discrepancy == "gain")
     cfg_inputs = cfg if use_am else _without_am(cfg)
-    whiten = Whitening(design_sd[varying], prior.loc[varying])
+    whiten = joint_whitening(data_only_sd(design_sd, cfg.tau_scale), varying, prior.loc, lsq, pairs,
+                             bool(cfg.posture_deviation))
     inputs = [model_inputs(o, cfg_inputs, centred, varying, pp, whiten) for o, pp in zip(obs, pairs)]
     posture_pairs = stack_posture_pairs([i.pairs for i in inputs])
     model_fn = make_joint_model([m.response_function(p) for p in postures], prior, inputs, cfg.model_options(),
@@ -154,7 +169,8 @@ def prepare_joint_sampler(
         toe = [lsq_toe_values(r) for r in lsq]
         init = start_from_fits(theta_ref, eps, am_eps, prior, varying, centred, cfg.discrepancy, cfg.toe_resonance,
                                cfg.am_discrepancy_basis if cfg.am_discrepancy else 0,
-                               None if toe[0] is None else np.array(toe), inputs[0].pairs, whiten)
+                               None if toe[0] is None else np.array(toe), inputs[0].pairs,
+                               None if cfg.posture_deviation else whiten)  # deviations: sites replaced below
         init["delta"] = mu_p[1:] - mu_p[0]
         if cfg.toe_resonance_per_subject:
             init = with_subject_toe_start(init, len(obs[0].subjects), np.array(toe))

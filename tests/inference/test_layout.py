@@ -340,3 +340,39 @@ def test_the_design_information_leaves_out_what_the_gain_error_takes():
     white = design_sd_from_jacobian(jac, 0.3, rows)
     assert np.all(got >= white * (1 - 1e-12)) and np.any(got > 1.5 * white)
     np.testing.assert_allclose(design_sd_from_jacobian(jac, 0.3, rows, gain, 1e-9), white, rtol=1e-9)
+
+
+def test_the_shrinkage_reference_is_the_fits_median(small_dataset):
+    """The sites' shrinkage coordinates are measured from the median over subjects of the least-squares fits'
+    site values (the additive pairs' values where paired); without fits, from the prior's centre."""
+    from bayesfoot.inference.coordinates import pair_values_from_theta
+    from bayesfoot.inference.run import prepare_sampler
+
+    ds, _ = small_dataset
+    setup = prepare_sampler(ds, RunConfig(chains=1, warmup=5, draws=5), source="test", log=lambda s: None)
+    fitted = pair_values_from_theta(np.array([f.theta for f in setup.lsq.subjects])[:, setup.varying], setup.pairs)
+    np.testing.assert_allclose(setup.inputs.whiten.loc, np.median(fitted, axis=0), rtol=1e-12)
+    assert np.abs(setup.inputs.whiten.loc - setup.prior.loc[setup.varying]).max() > 0.05
+    no_fits = prepare_sampler(ds, RunConfig(chains=1, warmup=5, draws=5, init="prior"), source="test",
+                              log=lambda s: None)
+    np.testing.assert_allclose(no_fits.inputs.whiten.loc, setup.prior.loc[setup.varying])
+
+
+def test_data_only_sd_leaves_out_the_parameters_own_prior():
+    """(sd⁻² − s⁻²)^(−½) of the design sd equals √((F + P_j)⁻¹)_jj with P_j the prior precision s⁻² on every
+    parameter but j (computed directly); a parameter the data do not see gets the cap 10·s."""
+    from bayesfoot.inference.layout import MAX_DATA_SD_FACTOR, data_only_sd, design_sd_from_jacobian
+
+    rng = np.random.default_rng(2)
+    s = 0.3
+    jac = rng.normal(size=(40, 4)) * np.array([30.0, 3.0, 0.5, 0.0])  # the last column: no information
+    jac[:, 2] += 0.9 * jac[:, 1] / 3.0  # correlated with the second
+    sd = design_sd_from_jacobian(jac, s, noise_sd=0.02)
+    got = data_only_sd(sd, s)
+    info = (jac / 0.02).T @ (jac / 0.02)
+    for j in range(3):
+        prior = np.eye(4) / s**2
+        prior[j, j] = 0.0
+        np.testing.assert_allclose(got[j], np.sqrt(np.linalg.inv(info + prior)[j, j]), rtol=1e-8)
+    assert got[3] == pytest.approx(MAX_DATA_SD_FACTOR * s)
+    assert np.all(got >= sd)
