@@ -16,26 +16,28 @@ from bayesfoot.errors import BayesfootError
 
 class Whitening(NamedTuple):
     """Subject sites in shrinkage coordinates (:func:`theta_from_whitened`): for the varying parameters, one
-    subject's sd of each log-value from its data alone and the reference the sites are measured from
-    (:func:`site_reference`)."""
+    subject's design sd of each log-value and the reference the sites are measured from (:func:`site_reference`)."""
 
-    sd: np.ndarray  # (V,) data-only sd (layout.data_only_sd of the design sd)
+    sd: np.ndarray  # (V,) design sd (layout.design_layout)
     loc: np.ndarray  # (V,) reference site values; (V, n_post) per posture in the joint model
 
 
-def site_reference(values: np.ndarray | None, fallback: np.ndarray) -> np.ndarray:
-    """The reference ``loc`` of the shrinkage coordinates: the median over subjects (axis −2) of the sites'
-    values in the subjects' least-squares fits, ``values`` (..., S, V); ``fallback`` (the prior's centre) without
-    fits.
+def site_reference(values: np.ndarray | None, fallback: np.ndarray, informed: np.ndarray) -> np.ndarray:
+    """The reference ``loc`` of the shrinkage coordinates: for the parameters one subject's data inform
+    (``informed`` (V,) bool, :func:`~bayesfoot.inference.layout.subject_informed`), the median over subjects
+    (axis −2) of the sites' values in the subjects' least-squares fits, ``values`` (..., S, V); for the others,
+    and everywhere without fits, ``fallback`` (the prior's centre).
 
     The model does not depend on it (any fixed loc is an affine change of coordinates with a constant
     Jacobian). The sampler does: in the normal hierarchy u given τ has mean m = c*(θ̂ − loc)/s, and
     ∂m/∂log τ = m·sd²/(τ² + sd²), so every subject's u moves with τ alike when the subjects sit away from loc
     (m large and of one sign), a direction that no per-subject mass block holds. About the subjects' median,
-    m is of the order of their spread, of both signs."""
+    m is of the order of their spread, of both signs. A fit leaves a parameter its data do not inform where its
+    optimiser stopped, so there the prior's centre is nearer the posterior."""
+    fallback = np.asarray(fallback, dtype=float)
     if values is None:
-        return np.asarray(fallback, dtype=float)
-    return np.median(np.asarray(values, dtype=float), axis=-2)
+        return fallback
+    return np.where(np.asarray(informed, bool), np.median(np.asarray(values, dtype=float), axis=-2), fallback)
 
 
 def shrinkage(tau, sd):

@@ -2,8 +2,8 @@
 
 θ_s ~ N(μ, τ) for every parameter but those the user pools (one value for all subjects). Each subject's varying
 parameters are sampled as u ~ N(c*(μ − loc)/s, τ/s), θ = μ + s·u − c*·(μ − loc), with s = (τ⁻² + sd⁻²)^(−½) and
-c* = τ²/(τ² + sd²) functions of τ and of one subject's sd from its data alone (:func:`.layout.data_only_sd`),
-loc the least-squares fits' median (:func:`.coordinates.site_reference`; the prior's centre without fits)
+c* = τ²/(τ² + sd²) functions of τ and of one subject's design sd (:mod:`.layout`), loc the least-squares fits'
+median where one subject's data inform the parameter, else the prior's centre (:func:`.coordinates.site_reference`)
 (:func:`theta_from_whitened`): θ ~ N(μ, τ) exactly for every sd; in the normal hierarchy u given τ has unit sd and
 does not move with μ. The joint model's posture deviations use the same map on each subject's values rotated into
 their mean over postures and contrasts (:func:`theta_from_posture_whitened`). A fixed partial centring c ∈ [0, 1],

@@ -133,19 +133,11 @@ def design_sd_from_jacobian(jac: np.ndarray, tau_scale: float,
     return np.sqrt(np.diag(np.linalg.inv(info)))
 
 
-#: the largest data-only sd, in units of the τ prior's scale, that :func:`data_only_sd` returns (a parameter the
-#: data do not inform at all: its shrinkage coordinate is then non-centred to within (τ/(10·s))²)
-MAX_DATA_SD_FACTOR = 10.0
-
-
-def data_only_sd(design_sd: np.ndarray, tau_scale: float) -> np.ndarray:
-    """One subject's sd of each log-value from its data alone: √(1/(sd⁻² − s⁻²)), the :func:`design_sd_from_jacobian`
-    sd without the prior precision 1/s² that it adds to the parameter itself (s = ``tau_scale``; the prior on the
-    other parameters stays, as the subject's other values are held by their own priors). The shrinkage
-    coordinates need this sd, since the hierarchy supplies the parameter's own prior, N(μ, τ²). At most
-    :data:`MAX_DATA_SD_FACTOR` · s."""
-    precision = np.asarray(design_sd, float) ** -2 - tau_scale**-2
-    return np.maximum(precision, (MAX_DATA_SD_FACTOR * tau_scale) ** -2) ** -0.5
+def subject_informed(design_sd: np.ndarray, tau_scale: float) -> np.ndarray:
+    """(P,) bool: the parameters one subject's data hold more tightly than the τ prior's scale s, i.e. whose sd
+    from the data alone, √(1/(sd⁻² − s⁻²)) (the :func:`design_sd_from_jacobian` sd without the prior precision
+    1/s² it adds to the parameter itself), is below s: design sd < s/√2."""
+    return np.asarray(design_sd, float) < tau_scale / np.sqrt(2.0)
 
 
 def noise_rows(sigma_t: np.ndarray, n_freqs: int, area_mask: np.ndarray, sigma_am: float | None = None,

@@ -14,7 +14,7 @@ from bayesfoot._jax import float64
 from bayesfoot.inference.config import RunConfig
 from bayesfoot.inference.coordinates import Whitening, pair_values_from_theta, site_reference
 from bayesfoot.inference.hierarchical import estimator_nodes, make_numpyro_model, model_inputs
-from bayesfoot.inference.layout import data_only_sd
+from bayesfoot.inference.layout import subject_informed
 from bayesfoot.inference.lsq import LsqResult, fit_lsq
 from bayesfoot.inference.observations import (
     fitted_area_mask,
@@ -81,7 +81,8 @@ def prepare_sampler(
     design_sd, centring, varying, centred, (pairs,) = run_layout(obs, cfg, area_mask, use_am, lsq)
     fitted = None if lsq is None else pair_values_from_theta(
         np.array([f.theta for f in lsq.subjects])[:, varying], pairs)
-    whiten = Whitening(data_only_sd(design_sd, cfg.tau_scale)[varying], site_reference(fitted, prior.loc[varying]))
+    whiten = Whitening(design_sd[varying], site_reference(fitted, prior.loc[varying],
+                                                          subject_informed(design_sd, cfg.tau_scale)[varying]))
     inputs = model_inputs(obs, cfg, centred, varying, pairs, whiten)
     model_fn = make_numpyro_model(m.response_function(cfg.posture), prior, inputs, cfg.model_options())
     init = None
@@ -119,8 +120,8 @@ def subject_toe_variance(cfg: RunConfig, lsq: LsqResult, shear) -> np.ndarray | 
 def log_layout(m, setup: SamplerSetup, cfg: RunConfig, n_subjects: int, log: Callable[[str], None]) -> None:
     varying = set(setup.varying.tolist())
     pooled = [m.param_names[j] for j in range(m.n_params) if j not in varying]
-    sd = data_only_sd(setup.design_sd, cfg.tau_scale)
-    log("subject random effects in shrinkage coordinates, by one subject's sd of each log-value from its data: "
+    sd = setup.design_sd
+    log("subject random effects in shrinkage coordinates, by one subject's design sd of each log-value: "
         + ", ".join(f"{m.param_names[j]} {sd[j]:.2g}" for j in setup.varying)
         + f"; pooled (--pool): {', '.join(pooled) or 'none'}")
     if setup.pairs:

@@ -85,11 +85,14 @@ def test_a_reference_the_same_in_every_posture_is_the_per_parameter_one():
                                np.asarray(theta_from_posture_whitened(u, *per_posture)), rtol=1e-14)
 
 
-def test_site_reference_is_the_fits_median_or_the_prior_centre():
-    values = np.array([[0.0, 5.0], [1.0, -1.0], [3.0, 2.0]])  # (S, V)
-    np.testing.assert_allclose(site_reference(values, np.zeros(2)), [1.0, 2.0])
-    np.testing.assert_allclose(site_reference(np.stack([values, values + 1]), np.zeros(2)), [[1, 2], [2, 3]])
-    np.testing.assert_allclose(site_reference(None, np.array([0.5, 0.7])), [0.5, 0.7])
+def test_site_reference_is_the_fits_median_where_informed_else_the_prior_centre():
+    values = np.array([[0.0, 5.0, 1.0], [1.0, -1.0, 2.0], [3.0, 2.0, 9.0]])  # (S, V)
+    prior = np.array([0.5, 0.7, 0.9])
+    informed = np.array([True, True, False])
+    np.testing.assert_allclose(site_reference(values, prior, informed), [1.0, 2.0, 0.9])
+    np.testing.assert_allclose(site_reference(np.stack([values, values + 1]), prior, informed),
+                               [[1, 2, 0.9], [2, 3, 0.9]])
+    np.testing.assert_allclose(site_reference(None, prior, informed), prior)
 
 
 def _u_logtau_correlation(theta_hat, sd, loc, mu):
@@ -119,6 +122,7 @@ def test_the_fits_median_decouples_the_subjects_sites_from_tau():
     mu, tau, sd = 0.5, 0.05, 0.03
     theta_hat = mu + tau * rng.standard_normal(21) + sd * rng.standard_normal(21)
     far = _u_logtau_correlation(theta_hat, sd, 0.0, mu)
-    near = _u_logtau_correlation(theta_hat, sd, site_reference(theta_hat[:, None], np.zeros(1))[0], mu)
+    median = site_reference(theta_hat[:, None], np.zeros(1), np.ones(1, bool))[0]
+    near = _u_logtau_correlation(theta_hat, sd, median, mu)
     assert far > 0.9
     assert abs(near) < 0.3

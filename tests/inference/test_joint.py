@@ -155,7 +155,6 @@ def test_posture_deviation_prior_integrates_the_shared_effect(joint_data):
     import jax.numpy as jnp
 
     from bayesfoot.inference.coordinates import posture_whitened_jacobian, theta_from_posture_whitened
-    from bayesfoot.inference.layout import data_only_sd
 
     ds, _ = joint_data
     cfg = RunConfig(posture="all", init="prior", posture_deviation=True, **TINY)
@@ -163,7 +162,7 @@ def test_posture_deviation_prior_integrates_the_shared_effect(joint_data):
     tr = handlers.trace(handlers.seed(setup.model_fn, 4)).get_trace()
     mu_p = np.asarray(tr["mu_posture"]["value"])[:, setup.varying]  # (n_post, V)
     tau, omega = (np.asarray(tr[k]["value"]) for k in ("tau_re", "omega_re"))
-    sd, loc = data_only_sd(setup.design_sd, cfg.tau_scale)[setup.varying], setup.prior.loc[setup.varying]
+    sd, loc = setup.design_sd[setup.varying], setup.prior.loc[setup.varying]
     site = tr[subject_site(1)]
     u = np.asarray(site["value"])  # (V, n_post)
     assert u.shape == (len(setup.varying), len(postures))
@@ -187,9 +186,9 @@ def test_posture_deviation_prior_integrates_the_shared_effect(joint_data):
 
 
 def test_joint_shrinkage_reference_is_each_postures_fits_median():
-    """In the joint model each parameter's reference has one value per posture: the median over subjects of
-    that posture's least-squares site values (pair values with that posture's a); without fits, the prior's
-    centre."""
+    """In the joint model each informed parameter's reference has one value per posture: the median over
+    subjects of that posture's least-squares site values (pair values with that posture's a); the others',
+    and every reference without fits, the prior's centre; with one shared site, the reference posture's."""
     from types import SimpleNamespace
 
     from bayesfoot.inference.coordinates import pair_values_from_theta
@@ -197,18 +196,20 @@ def test_joint_shrinkage_reference_is_each_postures_fits_median():
 
     rng = np.random.default_rng(1)
     varying, prior_loc, sd = np.array([0, 2, 3]), rng.normal(size=4), rng.uniform(0.01, 0.3, 4)
-    pairs = [((1, 2, np.log(a)),) for a in (0.5, 0.8, 1.2)]
+    informed = np.array([True, True, True, False])
+    pairs = [((0, 1, np.log(a)),) for a in (0.5, 0.8, 1.2)]
     theta = rng.normal(size=(3, 5, 4))  # (n_post, S, P)
     lsq = [SimpleNamespace(subjects=[SimpleNamespace(theta=t) for t in post]) for post in theta]
-    whiten = joint_whitening(sd, varying, prior_loc, lsq, pairs)
+    whiten = joint_whitening(sd, informed, varying, prior_loc, lsq, pairs)
     np.testing.assert_allclose(whiten.sd, sd[varying])
     assert whiten.loc.shape == (3, 3)
     for p in range(3):
         values = pair_values_from_theta(theta[p][:, varying], pairs[p])
-        np.testing.assert_allclose(whiten.loc[:, p], np.median(values, axis=0), rtol=1e-12)
+        np.testing.assert_allclose(whiten.loc[:2, p], np.median(values, axis=0)[:2], rtol=1e-12)
+    np.testing.assert_allclose(whiten.loc[2], prior_loc[3])
     assert not np.allclose(whiten.loc[:, 0], whiten.loc[:, 1])
-    np.testing.assert_allclose(joint_whitening(sd, varying, prior_loc, [], pairs).loc, prior_loc[varying])
-    shared = joint_whitening(sd, varying, prior_loc, lsq, pairs, per_posture=False)  # one site per subject
+    np.testing.assert_allclose(joint_whitening(sd, informed, varying, prior_loc, [], pairs).loc, prior_loc[varying])
+    shared = joint_whitening(sd, informed, varying, prior_loc, lsq, pairs, per_posture=False)
     np.testing.assert_allclose(shared.loc, whiten.loc[:, 0])
 
 

@@ -342,37 +342,43 @@ def test_the_design_information_leaves_out_what_the_gain_error_takes():
     np.testing.assert_allclose(design_sd_from_jacobian(jac, 0.3, rows, gain, 1e-9), white, rtol=1e-9)
 
 
-def test_the_shrinkage_reference_is_the_fits_median(small_dataset):
+def test_the_shrinkage_reference_is_the_fits_median_where_one_subject_informs(small_dataset):
     """The sites' shrinkage coordinates are measured from the median over subjects of the least-squares fits'
-    site values (the additive pairs' values where paired); without fits, from the prior's centre."""
+    site values (the additive pairs' values where paired) for the parameters one subject's data inform, from
+    the prior's centre for the others and without fits."""
     from bayesfoot.inference.coordinates import pair_values_from_theta
+    from bayesfoot.inference.layout import subject_informed
     from bayesfoot.inference.run import prepare_sampler
 
     ds, _ = small_dataset
     setup = prepare_sampler(ds, RunConfig(chains=1, warmup=5, draws=5), source="test", log=lambda s: None)
     fitted = pair_values_from_theta(np.array([f.theta for f in setup.lsq.subjects])[:, setup.varying], setup.pairs)
-    np.testing.assert_allclose(setup.inputs.whiten.loc, np.median(fitted, axis=0), rtol=1e-12)
-    assert np.abs(setup.inputs.whiten.loc - setup.prior.loc[setup.varying]).max() > 0.05
+    informed = subject_informed(setup.design_sd, RunConfig().tau_scale)[setup.varying]
+    assert informed.any() and not informed.all()
+    prior = setup.prior.loc[setup.varying]
+    np.testing.assert_allclose(setup.inputs.whiten.loc, np.where(informed, np.median(fitted, axis=0), prior),
+                               rtol=1e-12)
+    assert np.abs(setup.inputs.whiten.loc - prior).max() > 0.05
     no_fits = prepare_sampler(ds, RunConfig(chains=1, warmup=5, draws=5, init="prior"), source="test",
                               log=lambda s: None)
-    np.testing.assert_allclose(no_fits.inputs.whiten.loc, setup.prior.loc[setup.varying])
+    np.testing.assert_allclose(no_fits.inputs.whiten.loc, prior)
 
 
-def test_data_only_sd_leaves_out_the_parameters_own_prior():
-    """(sd⁻² − s⁻²)^(−½) of the design sd equals √((F + P_j)⁻¹)_jj with P_j the prior precision s⁻² on every
-    parameter but j (computed directly); a parameter the data do not see gets the cap 10·s."""
-    from bayesfoot.inference.layout import MAX_DATA_SD_FACTOR, data_only_sd, design_sd_from_jacobian
+def test_subject_informed_is_a_data_only_sd_below_the_tau_scale():
+    """design sd < s/√2 ⇔ √((F + P_j)⁻¹)_jj < s, with P_j the prior precision s⁻² on every parameter but j
+    (computed directly): the parameter's own prior left out of the design sd."""
+    from bayesfoot.inference.layout import design_sd_from_jacobian, subject_informed
 
     rng = np.random.default_rng(2)
     s = 0.3
-    jac = rng.normal(size=(40, 4)) * np.array([30.0, 3.0, 0.5, 0.0])  # the last column: no information
+    jac = rng.normal(size=(40, 5)) * np.array([30.0, 3.0, 0.5, 0.06, 0.0])
     jac[:, 2] += 0.9 * jac[:, 1] / 3.0  # correlated with the second
     sd = design_sd_from_jacobian(jac, s, noise_sd=0.02)
-    got = data_only_sd(sd, s)
     info = (jac / 0.02).T @ (jac / 0.02)
-    for j in range(3):
-        prior = np.eye(4) / s**2
+    data_only = []
+    for j in range(5):
+        prior = np.eye(5) / s**2
         prior[j, j] = 0.0
-        np.testing.assert_allclose(got[j], np.sqrt(np.linalg.inv(info + prior)[j, j]), rtol=1e-8)
-    assert got[3] == pytest.approx(MAX_DATA_SD_FACTOR * s)
-    assert np.all(got >= sd)
+        data_only.append(np.sqrt(np.linalg.inv(info + prior)[j, j]) if j < 4 else np.inf)
+    np.testing.assert_array_equal(subject_informed(sd, s), np.array(data_only) < s)
+    assert subject_informed(sd, s).any() and not subject_informed(sd, s).all()
