@@ -34,7 +34,6 @@ from bayesfoot.inference.coordinates import (
     posture_whitened_from_theta,
     posture_whitened_jacobian,
     shrinkage,
-    site_reference,
     stack_posture_pairs,
 )
 from bayesfoot.inference.hierarchical import (
@@ -43,7 +42,7 @@ from bayesfoot.inference.hierarchical import (
     model_inputs,
     subject_site,
 )
-from bayesfoot.inference.layout import design_layout, subject_informed
+from bayesfoot.inference.layout import design_layout
 from bayesfoot.inference.lsq import fit_lsq
 from bayesfoot.inference.observations import (
     Observations,
@@ -69,6 +68,7 @@ from bayesfoot.inference.shear import apply_shear, scaled_inverse_mass, sheared_
 from bayesfoot.inference.start import (
     LSQ_NOISE_PASSES,
     SamplerSetup,
+    fitted_whitening,
     initial_inverse_mass,
     lsq_errors,
     lsq_toe_values,
@@ -102,20 +102,6 @@ def joint_postures(ds: xr.Dataset, source: str) -> tuple[str, ...]:
     if len(ordered) < 2:
         raise BayesfootError(f"{source}: --posture all needs at least two postures; the file has {', '.join(present)}")
     return tuple(ordered)
-
-
-def joint_whitening(design_sd: np.ndarray, informed: np.ndarray, varying: np.ndarray, prior_loc: np.ndarray,
-                    lsq: list, pairs: list, per_posture: bool = True) -> Whitening:
-    """The joint model's shrinkage coordinates: the design sds (P,) of the varying parameters and the reference
-    (:func:`~bayesfoot.inference.coordinates.site_reference`; ``informed`` (P,) bool): with ``per_posture`` (the
-    posture deviations' sites) one per parameter and posture (V, n_post), from the median over subjects of that
-    posture's least-squares site values (the pairs' values with that posture's a); else (one shared site per
-    subject, in the reference posture) the reference posture's (V,). Without fits (``lsq`` empty) the prior's
-    centre."""
-    fitted = None if not lsq else np.stack([  # (n_post, S, V)
-        pair_values_from_theta(np.array([f.theta for f in r.subjects])[:, varying], pp) for r, pp in zip(lsq, pairs)])
-    loc = site_reference(fitted, prior_loc[varying], informed[varying])
-    return Whitening(design_sd[varying], loc if fitted is None else loc.T if per_posture else loc[0])
 
 
 def prepare_joint_sampler(
@@ -154,8 +140,7 @@ def prepare_joint_sampler(
         cfg.model, postures, [(o.freqs, o.freqs_am if use_am and o.am_per_subject else np.zeros(0)) for o in obs],
         area_mask, cfg.tau_scale, cfg.pooled, noise, cfg.discrepancy == "gain")
     cfg_inputs = cfg if use_am else _without_am(cfg)
-    whiten = joint_whitening(design_sd, subject_informed(design_sd, cfg.tau_scale), varying, prior.loc, lsq,
-                             pairs, bool(cfg.posture_deviation))
+    whiten = fitted_whitening(design_sd, cfg.tau_scale, varying, prior.loc, lsq, pairs, bool(cfg.posture_deviation))
     inputs = [model_inputs(o, cfg_inputs, centred, varying, pp, whiten) for o, pp in zip(obs, pairs)]
     posture_pairs = stack_posture_pairs([i.pairs for i in inputs])
     model_fn = make_joint_model([m.response_function(p) for p in postures], prior, inputs, cfg.model_options(),

@@ -12,9 +12,7 @@ import xarray as xr
 
 from bayesfoot._jax import float64
 from bayesfoot.inference.config import RunConfig
-from bayesfoot.inference.coordinates import Whitening, pair_values_from_theta, site_reference
 from bayesfoot.inference.hierarchical import estimator_nodes, make_numpyro_model, model_inputs
-from bayesfoot.inference.layout import subject_informed
 from bayesfoot.inference.lsq import LsqResult, fit_lsq
 from bayesfoot.inference.observations import (
     fitted_area_mask,
@@ -40,6 +38,7 @@ from bayesfoot.inference.shear import apply_shear, sheared_inputs, with_toe_star
 from bayesfoot.inference.start import (
     LSQ_NOISE_PASSES,
     SamplerSetup,
+    fitted_whitening,
     initial_inverse_mass,
     initial_values,
     lsq_toe_values,
@@ -79,10 +78,7 @@ def prepare_sampler(
                       area_mask=area_mask, toe_factor=cfg.toe_resonance, noise_passes=LSQ_NOISE_PASSES)
     lsq_seconds = time.perf_counter() - t0
     design_sd, centring, varying, centred, (pairs,) = run_layout(obs, cfg, area_mask, use_am, lsq)
-    fitted = None if lsq is None else pair_values_from_theta(
-        np.array([f.theta for f in lsq.subjects])[:, varying], pairs)
-    whiten = Whitening(design_sd[varying], site_reference(fitted, prior.loc[varying],
-                                                          subject_informed(design_sd, cfg.tau_scale)[varying]))
+    whiten = fitted_whitening(design_sd, cfg.tau_scale, varying, prior.loc, [] if lsq is None else [lsq], [pairs])
     inputs = model_inputs(obs, cfg, centred, varying, pairs, whiten)
     model_fn = make_numpyro_model(m.response_function(cfg.posture), prior, inputs, cfg.model_options())
     init = None

@@ -15,12 +15,13 @@ from bayesfoot.inference.coordinates import (
     pair_jacobian,
     pair_values_from_theta,
     shrinkage,
+    site_reference,
     theta_from_whitened,
     tilde_from_theta,
     whitened_from_theta,
 )
 from bayesfoot.inference.hierarchical import TOE_SUBJECT_SITES, ModelInputs, subject_site, toe_subject_site
-from bayesfoot.inference.layout import DesignLayout, design_layout
+from bayesfoot.inference.layout import DesignLayout, design_layout, subject_informed
 from bayesfoot.inference.lsq import LsqResult
 from bayesfoot.inference.observations import (
     Observations,
@@ -61,6 +62,19 @@ def population_informed(lsq: LsqResult | None, prior_scale: np.ndarray,
         return None
     sd = subject_laplace_sds(lsq)
     return np.median(sd, axis=0) / np.sqrt(sd.shape[0]) < ratio * np.asarray(prior_scale)
+
+
+def fitted_whitening(design_sd: np.ndarray, tau_scale: float, varying: np.ndarray, prior_loc: np.ndarray,
+                     fits: list[LsqResult], pairs: list, per_posture: bool = False) -> Whitening:
+    """The shrinkage coordinates of the varying parameters: their design sds and the reference
+    (:func:`~bayesfoot.inference.coordinates.site_reference`, informed by :func:`~.layout.subject_informed`) from
+    the least-squares ``fits`` of each posture, with that posture's ``pairs`` (the sites hold the pairs' values).
+    ``per_posture`` (the joint model's posture deviations): one reference per parameter and posture (V, n_post);
+    else the first posture's (V,). Without fits (``fits`` empty) the prior's centre (V,)."""
+    fitted = None if not fits else np.stack([  # (n_post, S, V)
+        pair_values_from_theta(np.array([f.theta for f in r.subjects])[:, varying], pp) for r, pp in zip(fits, pairs)])
+    loc = site_reference(fitted, prior_loc[varying], subject_informed(design_sd, tau_scale)[varying])
+    return Whitening(design_sd[varying], loc if fitted is None else loc.T if per_posture else loc[0])
 
 
 def run_layout(obs: Observations, cfg: RunConfig, area_mask: np.ndarray, use_am: bool,

@@ -192,15 +192,15 @@ def test_joint_shrinkage_reference_is_each_postures_fits_median():
     from types import SimpleNamespace
 
     from bayesfoot.inference.coordinates import pair_values_from_theta
-    from bayesfoot.inference.joint import joint_whitening
+    from bayesfoot.inference.start import fitted_whitening
 
     rng = np.random.default_rng(1)
-    varying, prior_loc, sd = np.array([0, 2, 3]), rng.normal(size=4), rng.uniform(0.01, 0.3, 4)
-    informed = np.array([True, True, True, False])
+    varying, prior_loc = np.array([0, 2, 3]), rng.normal(size=4)
+    sd = np.array([0.02, 0.25, 0.05, 0.28])  # informed (design sd < 0.3/√2): the first and third
     pairs = [((0, 1, np.log(a)),) for a in (0.5, 0.8, 1.2)]
     theta = rng.normal(size=(3, 5, 4))  # (n_post, S, P)
     lsq = [SimpleNamespace(subjects=[SimpleNamespace(theta=t) for t in post]) for post in theta]
-    whiten = joint_whitening(sd, informed, varying, prior_loc, lsq, pairs)
+    whiten = fitted_whitening(sd, 0.3, varying, prior_loc, lsq, pairs, per_posture=True)
     np.testing.assert_allclose(whiten.sd, sd[varying])
     assert whiten.loc.shape == (3, 3)
     for p in range(3):
@@ -208,8 +208,9 @@ def test_joint_shrinkage_reference_is_each_postures_fits_median():
         np.testing.assert_allclose(whiten.loc[:2, p], np.median(values, axis=0)[:2], rtol=1e-12)
     np.testing.assert_allclose(whiten.loc[2], prior_loc[3])
     assert not np.allclose(whiten.loc[:, 0], whiten.loc[:, 1])
-    np.testing.assert_allclose(joint_whitening(sd, informed, varying, prior_loc, [], pairs).loc, prior_loc[varying])
-    shared = joint_whitening(sd, informed, varying, prior_loc, lsq, pairs, per_posture=False)
+    no_fits = fitted_whitening(sd, 0.3, varying, prior_loc, [], pairs, per_posture=True)
+    np.testing.assert_allclose(no_fits.loc, prior_loc[varying])
+    shared = fitted_whitening(sd, 0.3, varying, prior_loc, lsq, pairs)
     np.testing.assert_allclose(shared.loc, whiten.loc[:, 0])
 
 
