@@ -89,21 +89,29 @@ def marginal_laplace(fisher: np.ndarray, n_par: int) -> tuple[np.ndarray, np.nda
 
     The information is the Schur complement F_pp − F_pt F_tt⁻¹ F_tp; sds are nan where it is singular.
     """
-    f_pp, f_pt, f_tt = fisher[:n_par, :n_par], fisher[:n_par, n_par:], fisher[n_par:, n_par:]
     try:
-        info = f_pp - f_pt @ np.linalg.solve(f_tt, f_pt.T) if f_tt.size else f_pp
+        info = _schur_complement(fisher, n_par, first=True, solve=np.linalg.solve)
         sd = np.sqrt(np.clip(np.diag(np.linalg.inv(info)), 0, None))
     except np.linalg.LinAlgError:
-        info, sd = f_pp, np.full(n_par, np.nan)
+        info, sd = fisher[:n_par, :n_par], np.full(n_par, np.nan)
     return sd, 0.5 * (info + info.T)
 
 
 def profiled_information(fisher: np.ndarray, n_par: int) -> np.ndarray:
     """Information of the parameters after the first ``n_par`` (the toes' factor), those profiled out:
     F_tt − F_tp F_pp⁺ F_pt, with F_pp⁺ the pseudo-inverse (a parameter the data leave free adds nothing)."""
-    f_pp, f_pt, f_tt = fisher[:n_par, :n_par], fisher[:n_par, n_par:], fisher[n_par:, n_par:]
-    info = f_tt - f_pt.T @ np.linalg.pinv(f_pp, hermitian=True) @ f_pt if f_tt.size else f_tt
+    info = _schur_complement(fisher, n_par, first=False,
+                             solve=lambda a, b: np.linalg.pinv(a, hermitian=True) @ b)
     return 0.5 * (info + info.T)
+
+
+def _schur_complement(fisher: np.ndarray, n_par: int, first: bool, solve) -> np.ndarray:
+    """F_kk − F_kd solve(F_dd, F_dk) of the kept block k (the first ``n_par`` parameters if ``first``, else the
+    rest) with the other block d eliminated; F_kk itself when d is empty."""
+    head, tail = slice(None, n_par), slice(n_par, None)
+    keep, drop = (head, tail) if first else (tail, head)
+    f_kk, f_kd, f_dd = fisher[keep, keep], fisher[keep, drop], fisher[drop, drop]
+    return f_kk - f_kd @ solve(f_dd, f_kd.T) if f_dd.size and f_kk.size else f_kk
 
 
 def _residual_builder(
