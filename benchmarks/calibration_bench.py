@@ -37,6 +37,7 @@ import dataclasses
 import hashlib
 import json
 import os
+import re
 import shlex
 import sys
 import time
@@ -556,6 +557,49 @@ def per_parameter_table(results: dict[str, list[dict]]) -> list[str]:
     return lines
 
 
+#: one fit's row of the per-fit table (:func:`per_fit_table`)
+FIT_HEADER = ("| fit | after the first draws | draws per chain | at the end: R-hat / min bulk ESS (slowest) / "
+              "divergences / depth max | converged | population 90% | subjects' 90% | median width μ / θ | wall (s) |")
+_EXTENSION = re.compile(r"after (\d+) draws per chain R-hat ([\d.]+), bulk ESS (\d+) \(([^)]+)\): going on to (\d+)")
+
+
+def site_label(site: str, parameters: Sequence[str]) -> str:
+    """``mu[2]`` / ``tau[k_c]`` as μ[k_c] / τ[k_c] (an index names ``parameters``' entry); other sites as given."""
+    m = re.fullmatch(r"(mu|tau)\[(\w+)\]", site)
+    if m is None:
+        return site
+    name = parameters[int(m.group(2))] if m.group(2).isdigit() and int(m.group(2)) < len(parameters) else m.group(2)
+    return f"{'μ' if m.group(1) == 'mu' else 'τ'}[{name}]"
+
+
+def fit_row(doc: dict) -> str:
+    """One finished job as a row: the checks after the first draws (from the fit's log of its draws' extensions),
+    the draws per chain it ended at, the final checks, the coverages and widths, and the wall time."""
+    s, g = doc["scores"], doc["scores"]["diagnostics"]
+    names = s.get("parameters", [])
+    ext = [m for m in map(_EXTENSION.search, doc.get("fit_log", [])) if m]
+    first = (f"R-hat {ext[0].group(2)}, ESS {ext[0].group(3)} ({site_label(ext[0].group(4), names)})"
+             if ext else "passes")
+    draws = ext[-1].group(5) if ext else doc.get("run_config", {}).get("draws", "?")
+    inside = s["population_inside"]
+    checks = ("no diagnostics stored" if g is None else
+              f"{g['max_rhat']:.3f} / {g['min_ess_bulk']:.0f} ({site_label(g['worst'], names)}) / "
+              f"{g['divergences']} / {100 * g['tree_depth_saturation']:.1f} %")
+    return (f"| {doc['variant']}/{doc['seed']} | {first} | {draws} | {checks} | "
+            f"{'**yes**' if s['converged'] else 'no'} | {sum(inside)}/{len(inside)} | "
+            f"{100 * s['subject_coverage']:.0f} % | {s['mu_width_median']:.3f} / {s['theta_width_median']:.3f} | "
+            f"{doc.get('wall_seconds', float('nan')):.0f} |")
+
+
+def per_fit_table(results: dict[str, list[dict]]) -> list[str]:
+    """The per-fit table of the finished jobs, by variant and seed."""
+    docs = [d for v in results.values() for d in sorted(v, key=lambda d: d["seed"]) if d.get("status") == "ok"]
+    if not docs:
+        return []
+    rule = "|" + "---|" * (FIT_HEADER.count(" | ") + 1)
+    return ["", "## Per fit", "", FIT_HEADER, rule] + list(map(fit_row, docs))
+
+
 def summary_markdown(results: dict[str, list[dict]], command: str) -> str:
     """The bench's Markdown summary (the command line first)."""
     lines = ["# Calibration bench (SYNTHETIC cohorts)", "", f"Command: `{command}`", ""]
@@ -572,6 +616,7 @@ def summary_markdown(results: dict[str, list[dict]], command: str) -> str:
     mixed = [r["variant"] for r in rows if r["configs"] > 1]
     if mixed:
         lines += ["", f"Note: rows of {', '.join(mixed)} mix jobs of different configurations."]
+    lines += per_fit_table(results)
     lines += per_parameter_table(results)
     failed = [d for docs in results.values() for d in docs if d.get("status") != "ok"]
     if failed:

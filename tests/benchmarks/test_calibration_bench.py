@@ -101,6 +101,29 @@ def test_score_aligns_by_name_and_runs_without_diagnostics():
     assert bench.score(hand_idata(chains=1, draws=20), truth)["n_rank_draws"] == 20
 
 
+def test_fit_row_reads_the_extensions_from_the_fit_log():
+    scores = bench.score(hand_idata(diag=diagnostics(div=2, failures=("2 divergent",))), hand_truth())
+    doc = {"variant": "n8", "seed": 3, "status": "ok", "scores": scores, "wall_seconds": 61.4,
+           "run_config": {"draws": 1000},
+           "fit_log": ["stage: compiling the sampler",
+                       "stage: after 1000 draws per chain R-hat 1.018, bulk ESS 307 (mu[1]): going on to 1433 (max)",
+                       "stage: after 1433 draws per chain R-hat 1.011, bulk ESS 437 (tau[c_a]): going on to 1792 (max)",
+                       "stage: predictive (200 thinned draws)"]}
+    cells = bench.fit_row(doc).strip("| ").split(" | ")
+    assert cells[:3] == ["n8/3", "R-hat 1.018, ESS 307 (μ[k_b])", "1792"]
+    assert cells[3] == "1.004 / 812 (μ[k_a]) / 2 / 0.0 %" and cells[4] == "no"
+    assert cells[5:7] == ["3/3", f"{100 * 5 / 6:.0f} %"] and cells[-1] == "61"
+    # no extension: the first draws passed, and the run ended at its draws
+    plain = bench.fit_row(doc | {"fit_log": [], "scores": bench.score(hand_idata(diag=diagnostics()), hand_truth())})
+    assert plain.split(" | ")[1:3] == ["passes", "1000"] and "**yes**" in plain
+    table = bench.per_fit_table({"n8": [doc | {"seed": 4}, doc], "prior": [doc | {"status": "failed"}]})
+    assert table[1] == "## Per fit" and [r.split(" | ")[0] for r in table[5:]] == ["| n8/3", "| n8/4"]
+    assert table[3].count("|") == table[4].count("|") == table[5].count("|")
+    assert bench.site_label("gain_sd[4]", PARAMS) == "gain_sd[4]"
+    bare = bench.fit_row(doc | {"scores": bench.score(hand_idata(), hand_truth())})  # a run file without them
+    assert bare.split(" | ")[3:5] == ["no diagnostics stored", "no"]
+
+
 # --------------------------------------------------------------------------- jobs, resuming, summary
 
 
