@@ -124,6 +124,20 @@ def test_fit_row_reads_the_extensions_from_the_fit_log():
     assert bare.split(" | ")[3:5] == ["no diagnostics stored", "no"]
 
 
+def test_fit_row_parses_the_line_more_draws_logs():
+    from bayesfoot.inference.sampling import more_draws
+
+    rng = np.random.default_rng(0)  # four chains of 100 draws, one shifted: R-hat far above 1.01
+    mu = rng.standard_normal((4, 100, 3)) + np.array([0.0, 0.0, 0.0, 3.0])[:, None, None]
+    lines: list[str] = []
+    extra = more_draws({"mu": mu}, max_draws=300, log=lines.append)
+    assert extra > 0 and len(lines) == 1
+    doc = {"variant": "n8", "seed": 0, "fit_log": lines, "wall_seconds": 1.0,
+           "scores": bench.score(hand_idata(diag=diagnostics()), hand_truth())}
+    cells = bench.fit_row(doc).split(" | ")
+    assert cells[1].startswith("R-hat ") and cells[1] != "passes" and cells[2] == str(100 + extra)
+
+
 # --------------------------------------------------------------------------- jobs, resuming, summary
 
 
